@@ -1,0 +1,29 @@
+"""mobimanip: Gymnasium environments and reference policies for reflector-enhanced mobile manipulation.
+
+``import mobimanip`` registers every env id with Gymnasium (``gym.make("mobimanip/Localization-v0")``);
+``gym.register_envs(mobimanip)`` works as well.
+"""
+
+from __future__ import annotations
+
+import gymnasium as gym
+
+__version__ = "0.1.0"
+
+#: Every env id: (entry point, max_episode_steps). One loop registers them all.
+ENV_TABLE: dict[str, tuple[str, int]] = {
+    "mobimanip/Localization-v0": ("mobimanip.envs.localization:LocalizationEnv", 800),
+}
+
+
+def _register_all() -> None:
+    for env_id, (entry_point, max_steps) in ENV_TABLE.items():
+        if env_id not in gym.registry:
+            gym.register(id=env_id, entry_point=entry_point, max_episode_steps=max_steps)
+
+
+_register_all()
+
+ENV_IDS: tuple[str, ...] = tuple(ENV_TABLE)
+
+__all__ = ["ENV_IDS", "ENV_TABLE", "__version__"]

@@ -1,0 +1,1 @@
+"""Classical (model-based) planning and control building blocks."""

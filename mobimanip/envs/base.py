@@ -1,0 +1,124 @@
+"""A small base for every stage env: seeding, the simulator, the world, the robot, render modes, close."""
+
+from __future__ import annotations
+
+import shutil
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from mobimanip.maps import packaged_map_dir
+from mobimanip.sim import SimClient
+from mobimanip.sim.assets import ROBOT_URDF
+from mobimanip.sim.robot import MobileManipulator
+from mobimanip.sim.scenario import DEFAULT_SCENARIO, Scenario, load_scenario
+from mobimanip.sim.world import World, export_map_files
+
+#: Resolution of the exported occupancy map (metres per cell), as Gmapping's default.
+MAP_RESOLUTION = 0.05
+
+
+def validate_action(action: Any, space: gym.spaces.Box) -> np.ndarray:
+    """Check an action against a Box and clip it into the box.
+
+    Raises:
+        ValueError: if the shape is wrong or an element is NaN or infinite (naming its index); such an
+            action never reaches the physics.
+    """
+    arr = np.asarray(action, dtype=np.float64)
+    if arr.shape != space.shape:
+        raise ValueError(f"action has shape {arr.shape}, expected {space.shape}")
+    finite = np.isfinite(arr)
+    if not finite.all():
+        index = int(np.flatnonzero(~finite.ravel())[0])
+        raise ValueError(f"action contains {arr.ravel()[index]} at index {index}; expected finite values")
+    return np.clip(arr, space.low, space.high)
+
+
+class MobimanipEnv(gym.Env):
+    """Shared machinery: one private simulator with the world and the robot, restored (not rebuilt) on reset.
+
+    Subclasses build their spaces, call :meth:`_snapshot` once their bodies exist, and implement
+    ``reset``/``step``. All randomness comes from ``self.np_random``, seeded only through ``reset(seed=...)``.
+
+    Args:
+        render_mode: ``"rgb_array"`` (an offscreen third-person view), ``"human"`` (the PyBullet GUI) or None.
+        scenario: path of a scenario YAML; None for the paper's lobby.
+        base_model: ``"kinematic"`` or ``"dynamic"`` (see :mod:`mobimanip.sim.robot`).
+        robot_kwargs: further :class:`~mobimanip.sim.robot.MobileManipulator` arguments.
+    """
+
+    metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 8}
+    render_size = (320, 240)
+
+    def __init__(self, render_mode: str | None = None, scenario: str | Path | None = None,
+                 base_model: str = "kinematic", robot_kwargs: dict[str, Any] | None = None) -> None:
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, "
+                             f"got {render_mode!r}")
+        self.render_mode = render_mode
+        self.scenario: Scenario = load_scenario(scenario)
+        self._map_tmp: Path | None = None
+        self.sim = SimClient(gui=render_mode == "human")
+        try:
+            self.world = World(self.sim, self.scenario)
+            self.robot = MobileManipulator(self.sim, base_model=base_model, **(robot_kwargs or {}))
+        except BaseException:
+            self.sim.close()
+            raise
+        self._state_id: int | None = None
+
+    # -- prior knowledge --------------------------------------------------------------------------
+    def prior_knowledge(self) -> dict[str, Path]:
+        """Paths of the files a real robot would load: ``map_yaml``, ``landmarks``, ``robot_urdf``.
+
+        The paper's lobby ships its files; any other scenario gets them exported to a temporary
+        directory that lives as long as the env.
+        """
+        if Path(self.scenario.source) == DEFAULT_SCENARIO:
+            directory = packaged_map_dir(self.scenario.name)
+        else:
+            if self._map_tmp is None:
+                self._map_tmp = Path(tempfile.mkdtemp(prefix="mobimanip_map_"))
+                export_map_files(self.scenario, self._map_tmp, MAP_RESOLUTION, float(self.robot.lidar_offset[2]))
+            directory = self._map_tmp
+        return {"map_yaml": directory / "map.yaml", "landmarks": directory / "reflectors.yaml",
+                "robot_urdf": ROBOT_URDF}
+
+    # -- state ----------------------------------------------------------------------------------
+    def _snapshot(self) -> None:
+        """Remember the freshly built scene; every reset restores it instead of reloading URDFs."""
+        self._state_id = self.sim.save_state()
+
+    def _restore(self) -> None:
+        if self._state_id is None:
+            raise RuntimeError("subclass must call _snapshot() after building its bodies")
+        self.sim.restore_state(self._state_id)
+
+    # -- rendering and lifetime ---------------------------------------------------------------------
+    def render(self) -> np.ndarray | None:
+        """``rgb_array``: an ``(240, 320, 3)`` uint8 view from behind and above the robot."""
+        if self.render_mode != "rgb_array":
+            return None
+        x, y, th = self.robot.pose
+        eye = np.array([x - 2.5 * np.cos(th), y - 2.5 * np.sin(th), 2.2])
+        target = np.array([x + 1.0 * np.cos(th), y + 1.0 * np.sin(th), 0.4])
+        width, height = self.render_size
+        view = self.sim.view_matrix(eye, target, (0, 0, 1))
+        projection = self.sim.projection_matrix_fov(60.0, width / height, 0.1, 30.0)
+        rgba, _, _ = self.sim.camera_image(width, height, view, projection,
+                                           {"lightAmbientCoeff": 0.6, "lightDiffuseCoeff": 0.5}, segmentation=False)
+        return rgba[..., :3].copy()
+
+    def close(self) -> None:
+        """Release the simulator and temporary map files; safe to call twice."""
+        sim = getattr(self, "sim", None)
+        if sim is not None:
+            sim.close()
+        if getattr(self, "_map_tmp", None) is not None:
+            shutil.rmtree(self._map_tmp, ignore_errors=True)
+            self._map_tmp = None
+        super().close()

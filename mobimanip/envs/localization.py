@@ -1,0 +1,320 @@
+"""``mobimanip/Localization-v0``: drive to a target pose in the work area and stop there, precisely."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+
+from mobimanip.envs.base import MobimanipEnv, validate_action
+from mobimanip.sim.scenario import Region
+from mobimanip.sim.sensors import Blackout, Lidar, ReflectorSensor, WheelOdometry, wrap_angle
+
+
+class LocalizationEnv(MobimanipEnv):
+    """Precise navigation to a target pose on onboard sensing (paper Sec. 3.1 and 4.3.1).
+
+    ## Description
+    The robot starts at a random pose in the lobby and must drive to a target pose in the work area and
+    stop there. Success is the paper's criterion (Sec. 4.3.1, Table 2): the TRUE final position error is
+    below 1.1 cm and the heading error below 1 degree. The robot declares arrival by stopping.
+
+    ## Action Space
+    ``Box([-v_max, -w_max], [v_max, w_max], float32)``: the base twist ``(v, omega)`` in m/s and rad/s
+    (base frame). Actions outside the box are clipped to it; NaN or infinite actions raise ``ValueError``.
+    The executed twist is ramped under the acceleration limits and perturbed by wheel slip.
+
+    ## Observation Space
+    A ``Dict``:
+
+    * ``lidar`` ``(1440,)`` float32: NAV350-like ranges in metres, beam ``k`` at bearing
+      ``-pi + k * 2pi/1440`` in the base frame; no return reads ``range_max``.
+    * ``reflectors`` ``(16, 2)`` float32: ``(range m, bearing rad)`` of the visible reflector posts,
+      sorted by bearing, without ids; rows beyond ``reflector_mask`` are zero.
+    * ``reflector_mask`` ``(16,)`` MultiBinary: which rows of ``reflectors`` are valid.
+    * ``odometry`` ``(3,)`` float32: wheel-odometry pose ``(x, y, theta)`` in the odom frame (zero at reset).
+    * ``initial_pose`` ``(3,)`` float32: a noisy guess of the start pose in the map frame (what an operator
+      gives AMCL), constant through the episode.
+    * ``target`` ``(3,)`` float32: the target pose in the map frame.
+
+    ## Rewards
+    Progress: the decrease of the true position error (m) plus 0.1 x the decrease of the heading error
+    (rad), minus 0.001 per step; +1 when the episode ends in success; -1 on a collision.
+
+    ## Starting State
+    Target uniform in the scenario's ``work_area`` with uniform heading; start uniform in its
+    ``start_region`` with uniform heading, 1.5-8 m from the target, with a collision-free straight path
+    and room to turn at both ends. Both can be fixed with ``start`` / ``target``.
+
+    ## Episode End
+    Terminated when the robot has been still (commanded ``|v| <= 0.002`` m/s and ``|omega| <= 0.005``
+    rad/s) for ``settle_steps`` consecutive steps, or on a collision. Truncated by the ``TimeLimit`` of the
+    registration (800 steps = 100 s).
+
+    ## Arguments
+    See ``__init__``. Noise parameters default to the sensors' data sheets.
+
+    ## Info
+    ``is_success``, ``true_pose`` (x, y, theta) map frame, ``position_error`` (m), ``heading_error``
+    (rad), ``collision``, ``reflectors_visible``, ``time`` (s). For evaluation only.
+
+    ## Version History
+    * v0: initial release.
+    """
+
+    def __init__(
+        self,
+        render_mode: str | None = None,
+        scenario: str | Path | None = None,
+        base_model: str = "kinematic",
+        control_dt: float = 0.125,
+        max_linear_speed: float = 0.5,
+        max_angular_speed: float = 1.0,
+        slip_std: Sequence[float] = (0.01, 0.01),
+        lidar_beams: int = 1440,
+        lidar_range_noise: float = 0.02,
+        lidar_range_max: float = 30.0,
+        lidar_threads: int = 0,
+        reflector_range_noise: float = 0.004,
+        reflector_bearing_noise: float = math.radians(0.1),
+        reflector_dropout: float = 0.0,
+        reflector_blackouts: Sequence[Sequence[float]] = (),
+        odometry_alphas: Sequence[float] = (0.001, 0.0005, 0.001, 0.0005),
+        initial_pose_std: Sequence[float] = (0.10, 0.10, 0.05),
+        position_tolerance: float = 0.011,
+        heading_tolerance: float = math.radians(1.0),
+        settle_steps: int = 4,
+        start: Sequence[float] | None = None,
+        target: Sequence[float] | None = None,
+        distance_range: Sequence[float] = (1.5, 8.0),
+    ) -> None:
+        """
+        Args:
+            render_mode: ``"rgb_array"``, ``"human"`` or None.
+            scenario: scenario YAML path; None for the paper's lobby.
+            base_model: ``"kinematic"`` (default) or ``"dynamic"``.
+            control_dt: seconds per env step (0.125 s = one NAV350 scan at 8 Hz).
+            max_linear_speed: m/s; also the action bound.
+            max_angular_speed: rad/s; also the action bound.
+            slip_std: relative wheel-slip noise ``(linear, angular)``.
+            lidar_beams: beams per revolution.
+            lidar_range_noise: contour range noise std, metres.
+            lidar_range_max: metres.
+            lidar_threads: pybullet ray-cast threads (0 = all cores; use 1 with several envs per core).
+            reflector_range_noise: metres.
+            reflector_bearing_noise: radians.
+            reflector_dropout: probability that a visible reflector is missed in a scan.
+            reflector_blackouts: ``[(start_s, end_s, max_visible), ...]`` intervals of episode time in which
+                at most ``max_visible`` reflectors are reported.
+            odometry_alphas: ``(alpha1..alpha4)`` of the odometry noise model.
+            initial_pose_std: std of the ``initial_pose`` guess ``(m, m, rad)``.
+            position_tolerance: success bound on the true position error, metres.
+            heading_tolerance: success bound on the true heading error, radians.
+            settle_steps: consecutive still steps that end the episode.
+            start: fixed start pose ``(x, y, theta)`` or None for random.
+            target: fixed target pose ``(x, y, theta)`` or None for random.
+            distance_range: ``(min, max)`` start-target distance for random starts, metres.
+        """
+        super().__init__(render_mode, scenario, base_model,
+                         {"max_linear_speed": max_linear_speed, "max_angular_speed": max_angular_speed,
+                          "slip_std": slip_std})
+        try:
+            self._configure(control_dt, lidar_beams, lidar_range_noise, lidar_range_max, lidar_threads,
+                            reflector_range_noise, reflector_bearing_noise, reflector_dropout,
+                            reflector_blackouts, odometry_alphas, initial_pose_std, position_tolerance,
+                            heading_tolerance, settle_steps, start, target, distance_range)
+        except BaseException:
+            self.close()
+            raise
+
+    def _configure(self, control_dt, lidar_beams, lidar_range_noise, lidar_range_max, lidar_threads,
+                   reflector_range_noise, reflector_bearing_noise, reflector_dropout, reflector_blackouts,
+                   odometry_alphas, initial_pose_std, position_tolerance, heading_tolerance, settle_steps,
+                   start, target, distance_range) -> None:
+        if not control_dt > 0:
+            raise ValueError(f"control_dt must be > 0 s, got {control_dt!r}")
+        if settle_steps < 1:
+            raise ValueError(f"settle_steps must be >= 1, got {settle_steps!r}")
+        if len(initial_pose_std) != 3 or min(initial_pose_std) < 0:
+            raise ValueError(f"initial_pose_std must be 3 non-negative numbers, got {initial_pose_std!r}")
+        if len(distance_range) != 2 or not 0 <= distance_range[0] < distance_range[1]:
+            raise ValueError(f"distance_range must be (min, max) with 0 <= min < max, got {distance_range!r}")
+        self.control_dt = float(control_dt)
+        self.lidar = Lidar(self.sim, num_beams=lidar_beams, range_max=lidar_range_max,
+                           range_noise_std=lidar_range_noise, rate_hz=1.0 / control_dt, num_threads=lidar_threads)
+        sc = self.scenario
+        self.reflector_sensor = ReflectorSensor(
+            self.world.reflector_positions, sc.reflector_radius, sc.reflector_height, range_max=lidar_range_max,
+            range_std=reflector_range_noise, bearing_std=reflector_bearing_noise, dropout_prob=reflector_dropout,
+            blackouts=[Blackout(*b) for b in reflector_blackouts])
+        self.odometry = WheelOdometry(odometry_alphas)
+        self.initial_pose_std = np.asarray(initial_pose_std, dtype=float)
+        self.position_tolerance, self.heading_tolerance = float(position_tolerance), float(heading_tolerance)
+        self.settle_steps = int(settle_steps)
+        self.fixed_start = self._pose_or_none(start, "start")
+        self.fixed_target = self._pose_or_none(target, "target")
+        self.distance_range = (float(distance_range[0]), float(distance_range[1]))
+        self.lidar.set_extra_targets(self.reflector_sensor.targets(float(self.robot.lidar_offset[2])))
+
+        v_max, w_max = self.robot.max_linear_speed, self.robot.max_angular_speed
+        self.action_space = spaces.Box(np.array([-v_max, -w_max], np.float32),
+                                       np.array([v_max, w_max], np.float32), dtype=np.float32)
+        n_ref = self.reflector_sensor.max_returns
+        pose_box = spaces.Box(-np.inf, np.inf, (3,), np.float32)
+        self.observation_space = spaces.Dict({
+            "lidar": spaces.Box(0.0, self.lidar.range_max, (self.lidar.num_beams,), np.float32),
+            "reflectors": spaces.Box(np.tile(np.array([0.0, -np.pi], np.float32), (n_ref, 1)),
+                                     np.tile(np.array([lidar_range_max + 1.0, np.pi], np.float32), (n_ref, 1)),
+                                     dtype=np.float32),
+            "reflector_mask": spaces.MultiBinary(n_ref),
+            "odometry": pose_box,
+            "initial_pose": pose_box,
+            "target": pose_box,
+        })
+        self._snapshot()
+        self.target = np.zeros(3)
+        self.initial_pose_guess = np.zeros(3)
+        self.time = 0.0
+        self._still_steps = 0
+        self._last_obs: dict[str, np.ndarray] | None = None
+
+    @staticmethod
+    def _pose_or_none(pose: Sequence[float] | None, name: str) -> np.ndarray | None:
+        if pose is None:
+            return None
+        arr = np.asarray(pose, dtype=float)
+        if arr.shape != (3,) or not np.isfinite(arr).all():
+            raise ValueError(f"{name} must be a finite pose (x, y, theta), got {pose!r}")
+        return arr
+
+    # -- sampling -------------------------------------------------------------------------------
+    def _uniform_pose(self, region: Region) -> np.ndarray:
+        lo, hi = np.array(region.low), np.array(region.high)
+        return np.r_[self.np_random.uniform(lo, hi), self.np_random.uniform(-np.pi, np.pi)]
+
+    def _clear_disc(self, xy: np.ndarray, radius: float) -> bool:
+        ang = np.linspace(0, 2 * np.pi, 48, endpoint=False)
+        ring = np.concatenate([xy + r * np.c_[np.cos(ang), np.sin(ang)] for r in (radius, radius * 0.5)])
+        return not self.world.footprint_collides(np.vstack([ring, xy]))
+
+    def _path_is_clear(self, start: np.ndarray, target: np.ndarray) -> bool:
+        """Room to turn on the spot at both ends and a straight corridor of the robot's width between."""
+        turn_radius = 0.5 * math.hypot(0.810, 0.493) + 0.10
+        if not (self._clear_disc(start[:2], turn_radius) and self._clear_disc(target[:2], turn_radius)):
+            return False
+        delta = target[:2] - start[:2]
+        heading = math.atan2(delta[1], delta[0])
+        for s in np.arange(0.0, 1.0, 0.1 / max(np.linalg.norm(delta), 0.1)):
+            pose = np.r_[start[:2] + s * delta, heading]
+            if self.world.footprint_collides(self.robot.footprint(pose)):
+                return False
+        return True
+
+    def _sample_task(self) -> tuple[np.ndarray, np.ndarray]:
+        sc = self.scenario
+        for _ in range(2000):
+            target = self.fixed_target if self.fixed_target is not None else self._uniform_pose(sc.work_area)
+            start = self.fixed_start if self.fixed_start is not None else self._uniform_pose(sc.start_region)
+            distance = float(np.hypot(*(target[:2] - start[:2])))
+            fixed = self.fixed_start is not None and self.fixed_target is not None
+            if fixed or (self.distance_range[0] <= distance <= self.distance_range[1]
+                         and self._path_is_clear(start, target)):
+                return start.copy(), target.copy()
+        raise RuntimeError(f"{sc.source}: found no collision-free start/target pair in 2000 draws; check "
+                           f"start_region, work_area and distance_range={self.distance_range}")
+
+    # -- gym API --------------------------------------------------------------------------------
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None
+              ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+        super().reset(seed=seed)
+        self._restore()
+        start, self.target = self._sample_task()
+        self.robot.set_pose(start)
+        self.odometry.reset()
+        noise = self.np_random.normal(0.0, 1.0, 3) * self.initial_pose_std
+        self.initial_pose_guess = np.r_[start[:2] + noise[:2], wrap_angle(start[2] + noise[2])]
+        self.time = 0.0
+        self._still_steps = 0
+        self._collided = False
+        obs = self._observe()
+        return obs, self._info(success=False)
+
+    def step(self, action: Any) -> tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
+        command = validate_action(action, self.action_space)
+        before = self.robot.pose.copy()
+        err_before = self._errors()
+        self.robot.drive(command, self.control_dt, self.np_random)
+        collided = self.world.footprint_collides(self.robot.footprint())
+        if collided:  # the bumper stops the robot where it touched
+            self.robot.set_pose(before)
+        self.odometry.update(before, self.robot.pose, self.np_random)
+        self.time += self.control_dt
+        still = abs(command[0]) <= 0.002 and abs(command[1]) <= 0.005
+        self._still_steps = self._still_steps + 1 if still else 0
+        obs = self._observe()
+        pos_err, head_err = self._errors()
+        settled = self._still_steps >= self.settle_steps
+        success = settled and pos_err < self.position_tolerance and head_err < self.heading_tolerance
+        reward = (err_before[0] - pos_err) + 0.1 * (err_before[1] - head_err) - 0.001
+        reward += 1.0 if success else 0.0
+        reward -= 1.0 if collided else 0.0
+        terminated = settled or collided
+        return obs, float(reward), terminated, False, self._info(success, collided)
+
+    def raw_step_calls(self) -> Callable[[], None]:
+        """The simulator calls one step makes (place the base, one batched scan), with fixed inputs.
+
+        ``mobimanip bench`` times it to get the simulator's limit on this env's step rate.
+        """
+        from mobimanip.sim.client import RAY_GROUP
+        from mobimanip.sim.robot import yaw_quaternion
+
+        x, y, th = self.robot.pose
+        ray_from, ray_to = (a.copy() for a in self.lidar.rays(self.robot.lidar_origin(), th))
+        position, quaternion = (x, y, 0.0), yaw_quaternion(th)
+
+        def call() -> None:
+            self.sim.set_base_pose("robot", position, quaternion)
+            self.sim.raw_ray_test(ray_from, ray_to, RAY_GROUP, self.lidar.num_threads)
+
+        return call
+
+    # -- helpers ----------------------------------------------------------------------------------
+    def _errors(self) -> tuple[float, float]:
+        pose = self.robot.pose
+        return (float(np.hypot(pose[0] - self.target[0], pose[1] - self.target[1])),
+                float(abs(wrap_angle(pose[2] - self.target[2]))))
+
+    def _observe(self) -> dict[str, np.ndarray]:
+        pose = self.robot.pose
+        origin = self.robot.lidar_origin()
+        ranges, los = self.lidar.scan(origin, pose[2], self.np_random)
+        returns, mask = self.reflector_sensor.measure(origin[:2], pose[2], origin[2], los, self.time,
+                                                      self.np_random)
+        obs = {
+            "lidar": ranges,
+            "reflectors": returns,
+            "reflector_mask": mask,
+            "odometry": self.odometry.pose.astype(np.float32),
+            "initial_pose": self.initial_pose_guess.astype(np.float32),
+            "target": self.target.astype(np.float32),
+        }
+        self._last_obs = obs
+        return obs
+
+    def _info(self, success: bool, collided: bool = False) -> dict[str, Any]:
+        pos_err, head_err = self._errors()
+        pose = self.robot.pose
+        return {
+            "is_success": bool(success),
+            "true_pose": (float(pose[0]), float(pose[1]), float(pose[2])),
+            "position_error": pos_err,
+            "heading_error": head_err,
+            "collision": bool(collided),
+            "reflectors_visible": int(self._last_obs["reflector_mask"].sum()) if self._last_obs else 0,
+            "time": self.time,
+        }

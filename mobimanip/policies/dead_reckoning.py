@@ -1,0 +1,68 @@
+"""The odometry-only navigator: the first reference policy for ``mobimanip/Localization-v0``.
+
+It composes the start-pose guess with wheel odometry (dead reckoning) and docks on that estimate with
+:class:`~mobimanip.classical.navigation.GoToPoseController`. Its error grows with the initial guess's
+error and the odometry drift: the floor every localizer must beat.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from mobimanip.classical.geometry import compose
+from mobimanip.classical.navigation import GoToPoseController
+from mobimanip.policies.base import Policy
+
+
+@dataclass
+class NavigatorState:
+    """Per-episode state: the controller and the latest map-frame pose estimate."""
+
+    controller: GoToPoseController
+    pose: np.ndarray = field(default_factory=lambda: np.zeros(3))
+
+
+class DeadReckoningNavigator(Policy):
+    """Drive to ``observation["target"]`` on ``initial_pose (+) odometry``.
+
+    Args:
+        observation_space, action_space: the env's spaces.
+        control_dt: the env's step period, seconds.
+        controller_kwargs: further :class:`GoToPoseController` arguments.
+    """
+
+    name = "dead-reckoning"
+
+    def __init__(self, observation_space: gym.Space, action_space: gym.spaces.Box, control_dt: float = 0.125,
+                 **controller_kwargs: Any) -> None:
+        super().__init__(observation_space, action_space)
+        self.controller_kwargs = {"max_linear_speed": float(action_space.high[0]),
+                                  "max_angular_speed": float(action_space.high[1]),
+                                  "dt": control_dt, **controller_kwargs}
+        GoToPoseController(**self.controller_kwargs)  # validate the kwargs now, not mid-episode
+
+    def new_state(self) -> NavigatorState:
+        return NavigatorState(GoToPoseController(**self.controller_kwargs))
+
+    def estimate(self, observation: dict[str, np.ndarray], state: NavigatorState) -> np.ndarray:
+        """Map-frame pose estimate; subclasses (localizers) override this."""
+        return compose(np.asarray(observation["initial_pose"], float), np.asarray(observation["odometry"], float))
+
+    def act(self, observation: dict[str, np.ndarray], state: NavigatorState) -> np.ndarray:
+        for key in ("odometry", "initial_pose", "target"):
+            if not np.isfinite(observation[key]).all():
+                raise ValueError(f"observation[{key!r}] is not finite: {observation[key]}")
+        state.pose = self.estimate(observation, state)
+        return state.controller.command(state.pose, np.asarray(observation["target"], float))
+
+
+def make_dead_reckoning(env: gym.Env, **kwargs: Any) -> DeadReckoningNavigator:
+    dt = getattr(env.unwrapped, "control_dt", 0.125)
+    return DeadReckoningNavigator(env.observation_space, env.action_space, control_dt=dt, **kwargs)
+
+
+__all__ = ["DeadReckoningNavigator", "NavigatorState", "make_dead_reckoning"]

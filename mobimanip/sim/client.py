@@ -1,0 +1,270 @@
+"""One class that owns a private PyBullet client and makes every pybullet call of the project.
+
+Everything else asks it by body name; nobody else holds a pybullet handle (panda-gym's idea).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import operator
+from collections.abc import Iterator, Sequence
+from pathlib import Path
+
+import numpy as np
+import pybullet
+from pybullet_utils.bullet_client import BulletClient
+
+#: Collision-filter groups. Sensor rays use ``RAY_GROUP`` as their mask, so they hit only bodies in that
+#: group: the static triangle meshes built for fast ray casts; never the robot's own links. Physics pairs
+#: collide when each one's group meets the other's mask.
+RAY_GROUP = 0b0001
+ROBOT_GROUP = 0b0010
+STATIC_GROUP = 0b0100
+OBJECT_GROUP = 0b1000
+ALL_GROUPS = 0xFFFF
+
+_HIT_FRACTION = operator.itemgetter(2)
+
+
+class SimClient:
+    """A private PyBullet physics client.
+
+    Args:
+        gui: open the PyBullet GUI (needs a display) instead of a headless DIRECT client.
+        time_step: physics time step in seconds.
+
+    Raises:
+        RuntimeError: if ``gui=True`` and no GUI window can be opened.
+    """
+
+    def __init__(self, gui: bool = False, time_step: float = 1.0 / 240.0) -> None:
+        mode = pybullet.GUI if gui else pybullet.DIRECT
+        with contextlib.redirect_stdout(None):
+            try:
+                self._pb: BulletClient | None = BulletClient(connection_mode=mode)
+            except pybullet.error as err:  # pragma: no cover - needs a display to hit the other branch
+                raise RuntimeError(
+                    "could not open the PyBullet GUI for render_mode='human' (is there a display?); "
+                    "use render_mode='rgb_array' on a headless machine"
+                ) from err
+        self.gui = gui
+        self.time_step = time_step
+        self.bodies: dict[str, int] = {}
+        self._pb.setTimeStep(time_step)
+        self._pb.setGravity(0.0, 0.0, -9.81)
+        if gui:
+            self._pb.configureDebugVisualizer(pybullet.COV_ENABLE_GUI, 0)
+
+    # -- lifetime -----------------------------------------------------------------------------
+    @property
+    def pb(self) -> BulletClient:
+        if self._pb is None:
+            raise RuntimeError("the simulator client is closed")
+        return self._pb
+
+    @property
+    def is_connected(self) -> bool:
+        return self._pb is not None
+
+    def close(self) -> None:
+        """Disconnect; safe to call more than once."""
+        if self._pb is not None:
+            with contextlib.suppress(pybullet.error):
+                self._pb.disconnect()
+            self._pb = None
+            self.bodies.clear()
+
+    @contextlib.contextmanager
+    def no_rendering(self) -> Iterator[None]:
+        """Pause GUI rendering while bodies are loaded (a no-op headless)."""
+        if self.gui:
+            self.pb.configureDebugVisualizer(pybullet.COV_ENABLE_RENDERING, 0)
+        try:
+            yield
+        finally:
+            if self.gui:
+                self.pb.configureDebugVisualizer(pybullet.COV_ENABLE_RENDERING, 1)
+
+    def save_state(self) -> int:
+        """Snapshot the whole physics state in memory; returns its id for :meth:`restore_state`."""
+        return self.pb.saveState()
+
+    def restore_state(self, state_id: int) -> None:
+        self.pb.restoreState(stateId=state_id)
+
+    def step(self, n: int = 1) -> None:
+        """Advance the physics ``n`` time steps."""
+        for _ in range(n):
+            self.pb.stepSimulation()
+
+    # -- bodies -------------------------------------------------------------------------------
+    def _register(self, name: str, body: int) -> int:
+        if name in self.bodies:
+            raise ValueError(f"a body named {name!r} already exists")
+        self.bodies[name] = body
+        return body
+
+    def load_urdf(self, name: str, path: str | Path, position: Sequence[float] = (0, 0, 0),
+                  fixed_base: bool = False) -> int:
+        path = Path(path)
+        if not path.is_file():
+            raise FileNotFoundError(f"URDF not found: {path}")
+        flags = pybullet.URDF_USE_INERTIA_FROM_FILE | pybullet.URDF_USE_SELF_COLLISION_EXCLUDE_PARENT
+        body = self.pb.loadURDF(str(path), basePosition=list(position), useFixedBase=fixed_base, flags=flags)
+        return self._register(name, body)
+
+    def add_box(self, name: str, half_extents: Sequence[float], position: Sequence[float], yaw: float = 0.0,
+                mass: float = 0.0, color: Sequence[float] = (0.7, 0.7, 0.7, 1.0), collide: bool = True) -> int:
+        col = self.pb.createCollisionShape(pybullet.GEOM_BOX, halfExtents=list(half_extents)) if collide else -1
+        vis = self.pb.createVisualShape(pybullet.GEOM_BOX, halfExtents=list(half_extents), rgbaColor=list(color))
+        return self._multibody(name, mass, col, vis, position, yaw)
+
+    def add_cylinder(self, name: str, radius: float, height: float, position: Sequence[float], mass: float = 0.0,
+                     color: Sequence[float] = (0.7, 0.7, 0.7, 1.0), collide: bool = True) -> int:
+        col = (self.pb.createCollisionShape(pybullet.GEOM_CYLINDER, radius=radius, height=height)
+               if collide else -1)
+        vis = self.pb.createVisualShape(pybullet.GEOM_CYLINDER, radius=radius, length=height, rgbaColor=list(color))
+        return self._multibody(name, mass, col, vis, position, 0.0)
+
+    def add_sphere(self, name: str, radius: float, position: Sequence[float], mass: float = 0.0,
+                   color: Sequence[float] = (0.7, 0.7, 0.7, 1.0)) -> int:
+        col = self.pb.createCollisionShape(pybullet.GEOM_SPHERE, radius=radius)
+        vis = self.pb.createVisualShape(pybullet.GEOM_SPHERE, radius=radius, rgbaColor=list(color))
+        return self._multibody(name, mass, col, vis, position, 0.0)
+
+    def add_static_mesh(self, name: str, vertices: np.ndarray, triangles: np.ndarray) -> int:
+        """A static, invisible triangle-mesh collider (rays against a BVH mesh are ~3x faster than boxes)."""
+        col = self.pb.createCollisionShape(
+            pybullet.GEOM_MESH, vertices=np.asarray(vertices, float).tolist(),
+            indices=np.asarray(triangles, int).ravel().tolist())
+        return self._multibody(name, 0.0, col, -1, (0.0, 0.0, 0.0), 0.0)
+
+    def add_plane(self, name: str, color: Sequence[float] = (0.85, 0.85, 0.82, 1.0), size: float = 60.0) -> int:
+        col = self.pb.createCollisionShape(pybullet.GEOM_PLANE)
+        vis = self.pb.createVisualShape(pybullet.GEOM_BOX, halfExtents=[size / 2, size / 2, 0.001],
+                                        rgbaColor=list(color), visualFramePosition=[0, 0, -0.001])
+        return self._multibody(name, 0.0, col, vis, (0.0, 0.0, 0.0), 0.0)
+
+    def _multibody(self, name: str, mass: float, col: int, vis: int, position: Sequence[float], yaw: float) -> int:
+        body = self.pb.createMultiBody(
+            baseMass=mass, baseCollisionShapeIndex=col, baseVisualShapeIndex=vis,
+            basePosition=list(position), baseOrientation=self.pb.getQuaternionFromEuler([0.0, 0.0, yaw]))
+        return self._register(name, body)
+
+    def set_collision_group(self, name: str, group: int, mask: int) -> None:
+        """Put every link of a body in a collision-filter group (see :data:`ROBOT_GROUP`)."""
+        body = self.bodies[name]
+        for link in range(-1, self.pb.getNumJoints(body)):
+            self.pb.setCollisionFilterGroupMask(body, link, group, mask)
+
+    def set_friction(self, name: str, link: int, lateral: float, rolling: float = 0.0, spinning: float = 0.0) -> None:
+        self.pb.changeDynamics(self.bodies[name], link, lateralFriction=lateral, rollingFriction=rolling,
+                               spinningFriction=spinning)
+
+    # -- state --------------------------------------------------------------------------------
+    def base_pose(self, name: str) -> tuple[np.ndarray, np.ndarray]:
+        """``(position (3,), quaternion (x, y, z, w))`` of a body's base in the world frame."""
+        pos, quat = self.pb.getBasePositionAndOrientation(self.bodies[name])
+        return np.asarray(pos), np.asarray(quat)
+
+    def set_base_pose(self, name: str, position: Sequence[float], quaternion: Sequence[float]) -> None:
+        self.pb.resetBasePositionAndOrientation(self.bodies[name], position, quaternion)
+
+    def base_velocity(self, name: str) -> tuple[np.ndarray, np.ndarray]:
+        lin, ang = self.pb.getBaseVelocity(self.bodies[name])
+        return np.asarray(lin), np.asarray(ang)
+
+    def set_base_velocity(self, name: str, linear: Sequence[float], angular: Sequence[float]) -> None:
+        self.pb.resetBaseVelocity(self.bodies[name], list(linear), list(angular))
+
+    def joint_indices(self, name: str) -> dict[str, int]:
+        """Joint name -> pybullet joint index for a body."""
+        body = self.bodies[name]
+        return {self.pb.getJointInfo(body, j)[1].decode(): j for j in range(self.pb.getNumJoints(body))}
+
+    def link_indices(self, name: str) -> dict[str, int]:
+        """Link name -> pybullet link index (the child link of each joint) for a body."""
+        body = self.bodies[name]
+        return {self.pb.getJointInfo(body, j)[12].decode(): j for j in range(self.pb.getNumJoints(body))}
+
+    def joint_limits(self, name: str, joints: Sequence[int]) -> np.ndarray:
+        """``(n, 4)``: lower, upper (rad or m), max velocity, max effort of the given joints."""
+        body = self.bodies[name]
+        info = [self.pb.getJointInfo(body, j) for j in joints]
+        return np.array([[i[8], i[9], i[11], i[10]] for i in info], dtype=float)
+
+    def reset_joints(self, name: str, joints: Sequence[int], positions: Sequence[float],
+                     velocities: Sequence[float] | None = None) -> None:
+        body = self.bodies[name]
+        velocities = np.zeros(len(joints)) if velocities is None else velocities
+        for j, q, v in zip(joints, positions, velocities, strict=True):
+            self.pb.resetJointState(body, j, float(q), float(v))
+
+    def joint_states(self, name: str, joints: Sequence[int]) -> tuple[np.ndarray, np.ndarray]:
+        states = self.pb.getJointStates(self.bodies[name], list(joints))
+        return np.array([s[0] for s in states]), np.array([s[1] for s in states])
+
+    def velocity_control(self, name: str, joints: Sequence[int], velocities: Sequence[float],
+                         forces: Sequence[float]) -> None:
+        self.pb.setJointMotorControlArray(self.bodies[name], list(joints), pybullet.VELOCITY_CONTROL,
+                                          targetVelocities=list(velocities), forces=list(forces))
+
+    def position_control(self, name: str, joints: Sequence[int], positions: Sequence[float],
+                         forces: Sequence[float], max_velocity: float | None = None) -> None:
+        body = self.bodies[name]
+        for j, q, f in zip(joints, positions, forces, strict=True):
+            kwargs = {} if max_velocity is None else {"maxVelocity": max_velocity}
+            self.pb.setJointMotorControl2(body, j, pybullet.POSITION_CONTROL, targetPosition=float(q),
+                                          force=float(f), **kwargs)
+
+    def link_pose(self, name: str, link: int) -> tuple[np.ndarray, np.ndarray]:
+        """World pose of a link's URDF frame (not its centre of mass): ``(position, quaternion xyzw)``."""
+        state = self.pb.getLinkState(self.bodies[name], link, computeForwardKinematics=True)
+        return np.asarray(state[4]), np.asarray(state[5])
+
+    def contact_count(self, name_a: str, name_b: str | None = None) -> int:
+        body_b = -1 if name_b is None else self.bodies[name_b]
+        kwargs = {} if body_b < 0 else {"bodyB": body_b}
+        return len(self.pb.getContactPoints(bodyA=self.bodies[name_a], **kwargs))
+
+    # -- sensing ------------------------------------------------------------------------------
+    def ray_test_batch(self, ray_from: np.ndarray, ray_to: np.ndarray, mask: int = RAY_GROUP,
+                       num_threads: int = 0) -> tuple[np.ndarray, np.ndarray]:
+        """Cast rays ``(n, 3) -> (n, 3)`` in the world frame.
+
+        Returns:
+            ``(n,)`` fraction along each ray of its first hit (1 where nothing is hit).
+        """
+        results = self.pb.rayTestBatch(ray_from, ray_to, numThreads=num_threads, collisionFilterMask=mask)
+        return np.fromiter(map(_HIT_FRACTION, results), dtype=float, count=len(results))
+
+    def raw_ray_test(self, ray_from: np.ndarray, ray_to: np.ndarray, mask: int = RAY_GROUP,
+                     num_threads: int = 0) -> object:
+        """``rayTestBatch`` alone, results unparsed: the simulator's own cost, for benchmarks."""
+        return self.pb.rayTestBatch(ray_from, ray_to, numThreads=num_threads, collisionFilterMask=mask)
+
+    def camera_image(self, width: int, height: int, view: Sequence[float], projection: Sequence[float],
+                     light: dict[str, object], segmentation: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Render with the CPU TinyRenderer.
+
+        Returns:
+            ``(rgba (h, w, 4) uint8, depth buffer (h, w) float32 in [0, 1], segmentation (h, w) int32)``.
+        """
+        flags = 0 if segmentation else pybullet.ER_NO_SEGMENTATION_MASK
+        _, _, rgba, depth, seg = self.pb.getCameraImage(
+            width, height, viewMatrix=view, projectionMatrix=projection, renderer=pybullet.ER_TINY_RENDERER,
+            flags=flags, **light)
+        rgba = np.asarray(rgba, dtype=np.uint8).reshape(height, width, 4)
+        depth = np.asarray(depth, dtype=np.float32).reshape(height, width)
+        seg = np.asarray(seg, dtype=np.int32).reshape(height, width) if segmentation else np.empty((0, 0), np.int32)
+        return rgba, depth, seg
+
+    def view_matrix(self, eye: Sequence[float], target: Sequence[float], up: Sequence[float]) -> tuple[float, ...]:
+        return self.pb.computeViewMatrix(list(eye), list(target), list(up))
+
+    def projection_matrix(self, left: float, right: float, bottom: float, top: float, near: float,
+                          far: float) -> tuple[float, ...]:
+        return self.pb.computeProjectionMatrix(left, right, bottom, top, near, far)
+
+    def projection_matrix_fov(self, fov_deg: float, aspect: float, near: float, far: float) -> tuple[float, ...]:
+        return self.pb.computeProjectionMatrixFOV(fov_deg, aspect, near, far)

@@ -1,0 +1,193 @@
+"""The mobile manipulator: differential-drive base, UR5e arm, 2F-85-like gripper (one URDF).
+
+Two base models (kwarg ``base_model``):
+
+* ``"kinematic"`` (default for navigation): unicycle integration of the commanded twist under
+  acceleration limits, with multiplicative wheel-slip noise; the base is placed, not simulated. Fast.
+* ``"dynamic"``: wheel velocity motors in the physics at 240 Hz; contact, friction and inertia decide.
+
+Poses are ``(x, y, theta)`` of ``base_link`` in the map frame (metres, radians).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+
+from mobimanip.sim import assets
+from mobimanip.sim.client import ALL_GROUPS, ROBOT_GROUP, SimClient
+
+#: Arm configuration used while driving (radians): folded over the chassis, camera looking ahead.
+ARM_STOW = (0.0, -2.0, 2.2, -1.77, -1.5708, 0.0)
+
+BASE_MODELS = ("kinematic", "dynamic")
+
+
+def yaw_quaternion(theta: float) -> tuple[float, float, float, float]:
+    """Quaternion ``(x, y, z, w)`` of a rotation by ``theta`` radians about z."""
+    return (0.0, 0.0, math.sin(theta / 2), math.cos(theta / 2))
+
+
+def quaternion_to_matrix(q: Sequence[float]) -> np.ndarray:
+    """Rotation matrix of a unit quaternion ``(x, y, z, w)``."""
+    x, y, z, w = q
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+    ])
+
+
+class MobileManipulator:
+    """The robot inside a :class:`SimClient`, named ``robot``.
+
+    Args:
+        sim: simulator client.
+        base_model: ``"kinematic"`` or ``"dynamic"``.
+        max_linear_speed: base speed limit, m/s.
+        max_angular_speed: base yaw-rate limit, rad/s.
+        max_linear_accel: m/s^2.
+        max_angular_accel: rad/s^2.
+        slip_std: ``(linear, angular)`` relative standard deviation of wheel slip per step (kinematic
+            model): the executed twist is the commanded one times ``1 + N(0, slip_std)``.
+        arm_stow: arm joint positions while driving, radians.
+    """
+
+    def __init__(self, sim: SimClient, base_model: str = "kinematic", max_linear_speed: float = 0.5,
+                 max_angular_speed: float = 1.0, max_linear_accel: float = 1.0, max_angular_accel: float = 2.5,
+                 slip_std: Sequence[float] = (0.01, 0.01), arm_stow: Sequence[float] = ARM_STOW) -> None:
+        if base_model not in BASE_MODELS:
+            raise ValueError(f"base_model must be one of {BASE_MODELS}, got {base_model!r}")
+        for name, value in (("max_linear_speed", max_linear_speed), ("max_angular_speed", max_angular_speed),
+                            ("max_linear_accel", max_linear_accel), ("max_angular_accel", max_angular_accel)):
+            if not value > 0:
+                raise ValueError(f"{name} must be > 0, got {value!r}")
+        if len(slip_std) != 2 or min(slip_std) < 0:
+            raise ValueError(f"slip_std must be two non-negative numbers, got {slip_std!r}")
+        if len(arm_stow) != 6:
+            raise ValueError(f"arm_stow must have 6 joint positions, got {len(arm_stow)}")
+        self.sim = sim
+        self.base_model = base_model
+        self.max_linear_speed, self.max_angular_speed = float(max_linear_speed), float(max_angular_speed)
+        self.max_linear_accel, self.max_angular_accel = float(max_linear_accel), float(max_angular_accel)
+        self.slip_std = (float(slip_std[0]), float(slip_std[1]))
+        self.arm_stow = np.asarray(arm_stow, dtype=float)
+        sim.load_urdf("robot", assets.ROBOT_URDF)
+        sim.set_collision_group("robot", ROBOT_GROUP, ALL_GROUPS)
+        joints = sim.joint_indices("robot")
+        self.links = sim.link_indices("robot")
+        self.arm_joints = [joints[j] for j in assets.ARM_JOINTS]
+        self.finger_joints = [joints[j] for j in assets.FINGER_JOINTS]
+        self.wheel_joints = [joints[j] for j in assets.WHEEL_JOINTS]
+        limits = sim.joint_limits("robot", self.arm_joints)
+        self.arm_lower, self.arm_upper = limits[:, 0], limits[:, 1]
+        self.arm_max_velocity, self.arm_max_effort = limits[:, 2], limits[:, 3]
+        self.lidar_offset = np.asarray(assets.LIDAR_XYZ, dtype=float)
+        length, width, _ = assets.CHASSIS_SIZE
+        self._footprint = self._rectangle_outline(length, width, spacing=0.04)
+        self.pose = np.zeros(3)
+        self.twist = np.zeros(2)
+        # Motors off for every joint: the kinematic model resets joint states directly.
+        sim.velocity_control("robot", self.wheel_joints + self.arm_joints + self.finger_joints,
+                             [0.0] * 10, [0.0] * 10)
+        self.set_arm(self.arm_stow)
+        self.set_gripper(2 * assets.FINGER_STROKE)
+
+    @staticmethod
+    def _rectangle_outline(length: float, width: float, spacing: float) -> np.ndarray:
+        nx, ny = math.ceil(length / spacing), math.ceil(width / spacing)
+        xs, ys = np.linspace(-length / 2, length / 2, nx + 1), np.linspace(-width / 2, width / 2, ny + 1)
+        return np.concatenate([np.c_[xs, np.full_like(xs, -width / 2)], np.c_[xs, np.full_like(xs, width / 2)],
+                               np.c_[np.full_like(ys, -length / 2), ys], np.c_[np.full_like(ys, length / 2), ys]])
+
+    # -- base ---------------------------------------------------------------------------------
+    def set_pose(self, pose: Sequence[float]) -> None:
+        """Place the base at ``(x, y, theta)`` (map frame) at rest."""
+        self.pose = np.asarray(pose, dtype=float).copy()
+        self.twist = np.zeros(2)
+        self.sim.set_base_pose("robot", (self.pose[0], self.pose[1], 0.0), yaw_quaternion(self.pose[2]))
+        if self.base_model == "dynamic":
+            self.sim.set_base_velocity("robot", (0, 0, 0), (0, 0, 0))
+            self.sim.reset_joints("robot", self.wheel_joints, [0.0, 0.0])
+
+    def footprint(self, pose: Sequence[float] | None = None) -> np.ndarray:
+        """Chassis outline points ``(n, 2)`` in the map frame for ``pose`` (default: the current pose)."""
+        x, y, th = self.pose if pose is None else pose
+        c, s = math.cos(th), math.sin(th)
+        pts = self._footprint
+        return np.c_[x + c * pts[:, 0] - s * pts[:, 1], y + s * pts[:, 0] + c * pts[:, 1]]
+
+    def lidar_origin(self) -> np.ndarray:
+        """World position of the lidar for the current pose, metres."""
+        x, y, th = self.pose
+        c, s = math.cos(th), math.sin(th)
+        ox, oy, oz = self.lidar_offset
+        return np.array([x + c * ox - s * oy, y + s * ox + c * oy, oz])
+
+    def _limit_twist(self, command: np.ndarray, dt: float) -> np.ndarray:
+        limits = np.array([self.max_linear_speed, self.max_angular_speed])
+        accel = np.array([self.max_linear_accel, self.max_angular_accel]) * dt
+        target = np.clip(command, -limits, limits)
+        return self.twist + np.clip(target - self.twist, -accel, accel)
+
+    def drive(self, command: np.ndarray, dt: float, rng: np.random.Generator) -> np.ndarray:
+        """Execute the twist command ``(v m/s, omega rad/s)`` for ``dt`` seconds; returns the new true pose.
+
+        The command is clipped to the speed limits and ramped under the acceleration limits.
+        """
+        self.twist = self._limit_twist(np.asarray(command, dtype=float), dt)
+        if self.base_model == "kinematic":
+            v, w = self.twist
+            if self.slip_std[0] or self.slip_std[1]:
+                slip = rng.normal(0.0, 1.0, 2) * self.slip_std
+                v, w = v * (1.0 + slip[0]), w * (1.0 + slip[1])
+            x, y, th = self.pose
+            if abs(w) < 1e-9:  # straight line
+                x, y = x + v * dt * math.cos(th), y + v * dt * math.sin(th)
+            else:  # exact arc of the unicycle
+                x += v / w * (math.sin(th + w * dt) - math.sin(th))
+                y -= v / w * (math.cos(th + w * dt) - math.cos(th))
+            th = (th + w * dt + math.pi) % (2 * math.pi) - math.pi
+            self.pose = np.array([x, y, th])
+            self.sim.set_base_pose("robot", (x, y, 0.0), yaw_quaternion(th))
+        else:
+            v, w = self.twist
+            half = assets.WHEEL_SEPARATION / 2
+            wheel = np.array([v - w * half, v + w * half]) / assets.WHEEL_RADIUS
+            self.sim.velocity_control("robot", self.wheel_joints, wheel, [60.0, 60.0])
+            self.sim.step(max(1, round(dt / self.sim.time_step)))
+            pos, quat = self.sim.base_pose("robot")
+            yaw = math.atan2(2 * (quat[3] * quat[2] + quat[0] * quat[1]), 1 - 2 * (quat[1] ** 2 + quat[2] ** 2))
+            self.pose = np.array([pos[0], pos[1], yaw])
+        return self.pose.copy()
+
+    # -- arm and gripper ------------------------------------------------------------------------
+    def set_arm(self, q: Sequence[float]) -> None:
+        """Place the arm at joint positions ``q`` (radians), at rest."""
+        q = np.asarray(q, dtype=float)
+        if q.shape != (6,):
+            raise ValueError(f"arm configuration must have shape (6,), got {q.shape}")
+        self.sim.reset_joints("robot", self.arm_joints, q)
+
+    def arm_state(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(positions rad, velocities rad/s)`` of the six arm joints."""
+        return self.sim.joint_states("robot", self.arm_joints)
+
+    def set_gripper(self, opening: float) -> None:
+        """Place the fingers so that the gap between them is ``opening`` metres (0 = closed, 0.085 = open)."""
+        if not 0.0 <= opening <= 2 * assets.FINGER_STROKE + 1e-9:
+            raise ValueError(f"gripper opening must lie in [0, {2 * assets.FINGER_STROKE}] m, got {opening}")
+        self.sim.reset_joints("robot", self.finger_joints, [opening / 2, opening / 2])
+
+    def link_pose(self, link: str) -> tuple[np.ndarray, np.ndarray]:
+        """World pose ``(position, rotation matrix)`` of a named link's URDF frame."""
+        if link not in self.links:
+            raise KeyError(f"no link {link!r}; known: {sorted(self.links)}")
+        pos, quat = self.sim.link_pose("robot", self.links[link])
+        return pos, quaternion_to_matrix(quat)
+
+    def camera_pose(self) -> tuple[np.ndarray, np.ndarray]:
+        """World pose of the wrist camera's optical frame (z forward, x right, y down)."""
+        return self.link_pose(assets.CAMERA_LINK)

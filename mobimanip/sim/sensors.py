@@ -1,0 +1,322 @@
+"""Sensors with explicit noise models; every random draw comes from the RNG the env hands in.
+
+* :class:`Lidar` — SICK NAV350-like contour scan by batched ray casts (the robot's own body excluded).
+* :class:`ReflectorSensor` — the NAV350's reflector returns: ``(range, bearing)`` of each visible post,
+  no ids (identifying them is the localizer's job, Sec. 3.1.2), with dropouts and blackouts.
+* :class:`WheelOdometry` — the four-parameter differential-drive odometry noise (alpha1..alpha4) that
+  AMCL's motion model assumes (Thrun et al., Probabilistic Robotics, Table 5.6).
+* :class:`WristCamera` — RealSense D435i-like eye-in-hand RGB-D camera with lighting presets.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from mobimanip.sim.client import RAY_GROUP, SimClient
+
+
+def wrap_angle(angle: np.ndarray | float) -> np.ndarray | float:
+    """Wrap radians to ``[-pi, pi)``."""
+    return (np.asarray(angle) + np.pi) % (2 * np.pi) - np.pi
+
+
+class Lidar:
+    """Planar 2-D laser scanner (NAV350 defaults: 360 deg, 0.25 deg steps, 8 Hz, 0.5 m minimum range).
+
+    Beam ``k`` points at bearing ``angle_min + k * angle_increment`` in the sensor frame (x forward,
+    counter-clockwise positive). Readings with no return, or closer than ``range_min``, are reported as
+    ``range_max`` (as ROS's ``LaserScan`` users filter them).
+
+    Args:
+        sim: simulator client; rays ignore the robot's own links (collision-filter mask).
+        num_beams: beams per revolution (1440 = 0.25 deg).
+        fov: field of view, radians.
+        range_min: minimum measurable range, metres.
+        range_max: maximum range, metres.
+        range_noise_std: Gaussian range noise, metres (NAV350 contour: about 2 cm).
+        rate_hz: scan rate; informational, the env steps at it.
+        num_threads: pybullet ray-cast threads (0 = all cores).
+    """
+
+    def __init__(self, sim: SimClient, num_beams: int = 1440, fov: float = 2 * math.pi, range_min: float = 0.5,
+                 range_max: float = 30.0, range_noise_std: float = 0.02, rate_hz: float = 8.0,
+                 num_threads: int = 0) -> None:
+        if num_beams < 1:
+            raise ValueError(f"num_beams must be >= 1, got {num_beams}")
+        if not 0 < range_min < range_max:
+            raise ValueError(f"need 0 < range_min < range_max, got {range_min}, {range_max}")
+        if range_noise_std < 0:
+            raise ValueError(f"range_noise_std must be >= 0, got {range_noise_std}")
+        self.sim = sim
+        self.num_beams = num_beams
+        self.range_min, self.range_max = float(range_min), float(range_max)
+        self.range_noise_std = float(range_noise_std)
+        self.rate_hz = float(rate_hz)
+        self.num_threads = num_threads
+        full_circle = math.isclose(fov, 2 * math.pi)
+        self.angle_increment = fov / num_beams if full_circle else fov / max(num_beams - 1, 1)
+        self.angle_min = -math.pi if full_circle else -fov / 2
+        self.angles = self.angle_min + self.angle_increment * np.arange(num_beams)
+        self._unit = np.stack([np.cos(self.angles), np.sin(self.angles)], axis=1)
+        self.set_extra_targets(np.zeros((0, 3)))
+
+    def set_extra_targets(self, targets: np.ndarray) -> None:
+        """World points ``(m, 3)`` that every scan also casts a ray to (reflector line-of-sight checks)."""
+        targets = np.asarray(targets, dtype=float).reshape(-1, 3)
+        self._extra = targets
+        self._from = np.zeros((self.num_beams + len(targets), 3))
+        self._to = np.zeros_like(self._from)
+        self._to[self.num_beams:] = targets
+
+    def rays(self, origin_xyz: np.ndarray, yaw: float) -> tuple[np.ndarray, np.ndarray]:
+        """World-frame ray endpoints ``(from, to)``, shape ``(num_beams + m, 3)``, for a sensor at
+        ``origin_xyz`` with heading ``yaw``: the beams, then the rays to the extra targets."""
+        n = self.num_beams
+        c, s = math.cos(yaw), math.sin(yaw)
+        self._from[:] = origin_xyz
+        self._to[:n, 0] = origin_xyz[0] + self.range_max * (c * self._unit[:, 0] - s * self._unit[:, 1])
+        self._to[:n, 1] = origin_xyz[1] + self.range_max * (s * self._unit[:, 0] + c * self._unit[:, 1])
+        self._to[:n, 2] = origin_xyz[2]
+        return self._from, self._to
+
+    def scan(self, origin_xyz: np.ndarray, yaw: float, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+        """One scan.
+
+        Returns:
+            ``(ranges (num_beams,) float32 metres, extra_distances (m,) metres)``: the noisy contour
+            ranges, and the noiseless distance to the first hit along each extra ray (``inf`` if none).
+        """
+        ray_from, ray_to = self.rays(origin_xyz, yaw)
+        fraction = self.sim.ray_test_batch(ray_from, ray_to, RAY_GROUP, self.num_threads)
+        n = self.num_beams
+        true_ranges = fraction[:n] * self.range_max
+        invalid = (fraction[:n] >= 1.0) | (true_ranges < self.range_min)
+        ranges = true_ranges + self.range_noise_std * rng.standard_normal(n) if self.range_noise_std else true_ranges
+        np.clip(ranges, self.range_min, self.range_max, out=ranges)
+        ranges[invalid] = self.range_max
+        extra = np.empty(0)
+        if len(self._extra):
+            lengths = np.linalg.norm(self._extra - origin_xyz, axis=1)
+            extra = np.where(fraction[n:] < 1.0, fraction[n:] * lengths, np.inf)
+        return ranges.astype(np.float32), extra
+
+
+@dataclass(frozen=True)
+class Blackout:
+    """An interval ``[start, end)`` of episode time (seconds) in which at most ``max_visible`` reflectors
+    are reported (people walking past the posts)."""
+
+    start: float
+    end: float
+    max_visible: int = 0
+
+
+class ReflectorSensor:
+    """NAV350 reflector returns: ``(range, bearing)`` of each reflector post in line of sight.
+
+    The sensor reports the centre of each cylindrical post (as the NAV350 does once told the reflector
+    size), sorted by bearing, without ids. Accuracy from the data sheet: about 4 mm in range and
+    0.1 degree in bearing.
+
+    Args:
+        positions: ``(n, 2)`` true post centres in the map frame, metres.
+        radius: post radius, metres.
+        height: post height, metres (posts lower than the scan plane are not seen).
+        range_min: minimum range, metres.
+        range_max: maximum reflector range, metres.
+        range_std: range noise, metres.
+        bearing_std: bearing noise, radians.
+        dropout_prob: probability that a visible reflector is missed in a scan (occlusion by passers-by).
+        blackouts: intervals in which at most ``max_visible`` reflectors are reported.
+        max_returns: size of the padded observation array.
+    """
+
+    def __init__(self, positions: np.ndarray, radius: float, height: float, range_min: float = 0.5,
+                 range_max: float = 30.0, range_std: float = 0.004, bearing_std: float = math.radians(0.1),
+                 dropout_prob: float = 0.0, blackouts: Sequence[Blackout | Sequence[float]] = (),
+                 max_returns: int = 16) -> None:
+        if not 0.0 <= dropout_prob <= 1.0:
+            raise ValueError(f"dropout_prob must lie in [0, 1], got {dropout_prob}")
+        if range_std < 0 or bearing_std < 0:
+            raise ValueError(f"noise must be >= 0, got range_std={range_std}, bearing_std={bearing_std}")
+        self.positions = np.asarray(positions, dtype=float)
+        self.radius, self.height = float(radius), float(height)
+        self.range_min, self.range_max = float(range_min), float(range_max)
+        self.range_std, self.bearing_std = float(range_std), float(bearing_std)
+        self.dropout_prob = float(dropout_prob)
+        self.blackouts = tuple(b if isinstance(b, Blackout) else Blackout(*b) for b in blackouts)
+        for b in self.blackouts:
+            if not (b.end > b.start and b.max_visible >= 0):
+                raise ValueError(f"blackout needs end > start and max_visible >= 0, got {b}")
+        self.max_returns = int(max_returns)
+        if len(self.positions) > self.max_returns:
+            raise ValueError(f"{len(self.positions)} reflectors exceed max_returns={self.max_returns}")
+
+    def targets(self, scan_height: float) -> np.ndarray:
+        """World points ``(n, 3)`` that the line-of-sight rays aim at (post centres at scan height)."""
+        return np.c_[self.positions, np.full(len(self.positions), scan_height)]
+
+    def measure(self, origin_xy: np.ndarray, yaw: float, scan_height: float, los_distances: np.ndarray,
+                time: float, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+        """Reflector returns for a sensor at ``origin_xy`` (map frame) with heading ``yaw``.
+
+        Args:
+            los_distances: ``(n,)`` distance to the first hit along the ray to each post centre (from
+                :meth:`Lidar.scan`); a post is in line of sight if that hit is on the post itself.
+            time: episode time in seconds (for blackouts).
+
+        Returns:
+            ``(returns (max_returns, 2) float32 [range m, bearing rad], mask (max_returns,) int8)``.
+        """
+        delta = self.positions - origin_xy
+        dist = np.hypot(delta[:, 0], delta[:, 1])
+        visible = (dist >= self.range_min) & (dist <= self.range_max) & (scan_height <= self.height)
+        visible &= los_distances >= dist - self.radius - 0.01
+        idx = np.flatnonzero(visible)
+        if self.dropout_prob > 0 and len(idx):
+            idx = idx[rng.random(len(idx)) >= self.dropout_prob]
+        for b in self.blackouts:
+            if b.start <= time < b.end and len(idx) > b.max_visible:
+                idx = np.sort(rng.choice(idx, size=b.max_visible, replace=False))
+        ranges = dist[idx] + rng.normal(0.0, self.range_std, len(idx))
+        bearings = wrap_angle(np.arctan2(delta[idx, 1], delta[idx, 0]) - yaw + rng.normal(0.0, self.bearing_std,
+                                                                                           len(idx)))
+        order = np.argsort(bearings)
+        returns = np.zeros((self.max_returns, 2), np.float32)
+        mask = np.zeros(self.max_returns, np.int8)
+        returns[: len(idx), 0] = ranges[order]
+        returns[: len(idx), 1] = bearings[order]
+        mask[: len(idx)] = 1
+        return returns, mask
+
+
+class WheelOdometry:
+    """Wheel odometry with the odometry motion model's noise (Probabilistic Robotics, Table 5.6).
+
+    Each step the true motion is split into ``rot1, trans, rot2``; the reported motion perturbs them
+    with zero-mean Gaussians of standard deviation ``sqrt(a1 rot1^2 + a2 trans^2)`` (rotations) and
+    ``sqrt(a3 trans^2 + a4 (rot1^2 + rot2^2))`` (translation) — the ``alpha1..alpha4`` of AMCL/nav2.
+    The odometry pose starts at ``(0, 0, 0)`` in the odom frame at reset.
+
+    Args:
+        alphas: ``(alpha1, alpha2, alpha3, alpha4)``, dimensionless. Defaults are those of a well-calibrated
+            differential drive (about 3 % translation and 3-4 % rotation error), much smaller than nav2's
+            deliberately pessimistic filter defaults of 0.2.
+    """
+
+    def __init__(self, alphas: Sequence[float] = (0.001, 0.0005, 0.001, 0.0005)) -> None:
+        self.alphas = tuple(float(a) for a in alphas)
+        if len(self.alphas) != 4 or min(self.alphas) < 0:
+            raise ValueError(f"alphas must be 4 non-negative numbers, got {alphas!r}")
+        self.pose = np.zeros(3)
+
+    def reset(self) -> None:
+        self.pose = np.zeros(3)
+
+    def update(self, true_before: np.ndarray, true_after: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """Integrate one step of true motion (map-frame poses ``(x, y, theta)``); returns the odom pose."""
+        a1, a2, a3, a4 = self.alphas
+        dx, dy = true_after[0] - true_before[0], true_after[1] - true_before[1]
+        trans = math.hypot(dx, dy)
+        rot1 = float(wrap_angle(math.atan2(dy, dx) - true_before[2])) if trans > 1e-6 else 0.0
+        backwards = abs(rot1) > math.pi / 2
+        if backwards:  # driving backwards: measure the angle to the reversed direction of travel
+            rot1 = float(wrap_angle(rot1 + math.pi))
+            trans = -trans
+        rot2 = float(wrap_angle(true_after[2] - true_before[2] - rot1))
+        if any(self.alphas):
+            std = np.sqrt([a1 * rot1**2 + a2 * trans**2, a3 * trans**2 + a4 * (rot1**2 + rot2**2),
+                           a1 * rot2**2 + a2 * trans**2])
+            noise = rng.normal(0.0, 1.0, 3) * std
+            rot1, trans, rot2 = rot1 + noise[0], trans + noise[1], rot2 + noise[2]
+        x, y, th = self.pose
+        self.pose = np.array([x + trans * math.cos(th + rot1), y + trans * math.sin(th + rot1),
+                              float(wrap_angle(th + rot1 + rot2))])
+        return self.pose.copy()
+
+
+#: TinyRenderer lighting presets (Table 3's three light conditions) and the extra sensor noise of each.
+LIGHTING = {
+    "high": {"light": {"lightAmbientCoeff": 0.75, "lightDiffuseCoeff": 0.65, "lightSpecularCoeff": 0.25},
+             "noise_std": 1.0, "gain": 1.0},
+    "normal": {"light": {"lightAmbientCoeff": 0.55, "lightDiffuseCoeff": 0.45, "lightSpecularCoeff": 0.1},
+               "noise_std": 2.0, "gain": 1.0},
+    "dark": {"light": {"lightAmbientCoeff": 0.18, "lightDiffuseCoeff": 0.22, "lightSpecularCoeff": 0.02},
+             "noise_std": 6.0, "gain": 1.0},
+}
+
+
+@dataclass(frozen=True)
+class CameraFrame:
+    """One RGB-D frame.
+
+    Attributes:
+        rgb: ``(h, w, 3)`` uint8.
+        depth: ``(h, w)`` float32, metres along the optical axis (``far`` where nothing is seen).
+        segmentation: ``(h, w)`` int32 body ids (-1 background) — ground-truth labels, not for policies.
+        K: ``(3, 3)`` intrinsics matrix (pixels).
+    """
+
+    rgb: np.ndarray
+    depth: np.ndarray
+    segmentation: np.ndarray
+    K: np.ndarray
+
+
+class WristCamera:
+    """Eye-in-hand RGB-D camera with RealSense D435i colour-stream intrinsics, scaled to the resolution.
+
+    At 640 x 480 the D435i colour stream has ``fx = fy ~ 615`` px (69 x 42 deg FOV at 16:9; 4:3 crops
+    it); here ``fx = fy = focal_640 * width / 640`` and the principal point is the image centre. The optical
+    frame follows REP-103: z forward, x right, y down.
+
+    Args:
+        sim: simulator client.
+        width, height: resolution, pixels.
+        focal_640: focal length at 640 px width, pixels.
+        near, far: clipping planes, metres (D435i minimum depth ~0.1 m at low resolution).
+        lighting: ``"high"``, ``"normal"`` or ``"dark"``.
+        depth_noise_std: Gaussian depth noise, metres per metre of depth (D435i: < 2 % at 2 m).
+    """
+
+    def __init__(self, sim: SimClient, width: int = 128, height: int = 128, focal_640: float = 615.0,
+                 near: float = 0.07, far: float = 5.0, lighting: str = "normal",
+                 depth_noise_std: float = 0.002) -> None:
+        if lighting not in LIGHTING:
+            raise ValueError(f"lighting must be one of {sorted(LIGHTING)}, got {lighting!r}")
+        if width < 8 or height < 8:
+            raise ValueError(f"camera resolution must be at least 8x8, got {width}x{height}")
+        self.sim = sim
+        self.width, self.height = int(width), int(height)
+        self.near, self.far = float(near), float(far)
+        self.lighting = lighting
+        self.depth_noise_std = float(depth_noise_std)
+        f = focal_640 * width / 640.0
+        self.K = np.array([[f, 0.0, width / 2.0], [0.0, f, height / 2.0], [0.0, 0.0, 1.0]])
+        # Frustum from the intrinsics (OpenGL: image top is +y of the camera's up vector).
+        n = self.near
+        self._projection = sim.projection_matrix(-width / 2 * n / f, width / 2 * n / f, -height / 2 * n / f,
+                                                 height / 2 * n / f, n, self.far)
+
+    def capture(self, position: np.ndarray, rotation: np.ndarray, rng: np.random.Generator,
+                segmentation: bool = True) -> CameraFrame:
+        """Render from an optical frame at ``position`` (3,) with rotation matrix ``rotation`` (3, 3), world frame."""
+        z_axis, y_axis = rotation[:, 2], rotation[:, 1]
+        view = self.sim.view_matrix(position, position + z_axis, -y_axis)
+        preset = LIGHTING[self.lighting]
+        rgba, buffer, seg = self.sim.camera_image(self.width, self.height, view, self._projection,
+                                                  preset["light"], segmentation)
+        depth = self.far * self.near / (self.far - (self.far - self.near) * buffer)
+        if self.depth_noise_std:
+            depth = depth * (1.0 + self.depth_noise_std * rng.standard_normal(depth.shape, dtype=np.float32))
+        rgb = rgba[..., :3]
+        if preset["noise_std"]:
+            noise = rng.standard_normal(rgb.shape, dtype=np.float32)
+            rgb = np.clip(rgb + preset["noise_std"] * noise, 0, 255).astype(np.uint8)
+        if segmentation:
+            seg = np.where(seg < 0, -1, seg & ((1 << 24) - 1))
+        return CameraFrame(rgb=rgb, depth=depth.astype(np.float32), segmentation=seg, K=self.K.copy())

@@ -1,0 +1,186 @@
+"""The world: floor, walls, furniture, the desk, reflector posts and the objects of Fig. 11.
+
+Built from a :class:`~mobimanip.sim.scenario.Scenario`. It also rasterises the scene into the occupancy
+map a robot would have built with Gmapping (Sec. 3.1.1) and exports it, with the reflector landmarks, in
+the files that policies load.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from mobimanip.maps import FREE, OCCUPIED, UNKNOWN, Landmarks, OccupancyMap, save_landmarks, save_occupancy_map
+from mobimanip.sim.client import ALL_GROUPS, OBJECT_GROUP, RAY_GROUP, STATIC_GROUP, SimClient
+from mobimanip.sim.scenario import Box, Scenario
+
+#: Sides of the polygonal prisms that approximate reflector posts in the ray-cast mesh.
+POST_SIDES = 24
+
+_BOX_TRIANGLES = np.array([(0, 1, 3), (0, 3, 2), (4, 6, 7), (4, 7, 5), (0, 4, 5), (0, 5, 1),
+                           (2, 3, 7), (2, 7, 6), (0, 2, 6), (0, 6, 4), (1, 5, 7), (1, 7, 3)])
+
+
+def _box_mesh(box: Box) -> tuple[np.ndarray, np.ndarray]:
+    hx, hy, hz = box.size[0] / 2, box.size[1] / 2, box.size[2] / 2
+    corners = np.array([[sx * hx, sy * hy, sz * hz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
+    c, s = math.cos(box.yaw), math.sin(box.yaw)
+    rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    return corners @ rot.T + np.array([box.center[0], box.center[1], hz]), _BOX_TRIANGLES
+
+
+def _prism_mesh(center: tuple[float, float], radius: float, height: float) -> tuple[np.ndarray, np.ndarray]:
+    # Circumscribed polygon: its faces touch the true circle, so range errors stay below r(1/cos(pi/n) - 1).
+    ang = 2 * np.pi * np.arange(POST_SIDES) / POST_SIDES
+    r = radius / math.cos(math.pi / POST_SIDES)
+    ring = np.stack([center[0] + r * np.cos(ang), center[1] + r * np.sin(ang)], axis=1)
+    verts = np.concatenate([np.c_[ring, np.zeros(POST_SIDES)], np.c_[ring, np.full(POST_SIDES, height)],
+                            [[center[0], center[1], 0.0], [center[0], center[1], height]]])
+    tris = []
+    for i in range(POST_SIDES):
+        j = (i + 1) % POST_SIDES
+        tris += [(i, j, POST_SIDES + j), (i, POST_SIDES + j, POST_SIDES + i),
+                 (2 * POST_SIDES, j, i), (2 * POST_SIDES + 1, POST_SIDES + i, POST_SIDES + j)]
+    return verts, np.array(tris)
+
+
+def rasterize(scenario: Scenario, resolution: float, height: float | None = None,
+              margin: float = 1.0) -> OccupancyMap:
+    """Occupancy grid of the scene's footprints.
+
+    Args:
+        scenario: the scene.
+        resolution: cell size, metres.
+        height: only shapes whose vertical extent contains this height (metres above the floor) are
+            marked, as a planar lidar at that height would see them; None marks every shape.
+        margin: free border around the walls' bounding box, metres.
+
+    Returns:
+        The map: occupied cells, free space reachable from the work area, unknown elsewhere.
+    """
+    seg = np.array(scenario.wall_segments)
+    lo = np.minimum(seg[:, :2].min(0), seg[:, 2:].min(0)) - margin
+    hi = np.maximum(seg[:, :2].max(0), seg[:, 2:].max(0)) + margin
+    cols, rows = np.ceil((hi - lo) / resolution).astype(int)
+    occupancy = OccupancyMap(np.zeros((rows, cols), np.int8), resolution,
+                             (round(float(lo[0]), 6), round(float(lo[1]), 6), 0.0))
+    xs, ys = occupancy.cell_centers()
+    occupied = np.zeros((rows, cols), bool)
+    for box in (*scenario.walls, *scenario.obstacles, scenario.desk):
+        if height is None or height <= box.size[2]:
+            c, s = math.cos(box.yaw), math.sin(box.yaw)
+            dx, dy = xs - box.center[0], ys - box.center[1]
+            occupied |= (np.abs(c * dx + s * dy) <= box.size[0] / 2) & (np.abs(-s * dx + c * dy) <= box.size[1] / 2)
+    if height is None or height <= scenario.reflector_height:
+        for px, py in scenario.reflector_positions:
+            occupied |= (xs - px) ** 2 + (ys - py) ** 2 <= scenario.reflector_radius**2
+    # Free space is what a robot could have seen: flood-fill from the work area's centre.
+    seed = occupancy.world_to_cell(np.array(scenario.work_area.center))
+    fill = np.where(occupied, 1, 0).astype(np.uint8)
+    mask = np.zeros((rows + 2, cols + 2), np.uint8)
+    cv2.floodFill(fill, mask, (int(seed[1]), int(seed[0])), 2)
+    grid = np.full((rows, cols), UNKNOWN, np.int8)
+    grid[fill == 2] = FREE
+    grid[occupied] = OCCUPIED
+    return OccupancyMap(grid, resolution, occupancy.origin)
+
+
+class World:
+    """The static scene and the objects, inside a :class:`SimClient`.
+
+    Bodies are named ``floor``, ``walls`` (one invisible triangle-mesh collider for walls, furniture and
+    reflector posts; ``desk_rays`` is the desk's twin for rays), ``wall_k`` / obstacle names (visuals), ``reflector_k``, ``desk`` and each object's name.
+
+    Args:
+        sim: the simulator client.
+        scenario: the scene description.
+        collision_resolution: cell size of the ground-truth footprint grid used for base collisions, metres.
+    """
+
+    def __init__(self, sim: SimClient, scenario: Scenario, collision_resolution: float = 0.02) -> None:
+        self.sim = sim
+        self.scenario = scenario
+        self.object_names = tuple(o.name for o in scenario.objects)
+        with sim.no_rendering():
+            self._build()
+        self.collision_grid = rasterize(scenario, collision_resolution)
+
+    def _build(self) -> None:
+        sc, sim = self.scenario, self.sim
+        verts, tris = [], []
+        for box in (*sc.walls, *sc.obstacles):
+            v, t = _box_mesh(box)
+            tris.append(t + sum(len(x) for x in verts))
+            verts.append(v)
+            hz = box.size[2] / 2
+            sim.add_box(box.name, [box.size[0] / 2, box.size[1] / 2, hz], [*box.center, hz], box.yaw,
+                        color=box.color, collide=False)
+        for k, (x, y) in enumerate(sc.reflector_positions):
+            v, t = _prism_mesh((x, y), sc.reflector_radius, sc.reflector_height)
+            tris.append(t + sum(len(x) for x in verts))
+            verts.append(v)
+            sim.add_cylinder(f"reflector_{k}", sc.reflector_radius, sc.reflector_height,
+                             [x, y, sc.reflector_height / 2], color=(0.95, 0.95, 0.95, 1.0), collide=False)
+        sim.add_static_mesh("walls", np.concatenate(verts), np.concatenate(tris))
+        sim.set_collision_group("walls", RAY_GROUP | STATIC_GROUP, ALL_GROUPS)
+        desk = sc.desk
+        sim.add_box("desk", [desk.size[0] / 2, desk.size[1] / 2, desk.size[2] / 2],
+                    [*desk.center, desk.size[2] / 2], desk.yaw, color=desk.color)
+        # The desk box carries the objects (physics, not hit by rays); a mesh twin that collides with
+        # nothing answers the lidar's rays (mesh rays are ~3x cheaper than box rays).
+        sim.set_collision_group("desk", STATIC_GROUP, ALL_GROUPS)
+        sim.add_static_mesh("desk_rays", *_box_mesh(desk))
+        sim.set_collision_group("desk_rays", RAY_GROUP, RAY_GROUP)
+        self.desk_top = desk.size[2]
+        c, s = math.cos(desk.yaw), math.sin(desk.yaw)
+        for obj in sc.objects:
+            x = desk.center[0] + c * obj.offset[0] - s * obj.offset[1]
+            y = desk.center[1] + s * obj.offset[0] + c * obj.offset[1]
+            z = self.desk_top + obj.standing_height / 2
+            if obj.shape == "cylinder":
+                sim.add_cylinder(obj.name, obj.radius, obj.height, [x, y, z], obj.mass, obj.color)
+            elif obj.shape == "sphere":
+                sim.add_sphere(obj.name, obj.radius, [x, y, z], obj.mass, obj.color)
+            else:
+                sim.add_box(obj.name, [v / 2 for v in obj.size], [x, y, z], 0.0, obj.mass, obj.color)
+            sim.set_collision_group(obj.name, OBJECT_GROUP, ALL_GROUPS)
+        # The floor goes last: TinyRenderer draws bodies in creation order and skips the shading of pixels
+        # that are already nearer, so drawing the floor after the desk and objects halves a frame's cost.
+        seg = np.array(sc.wall_segments)
+        extent = float(np.abs(np.r_[seg[:, :2], seg[:, 2:]]).max()) * 2 + 10.0
+        sim.add_plane("floor", size=extent)
+        sim.set_collision_group("floor", STATIC_GROUP, ALL_GROUPS)
+
+    @property
+    def reflector_positions(self) -> np.ndarray:
+        """``(n, 2)`` true reflector centres in the map frame, metres (ground truth; policies use the file)."""
+        return np.asarray(self.scenario.reflector_positions, dtype=float)
+
+    def footprint_collides(self, points_xy: np.ndarray) -> bool:
+        """Whether any of the map-frame points ``(n, 2)`` lies in an occupied or outside cell."""
+        grid = self.collision_grid
+        cells = grid.world_to_cell(points_xy)
+        rows, cols = grid.shape
+        inside = (cells[:, 0] >= 0) & (cells[:, 0] < rows) & (cells[:, 1] >= 0) & (cells[:, 1] < cols)
+        if not inside.all():
+            return True
+        return bool((grid.grid[cells[:, 0], cells[:, 1]] != FREE).any())
+
+    def export_map_files(self, directory: str | Path, resolution: float = 0.05, lidar_height: float = 0.30) -> Path:
+        """Write ``map.yaml``, ``map.pgm`` and ``reflectors.yaml`` into ``directory``; returns it."""
+        export_map_files(self.scenario, directory, resolution, lidar_height)
+        return Path(directory)
+
+
+def export_map_files(scenario: Scenario, directory: str | Path, resolution: float = 0.05,
+                     lidar_height: float = 0.30) -> Path:
+    """Write the map and landmark files for ``scenario`` (no simulator needed); returns ``directory``."""
+    directory = Path(directory)
+    save_occupancy_map(rasterize(scenario, resolution, lidar_height), directory)
+    positions = np.asarray(scenario.reflector_positions, dtype=float)
+    save_landmarks(Landmarks(np.arange(len(positions)), positions, scenario.reflector_radius),
+                   directory / "reflectors.yaml")
+    return directory

@@ -1,0 +1,1 @@
+"""Entry points behind the CLI: evaluation, benchmarks, the demo (and, later, training and the leaderboard)."""

@@ -1,0 +1,137 @@
+"""``mobimanip bench``: env steps per second next to the simulator's own limits, measured in one run."""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from tqdm.auto import tqdm
+
+import mobimanip
+
+#: Arm joints (radians) that point the wrist camera down at the desk from the parked base.
+DESK_VIEW_ARM = (3.14159, -1.3, 1.6, -1.87, -1.5708, 0.0)
+
+
+def _rate(fn: Callable[[], Any], seconds: float, min_calls: int = 5) -> float:
+    """Calls per second of ``fn``, timed for about ``seconds``."""
+    fn()  # warm-up
+    calls, start = 0, time.perf_counter()
+    while calls < min_calls or time.perf_counter() - start < seconds:
+        fn()
+        calls += 1
+    return calls / (time.perf_counter() - start)
+
+
+def bench_env(env_id: str, seconds: float = 3.0, seed: int = 0, rounds: int = 10) -> dict[str, float]:
+    """Steps/s of ``env_id`` at default settings under seeded random actions, beside its simulator limit.
+
+    The limit is the rate of the simulator calls alone that one step makes (``env.raw_step_calls()``).
+    Env steps and raw calls alternate in ``rounds`` slices so that a change in the machine's load hits
+    both alike; resets are timed apart (``reset_ms``, resets after the first).
+    """
+    env = gym.make(env_id)
+    try:
+        env.reset(seed=seed)
+        env.action_space.seed(seed)
+        raw_call = env.unwrapped.raw_step_calls()
+        raw_call()
+        steps = raw_calls = 0
+        stepping = raw_time = 0.0
+        resets: list[float] = []
+        slice_s = seconds / (2 * rounds)
+        for _ in range(rounds):
+            deadline = time.perf_counter() + slice_s
+            while time.perf_counter() < deadline:
+                action = env.action_space.sample()
+                t0 = time.perf_counter()
+                _, _, terminated, truncated, _ = env.step(action)
+                stepping += time.perf_counter() - t0
+                steps += 1
+                if terminated or truncated:
+                    t0 = time.perf_counter()
+                    env.reset()
+                    resets.append(time.perf_counter() - t0)
+            t0 = time.perf_counter()
+            while time.perf_counter() - t0 < slice_s:
+                raw_call()
+                raw_calls += 1
+            raw_time += time.perf_counter() - t0
+        while len(resets) < 10:
+            t0 = time.perf_counter()
+            env.reset()
+            resets.append(time.perf_counter() - t0)
+    finally:
+        env.close()
+    steps_per_s, limit = steps / stepping, raw_calls / raw_time
+    return {"steps_per_s": steps_per_s, "limit_steps_per_s": limit, "fraction_of_limit": steps_per_s / limit,
+            "reset_ms": 1e3 * float(np.mean(resets)), "steps": steps}
+
+
+def bench_raw(seconds: float = 3.0, camera_size: tuple[int, int] = (128, 128)) -> dict[str, float]:
+    """The simulator alone in the paper's lobby: physics steps, lidar scans and wrist-camera frames per second."""
+    from mobimanip.envs.localization import LocalizationEnv
+    from mobimanip.sim.sensors import WristCamera
+
+    env = LocalizationEnv()
+    try:
+        env.reset(seed=0)
+        desk = env.scenario.desk
+        lidar = env.lidar
+        ray_from, ray_to = (a[: lidar.num_beams].copy() for a in lidar.rays(env.robot.lidar_origin(),
+                                                                            env.robot.pose[2]))
+        scans = _rate(lambda: env.sim.raw_ray_test(ray_from, ray_to, num_threads=lidar.num_threads), seconds)
+        # Park in front of the desk with the camera looking down at the objects.
+        env.robot.set_pose((desk.center[0] - 0.75, desk.center[1], 0.0))
+        env.robot.set_arm(DESK_VIEW_ARM)
+        step = _rate(env.sim.step, seconds)
+        camera = WristCamera(env.sim, *camera_size)
+        position, rotation = env.robot.camera_pose()
+        rng = np.random.default_rng(0)
+        frames = _rate(lambda: camera.capture(position, rotation, rng, segmentation=False), seconds)
+        frames_seg = _rate(lambda: camera.capture(position, rotation, rng), seconds)
+        frame = camera.capture(position, rotation, rng)
+        visible = [name for name, body in env.sim.bodies.items() if (frame.segmentation == body).any()]
+    finally:
+        env.close()
+    return {"step_simulation_per_s": step, "lidar_scans_per_s": scans, "lidar_beams": lidar.num_beams,
+            "camera_frames_per_s": frames, "camera_frames_with_segmentation_per_s": frames_seg,
+            "camera_resolution": list(camera_size), "camera_bodies_in_view": visible}
+
+
+def run_bench(env_ids: list[str] | None = None, seconds: float = 3.0, out: str | Path | None = None,
+              progress: bool = True) -> dict[str, Any]:
+    """Benchmark every registered env and the raw simulator; print a table; write JSON to ``out``."""
+    env_ids = list(mobimanip.ENV_IDS) if env_ids is None else env_ids
+    report: dict[str, Any] = {"envs": {}, "raw": {}, "version": mobimanip.__version__}
+    for env_id in tqdm(env_ids, desc="bench envs", disable=not progress):
+        report["envs"][env_id] = bench_env(env_id, seconds)
+    report["raw"] = bench_raw(seconds)
+    print(format_table(report))
+    if out is not None:
+        path = Path(out)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(report, indent=2) + "\n")
+        print(f"wrote {path}")
+    return report
+
+
+def format_table(report: dict[str, Any]) -> str:
+    lines = [f"{'env':32s} {'steps/s':>9s} {'limit/s':>9s} {'of limit':>9s} {'reset ms':>9s}"]
+    for env_id, r in report["envs"].items():
+        lines.append(f"{env_id:32s} {r['steps_per_s']:9.1f} {r['limit_steps_per_s']:9.1f} "
+                     f"{100 * r['fraction_of_limit']:8.1f}% {r['reset_ms']:9.2f}")
+    raw = report["raw"]
+    lines += ["", "raw simulator (paper lobby):",
+              f"  stepSimulation            {raw['step_simulation_per_s']:9.1f} /s",
+              f"  lidar scans ({raw['lidar_beams']} beams)  {raw['lidar_scans_per_s']:9.1f} /s",
+              f"  camera {raw['camera_resolution'][0]}x{raw['camera_resolution'][1]} RGB-D      "
+              f"{raw['camera_frames_per_s']:9.1f} frames/s "
+              f"({raw['camera_frames_with_segmentation_per_s']:.1f} with segmentation)",
+              f"  camera sees: {', '.join(raw['camera_bodies_in_view'])}"]
+    return "\n".join(lines)

@@ -1,0 +1,39 @@
+"""Install mobimanip: ``pip install torch==2.13.0`` first on a CPU machine, then ``pip install -e .[test]``."""
+
+from pathlib import Path
+
+from setuptools import find_packages, setup
+
+setup(
+    name="mobimanip",
+    version="0.1.0",
+    description="Gymnasium environments and reference policies for reflector-enhanced mobile manipulation",
+    long_description=Path(__file__).with_name("README.md").read_text(encoding="utf-8"),
+    long_description_content_type="text/markdown",
+    license="MIT",
+    python_requires=">=3.10",
+    packages=find_packages(include=["mobimanip", "mobimanip.*"]),
+    package_data={
+        "mobimanip": ["scenarios/*.yaml", "maps/*/*.yaml", "maps/*/*.pgm", "sim/assets/*.urdf"],
+    },
+    install_requires=[
+        "numpy>=1.24",
+        "gymnasium>=1.0,<2",
+        "pybullet>=3.2.5",
+        "opencv-python-headless>=4.8",
+        "pin>=2.7",
+        "pettingzoo>=1.24",
+        "torch>=2.0,<3",  # 2.13.0 (the CPU build) satisfies this: install it first
+        "stable-baselines3>=2.3",
+        "pyyaml>=6",
+        "tqdm>=4.60",
+        "matplotlib>=3.7",
+    ],
+    extras_require={"test": ["pytest>=7", "hypothesis>=6", "ruff>=0.4"]},
+    entry_points={"console_scripts": ["mobimanip=mobimanip.cli:main"]},
+    classifiers=[
+        "Programming Language :: Python :: 3",
+        "Topic :: Scientific/Engineering :: Artificial Intelligence",
+        "Framework :: Robot Framework",
+    ],
+)
