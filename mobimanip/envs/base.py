@@ -5,7 +5,7 @@ from __future__ import annotations
 import shutil
 import tempfile
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import gymnasium as gym
 import numpy as np
@@ -51,7 +51,7 @@ class MobimanipEnv(gym.Env):
         robot_kwargs: further :class:`~mobimanip.sim.robot.MobileManipulator` arguments.
     """
 
-    metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 8}
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array", "human"], "render_fps": 8}
     render_size = (320, 240)
 
     def __init__(self, render_mode: str | None = None, scenario: str | Path | None = None,

@@ -22,6 +22,14 @@ from mobimanip.sim.client import ALL_GROUPS, ROBOT_GROUP, SimClient
 #: Arm configuration used while driving (radians): folded over the chassis, camera looking ahead.
 ARM_STOW = (0.0, -2.0, 2.2, -1.77, -1.5708, 0.0)
 
+#: Arm joints (radians), elbow up, that put the wrist camera 0.62 m ahead of and 0.95 m above ``base_link``,
+#: looking down and 14 degrees forward: with the base parked 0.75 m before the desk centre, it sees the desk.
+ARM_DESK_VIEW = (2.702, -1.992, 2.4, -2.201, -1.467, -1.999)
+
+#: Arm joints (radians) that raise the wrist camera to 0.95 m, 0.6 m ahead of ``base_link``, looking ahead and
+#: 27 degrees down (the gripper then reaches 0.2 m beyond the chassis: not a driving pose).
+ARM_LOOK_AHEAD = (2.282, -2.39, 2.766, -2.864, -0.826, -2.05)
+
 BASE_MODELS = ("kinematic", "dynamic")
 
 

@@ -92,7 +92,8 @@ class World:
     """The static scene and the objects, inside a :class:`SimClient`.
 
     Bodies are named ``floor``, ``walls`` (one invisible triangle-mesh collider for walls, furniture and
-    reflector posts; ``desk_rays`` is the desk's twin for rays), ``wall_k`` / obstacle names (visuals), ``reflector_k``, ``desk`` and each object's name.
+    reflector posts), ``desk_rays`` (the desk's twin for rays), ``wall_k`` / obstacle names (visuals),
+    ``reflector_k``, ``desk`` and each object's name.
 
     Args:
         sim: the simulator client.

@@ -14,9 +14,6 @@ from tqdm.auto import tqdm
 
 import mobimanip
 
-#: Arm joints (radians) that point the wrist camera down at the desk from the parked base.
-DESK_VIEW_ARM = (3.14159, -1.3, 1.6, -1.87, -1.5708, 0.0)
-
 
 def _rate(fn: Callable[[], Any], seconds: float, min_calls: int = 5) -> float:
     """Calls per second of ``fn``, timed for about ``seconds``."""
@@ -76,6 +73,7 @@ def bench_env(env_id: str, seconds: float = 3.0, seed: int = 0, rounds: int = 10
 def bench_raw(seconds: float = 3.0, camera_size: tuple[int, int] = (128, 128)) -> dict[str, float]:
     """The simulator alone in the paper's lobby: physics steps, lidar scans and wrist-camera frames per second."""
     from mobimanip.envs.localization import LocalizationEnv
+    from mobimanip.sim.robot import ARM_DESK_VIEW
     from mobimanip.sim.sensors import WristCamera
 
     env = LocalizationEnv()
@@ -88,8 +86,7 @@ def bench_raw(seconds: float = 3.0, camera_size: tuple[int, int] = (128, 128)) -
         scans = _rate(lambda: env.sim.raw_ray_test(ray_from, ray_to, num_threads=lidar.num_threads), seconds)
         # Park in front of the desk with the camera looking down at the objects.
         env.robot.set_pose((desk.center[0] - 0.75, desk.center[1], 0.0))
-        env.robot.set_arm(DESK_VIEW_ARM)
-        step = _rate(env.sim.step, seconds)
+        env.robot.set_arm(ARM_DESK_VIEW)
         camera = WristCamera(env.sim, *camera_size)
         position, rotation = env.robot.camera_pose()
         rng = np.random.default_rng(0)
@@ -97,6 +94,7 @@ def bench_raw(seconds: float = 3.0, camera_size: tuple[int, int] = (128, 128)) -
         frames_seg = _rate(lambda: camera.capture(position, rotation, rng), seconds)
         frame = camera.capture(position, rotation, rng)
         visible = [name for name, body in env.sim.bodies.items() if (frame.segmentation == body).any()]
+        step = _rate(env.sim.step, seconds)  # last: the unactuated arm sags under gravity while it runs
     finally:
         env.close()
     return {"step_simulation_per_s": step, "lidar_scans_per_s": scans, "lidar_beams": lidar.num_beams,

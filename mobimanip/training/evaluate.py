@@ -77,7 +77,7 @@ def evaluate(env_id: str, policy_name: str, episodes: int = 10, seed: int = 0,
         policy = policies.make(policy_name, env, **policy_kwargs)
         seeds = [seed + i for i in range(episodes)]
         records = []
-        bar = tqdm(seeds, desc=f"eval {policy_name} on {env_id}", unit="ep", disable=not progress)
+        bar = tqdm(seeds, desc=f"eval {policy_name} on {env_id}", unit="ep", disable=not progress, mininterval=0.5)
         for s in bar:
             records.append(run_episode(env, policy, s))
             bar.set_postfix(success=f"{np.mean([r['is_success'] for r in records]):.2f}")

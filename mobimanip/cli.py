@@ -1,0 +1,120 @@
+"""The ``mobimanip`` command: ``demo``, ``eval``, ``bench``, ``policies``, ``export-map``."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+
+
+def _torch_one_thread() -> None:
+    """On small machines one torch thread per process is faster for SB3 (and evaluation)."""
+    import torch
+
+    torch.set_num_threads(1)
+
+
+def _cmd_demo(args: argparse.Namespace) -> int:
+    from mobimanip.training.demo import run_demo
+    from mobimanip.training.evaluate import load_env_kwargs
+
+    files = run_demo(args.env, args.policy, args.seed, args.out, load_env_kwargs(args.env_kwargs))
+    print("demo written:")
+    for name, path in files.items():
+        print(f"  {name:9s} {path.resolve()}")
+    return 0
+
+
+def _cmd_eval(args: argparse.Namespace) -> int:
+    from mobimanip.training.evaluate import evaluate, load_env_kwargs
+
+    _torch_one_thread()
+    doc = evaluate(args.env, args.policy, args.episodes, args.seed, load_env_kwargs(args.env_kwargs),
+                   out=args.out, progress=not args.quiet)
+    summary = doc["summary"]
+    print(f"{args.policy} on {args.env}: success rate {summary['success_rate']:.2f} over {args.episodes} episodes")
+    for key, stats in summary.items():
+        if isinstance(stats, dict):
+            print(f"  {key:20s} mean {stats['mean']:.6g}  std {stats['std']:.6g}")
+    if args.out:
+        print(f"wrote {args.out}")
+    return 0
+
+
+def _cmd_bench(args: argparse.Namespace) -> int:
+    from mobimanip.training.bench import run_bench
+
+    run_bench(args.env, args.seconds, args.out, progress=not args.quiet)
+    return 0
+
+
+def _cmd_policies(args: argparse.Namespace) -> int:
+    from mobimanip.policies import list_policies
+
+    for spec in list_policies():
+        print(f"{spec.name:16s} {', '.join(spec.env_ids):32s} {spec.description}")
+    return 0
+
+
+def _cmd_export_map(args: argparse.Namespace) -> int:
+    from mobimanip.sim.scenario import load_scenario
+    from mobimanip.sim.world import export_map_files
+
+    directory = export_map_files(load_scenario(args.scenario), args.out, args.resolution)
+    print(f"wrote {directory / 'map.yaml'}, {directory / 'map.pgm'}, {directory / 'reflectors.yaml'}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="mobimanip", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    demo = sub.add_parser("demo", help="one episode of the default scene; pictures and results into --out")
+    demo.add_argument("--env", default="mobimanip/Localization-v0")
+    demo.add_argument("--policy", default=None, help="registered policy name (default: the env's reference)")
+    demo.add_argument("--seed", type=int, default=0)
+    demo.add_argument("--out", default="mobimanip_demo")
+    demo.add_argument("--env-kwargs", default=None, help="YAML file of env kwargs")
+    demo.set_defaults(func=_cmd_demo)
+
+    ev = sub.add_parser("eval", help="evaluate a policy for N seeded episodes; write the results JSON")
+    ev.add_argument("--env", required=True)
+    ev.add_argument("--policy", required=True, help="registered policy name or path to an SB3 .zip")
+    ev.add_argument("--episodes", type=int, default=10)
+    ev.add_argument("--seed", type=int, default=0)
+    ev.add_argument("--out", default=None, help="results JSON path")
+    ev.add_argument("--env-kwargs", default=None, help="YAML file of env kwargs")
+    ev.add_argument("--quiet", action="store_true", help="no progress bar")
+    ev.set_defaults(func=_cmd_eval)
+
+    bench = sub.add_parser("bench", help="env steps/s beside the simulator's raw limits")
+    bench.add_argument("--out", default=None, help="JSON path")
+    bench.add_argument("--env", action="append", default=None, help="env id (repeatable; default: all)")
+    bench.add_argument("--seconds", type=float, default=3.0, help="measuring time per item")
+    bench.add_argument("--quiet", action="store_true")
+    bench.set_defaults(func=_cmd_bench)
+
+    pol = sub.add_parser("policies", help="list registered policy names")
+    pol.set_defaults(func=_cmd_policies)
+
+    exp = sub.add_parser("export-map", help="write map.yaml/map.pgm/reflectors.yaml for a scenario YAML")
+    exp.add_argument("--scenario", default=None, help="scenario YAML (default: the paper's lobby)")
+    exp.add_argument("--out", required=True)
+    exp.add_argument("--resolution", type=float, default=0.05, help="metres per cell")
+    exp.set_defaults(func=_cmd_export_map)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return args.func(args)
+    except (ValueError, KeyError, FileNotFoundError) as err:
+        message = err.args[0] if isinstance(err, KeyError) and err.args else err
+        print(f"mobimanip {args.command}: error: {message}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
