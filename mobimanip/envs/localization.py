@@ -164,14 +164,22 @@ class LocalizationEnv(MobimanipEnv):
         self.action_space = spaces.Box(np.array([-v_max, -w_max], np.float32),
                                        np.array([v_max, w_max], np.float32), dtype=np.float32)
         n_ref = self.reflector_sensor.max_returns
-        pose_box = spaces.Box(-np.inf, np.inf, (3,), np.float32)
+        # Finite pose bounds: the building's extent (map frame) and, for odometry, twice its size either way.
+        seg = np.asarray(sc.wall_segments)
+        lo = np.minimum(seg[:, :2].min(0), seg[:, 2:].min(0)) - 1.0
+        hi = np.maximum(seg[:, :2].max(0), seg[:, 2:].max(0)) + 1.0
+        span = float((hi - lo).max()) * 2
+        pose_box = spaces.Box(np.r_[lo, -np.pi].astype(np.float32), np.r_[hi, np.pi].astype(np.float32),
+                              dtype=np.float32)
+        odom_box = spaces.Box(np.array([-span, -span, -np.pi], np.float32), np.array([span, span, np.pi], np.float32),
+                              dtype=np.float32)
         self.observation_space = spaces.Dict({
             "lidar": spaces.Box(0.0, self.lidar.range_max, (self.lidar.num_beams,), np.float32),
             "reflectors": spaces.Box(np.tile(np.array([0.0, -np.pi], np.float32), (n_ref, 1)),
                                      np.tile(np.array([lidar_range_max + 1.0, np.pi], np.float32), (n_ref, 1)),
                                      dtype=np.float32),
             "reflector_mask": spaces.MultiBinary(n_ref),
-            "odometry": pose_box,
+            "odometry": odom_box,
             "initial_pose": pose_box,
             "target": pose_box,
         })
@@ -236,7 +244,9 @@ class LocalizationEnv(MobimanipEnv):
         self.robot.set_pose(start)
         self.odometry.reset()
         noise = self.np_random.normal(0.0, 1.0, 3) * self.initial_pose_std
-        self.initial_pose_guess = np.r_[start[:2] + noise[:2], wrap_angle(start[2] + noise[2])]
+        guess = np.r_[start[:2] + noise[:2], wrap_angle(start[2] + noise[2])]
+        box = self.observation_space["initial_pose"]
+        self.initial_pose_guess = np.clip(guess, box.low, box.high)
         self.time = 0.0
         self._still_steps = 0
         self._collided = False

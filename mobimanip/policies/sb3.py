@@ -9,12 +9,12 @@ from typing import Any
 
 import numpy as np
 
-#: SB3 algorithm classes by the module their saved policy class lives in.
+#: The SB3 algorithms the adapter loads.
 _ALGORITHMS = ("a2c", "ddpg", "dqn", "ppo", "sac", "td3")
 
 
 def detect_algorithm(path: str | Path) -> str:
-    """Read which SB3 algorithm saved a model zip (from its ``data`` member's policy class module)."""
+    """Tell which SB3 algorithm saved a model zip from the hyper-parameters in its ``data`` member."""
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"model file not found: {path}")
@@ -23,10 +23,17 @@ def detect_algorithm(path: str | Path) -> str:
             data = json.loads(archive.read("data"))
     except (zipfile.BadZipFile, KeyError, json.JSONDecodeError) as err:
         raise ValueError(f"{path} is not a Stable-Baselines3 model zip: {err}") from err
-    module = str(data.get("policy_class", {}).get(":serialized:", "")) + json.dumps(data.get("policy_class", {}))
-    for algo in _ALGORITHMS:
-        if f"stable_baselines3.{algo}." in module:
-            return algo
+    # Keys that only one algorithm saves (PPO/A2C share their policy classes, so the class cannot tell).
+    if "clip_range" in data:
+        return "ppo"
+    if "exploration_fraction" in data:
+        return "dqn"
+    if "target_entropy" in data:
+        return "sac"
+    if "target_policy_noise" in data:
+        return "ddpg" if data.get("policy_delay") == 1 and data.get("target_policy_noise") == 0 else "td3"
+    if "gae_lambda" in data:
+        return "a2c"
     raise ValueError(f"{path}: cannot tell the SB3 algorithm from its policy class; pass algo=...")
 
 

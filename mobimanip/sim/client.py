@@ -7,6 +7,8 @@ from __future__ import annotations
 
 import contextlib
 import operator
+import os
+import sys
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 
@@ -38,6 +40,12 @@ class SimClient:
     """
 
     def __init__(self, gui: bool = False, time_step: float = 1.0 / 240.0) -> None:
+        if gui and sys.platform.startswith("linux") and not (os.environ.get("DISPLAY") or
+                                                            os.environ.get("WAYLAND_DISPLAY")):
+            # pybullet would abort the whole process; say why instead.
+            raise RuntimeError("render_mode='human' opens the PyBullet GUI, which needs a display, and DISPLAY "
+                               "is not set; use render_mode='rgb_array' on a headless machine (or run under "
+                               "xvfb-run)")
         mode = pybullet.GUI if gui else pybullet.DIRECT
         with contextlib.redirect_stdout(None):
             try:

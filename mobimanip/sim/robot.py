@@ -178,6 +178,8 @@ class MobileManipulator:
         if q.shape != (6,):
             raise ValueError(f"arm configuration must have shape (6,), got {q.shape}")
         self.sim.reset_joints("robot", self.arm_joints, q)
+        if self.base_model == "dynamic":  # the physics runs: the joint motors must hold the arm there
+            self.sim.position_control("robot", self.arm_joints, q, self.arm_max_effort)
 
     def arm_state(self) -> tuple[np.ndarray, np.ndarray]:
         """``(positions rad, velocities rad/s)`` of the six arm joints."""
@@ -188,6 +190,9 @@ class MobileManipulator:
         if not 0.0 <= opening <= 2 * assets.FINGER_STROKE + 1e-9:
             raise ValueError(f"gripper opening must lie in [0, {2 * assets.FINGER_STROKE}] m, got {opening}")
         self.sim.reset_joints("robot", self.finger_joints, [opening / 2, opening / 2])
+        if self.base_model == "dynamic":
+            force = [assets.GRIPPER_FORCE_LIMIT] * 2
+            self.sim.position_control("robot", self.finger_joints, [opening / 2, opening / 2], force)
 
     def link_pose(self, link: str) -> tuple[np.ndarray, np.ndarray]:
         """World pose ``(position, rotation matrix)`` of a named link's URDF frame."""

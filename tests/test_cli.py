@@ -1,0 +1,61 @@
+"""The ``mobimanip`` console script, end to end, as the README tells users to run it."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+from PIL import Image
+
+
+def _run(*args: str, cwd=None) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "mobimanip.cli", *args], capture_output=True, text=True,
+                          timeout=600, cwd=cwd)
+
+
+def test_policies_lists_the_reference_navigator() -> None:
+    out = _run("policies")
+    assert out.returncode == 0 and "dead-reckoning" in out.stdout and "mobimanip/Localization-v0" in out.stdout
+
+
+def test_demo_writes_map_picture_camera_frame_and_results(tmp_path) -> None:
+    out = _run("demo", "--out", str(tmp_path / "demo"))
+    assert out.returncode == 0, out.stderr
+    for name in ("top_down.png", "camera.png", "results.json"):
+        path = tmp_path / "demo" / name
+        assert path.is_file() and str(path) in out.stdout  # it ends by saying where the files are
+    assert Image.open(tmp_path / "demo" / "top_down.png").size[0] > 800
+    doc = json.loads((tmp_path / "demo" / "results.json").read_text())
+    assert doc["env_id"] == "mobimanip/Localization-v0" and doc["policy"] == "dead-reckoning"
+    assert len(doc["episodes"]) == 1 and "position_error" in doc["summary"]
+
+
+def test_eval_writes_results_and_bad_input_exits_2(tmp_path) -> None:
+    kwargs = tmp_path / "kwargs.yaml"
+    kwargs.write_text("initial_pose_std: [0, 0, 0]\nodometry_alphas: [0, 0, 0, 0]\nslip_std: [0, 0]\n")
+    out = _run("eval", "--env", "mobimanip/Localization-v0", "--policy", "dead-reckoning", "--episodes", "2",
+               "--seed", "3", "--env-kwargs", str(kwargs), "--out", str(tmp_path / "r.json"), "--quiet")
+    assert out.returncode == 0, out.stderr
+    doc = json.loads((tmp_path / "r.json").read_text())
+    assert doc["seeds"] == [3, 4] and doc["env_kwargs"]["slip_std"] == [0, 0]
+    assert doc["summary"]["success_rate"] == 1.0
+    bad = _run("eval", "--env", "mobimanip/Localization-v0", "--policy", "nope", "--episodes", "1")
+    assert bad.returncode == 2 and "unknown policy 'nope'" in bad.stderr
+    missing = _run("eval", "--env", "mobimanip/Localization-v0", "--policy", "dead-reckoning",
+                   "--env-kwargs", str(tmp_path / "absent.yaml"))
+    assert missing.returncode == 2 and "absent.yaml" in missing.stderr
+
+
+@pytest.mark.parametrize("seconds", ["0.2"])
+def test_bench_writes_the_documented_json(tmp_path, seconds: str) -> None:
+    out = _run("bench", "--seconds", seconds, "--out", str(tmp_path / "b.json"), "--quiet")
+    assert out.returncode == 0, out.stderr
+    doc = json.loads((tmp_path / "b.json").read_text())
+    entry = doc["envs"]["mobimanip/Localization-v0"]
+    assert entry["steps_per_s"] > 0 and entry["limit_steps_per_s"] > 0 and entry["reset_ms"] > 0
+    raw = doc["raw"]
+    assert {"step_simulation_per_s", "lidar_scans_per_s", "camera_frames_per_s"} <= raw.keys()
+    assert "desk" in raw["camera_bodies_in_view"]  # the camera frames are of the desk scene
+    assert "steps/s" in out.stdout  # the printed table
