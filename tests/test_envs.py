@@ -161,7 +161,7 @@ def test_subprocess_vector_env_steps_independent_copies(env_id: str) -> None:
     try:
         obs, _ = envs.reset(seed=[1, 2])
         for _ in range(10):
-            obs, rewards, terminated, truncated, infos = envs.step(envs.action_space.sample())
+            obs, rewards, _terminated, _truncated, _infos = envs.step(envs.action_space.sample())
         single = envs.single_observation_space
         first_key = next(iter(single.spaces))
         assert obs[first_key].shape == (2, *single[first_key].shape)
@@ -220,11 +220,11 @@ def test_unknown_kwarg_is_named(env_id: str) -> None:
 @pytest.mark.parametrize("env_id", ENV_IDS)
 def test_bad_scenario_files_are_named(env_id: str, tmp_path) -> None:
     missing = tmp_path / "nope.yaml"
-    with pytest.raises(FileNotFoundError, match="nope.yaml"):
+    with pytest.raises(FileNotFoundError, match=r"nope\.yaml"):
         gym.make(env_id, scenario=missing)
     broken = tmp_path / "broken.yaml"
-    broken.write_text((mobimanip.sim.scenario.DEFAULT_SCENARIO.read_text()
-                       .replace("radius: 0.04 ", "radius: -0.04 ")))
+    broken.write_text(mobimanip.sim.scenario.DEFAULT_SCENARIO.read_text()
+                       .replace("radius: 0.04 ", "radius: -0.04 "))
     with pytest.raises(ScenarioError, match=r"broken.yaml: reflectors.radius"):
         gym.make(env_id, scenario=broken)
 

@@ -8,7 +8,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-import mobimanip  # noqa: F401
+import mobimanip
 
 QUIET = {"initial_pose_std": (0, 0, 0), "odometry_alphas": (0, 0, 0, 0), "slip_std": (0, 0),
          "lidar_range_noise": 0.0, "reflector_range_noise": 0.0, "reflector_bearing_noise": 0.0}
@@ -27,7 +27,7 @@ def test_stopping_on_the_target_is_success_and_one_centimetre_off_is_not() -> No
     for offset, expected in ((0.0, True), (0.0105, True), (0.0115, False)):
         env = gym.make("mobimanip/Localization-v0", start=(7.5 + offset, 4.0, 0.3), target=target, **QUIET)
         env.reset(seed=0)
-        obs, reward, terminated, truncated, info = _stand_still(env, 10)
+        _obs, _reward, terminated, truncated, info = _stand_still(env, 10)
         env.close()
         assert terminated and not truncated
         assert info["is_success"] is expected, offset
@@ -60,7 +60,7 @@ def test_driving_into_a_wall_is_a_collision_that_ends_the_episode() -> None:
     env = gym.make("mobimanip/Localization-v0", start=(6.5, 1.5, -math.pi / 2), target=(7.5, 4.0, 0.0), **QUIET)
     env.reset(seed=0)
     for _ in range(100):
-        obs, reward, terminated, truncated, info = env.step(np.array([0.5, 0.0]))
+        _obs, reward, terminated, _truncated, info = env.step(np.array([0.5, 0.0]))
         if terminated:
             break
     env.close()

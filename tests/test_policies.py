@@ -70,7 +70,7 @@ def test_evaluation_writes_the_results_file_and_is_reproducible(tmp_path) -> Non
     out = tmp_path / "res.json"
     doc = evaluate("mobimanip/Localization-v0", "dead-reckoning", episodes=3, seed=10, out=out, progress=False)
     on_disk = json.loads(out.read_text())
-    assert on_disk == doc and RESULT_KEYS <= doc.keys()
+    assert on_disk == doc and doc.keys() >= RESULT_KEYS
     assert doc["seeds"] == [10, 11, 12] and len(doc["episodes"]) == 3
     errors = [e["position_error"] for e in doc["episodes"]]
     assert doc["summary"]["position_error"]["mean"] == pytest.approx(np.mean(errors))

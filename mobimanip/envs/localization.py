@@ -74,6 +74,8 @@ class LocalizationEnv(MobimanipEnv):
         control_dt: float = 0.125,
         max_linear_speed: float = 0.5,
         max_angular_speed: float = 1.0,
+        max_linear_accel: float = 1.0,
+        max_angular_accel: float = 2.5,
         slip_std: Sequence[float] = (0.01, 0.01),
         lidar_beams: int = 1440,
         lidar_range_noise: float = 0.02,
@@ -100,6 +102,8 @@ class LocalizationEnv(MobimanipEnv):
             control_dt: seconds per env step (0.125 s = one NAV350 scan at 8 Hz).
             max_linear_speed: m/s; also the action bound.
             max_angular_speed: rad/s; also the action bound.
+            max_linear_accel: m/s^2; commands are ramped under it.
+            max_angular_accel: rad/s^2.
             slip_std: relative wheel-slip noise ``(linear, angular)``.
             lidar_beams: beams per revolution.
             lidar_range_noise: contour range noise std, metres.
@@ -121,6 +125,7 @@ class LocalizationEnv(MobimanipEnv):
         """
         super().__init__(render_mode, scenario, base_model,
                          {"max_linear_speed": max_linear_speed, "max_angular_speed": max_angular_speed,
+                          "max_linear_accel": max_linear_accel, "max_angular_accel": max_angular_accel,
                           "slip_std": slip_std})
         try:
             self._configure(control_dt, lidar_beams, lidar_range_noise, lidar_range_max, lidar_threads,
