@@ -97,20 +97,28 @@ def _read_pgm(path: Path) -> np.ndarray:
     tokens: list[bytes] = []
     pos = 0
     while len(tokens) < 4:  # magic, width, height, maxval; '#' comments allowed between them
-        while data[pos : pos + 1].isspace():
+        while pos < len(data) and data[pos : pos + 1].isspace():
             pos += 1
+        if pos >= len(data):
+            raise ValueError(f"{path}: truncated PGM header (expected magic, width, height, maxval)")
         if data[pos : pos + 1] == b"#":
-            pos = data.index(b"\n", pos) + 1
+            newline = data.find(b"\n", pos)
+            pos = len(data) if newline < 0 else newline + 1
             continue
         end = pos
-        while not data[end : end + 1].isspace():
+        while end < len(data) and not data[end : end + 1].isspace():
             end += 1
         tokens.append(data[pos:end])
         pos = end
     pos += 1  # the single whitespace byte after maxval
     if tokens[0] != b"P5" or tokens[3] != b"255":
         raise ValueError(f"{path}: expected a binary 8-bit PGM (P5, maxval 255), got {tokens[0]!r}/{tokens[3]!r}")
-    cols, rows = int(tokens[1]), int(tokens[2])
+    try:
+        cols, rows = int(tokens[1]), int(tokens[2])
+    except ValueError as err:
+        raise ValueError(f"{path}: PGM width/height are not integers: {tokens[1]!r} {tokens[2]!r}") from err
+    if len(data) - pos < rows * cols:
+        raise ValueError(f"{path}: PGM holds {len(data) - pos} bytes of pixels, expected {rows * cols}")
     pixels = np.frombuffer(data, dtype=np.uint8, count=rows * cols, offset=pos)
     return pixels.reshape(rows, cols)
 
@@ -184,8 +192,13 @@ def load_landmarks(path: str | Path) -> Landmarks:
     for k, entry in enumerate(doc["reflectors"]):
         if not (isinstance(entry, dict) and {"id", "x", "y"} <= entry.keys()):
             raise ValueError(f"{path}: reflectors[{k}] must have keys id, x, y; got {entry!r}")
-        ids.append(int(entry["id"]))
-        positions.append((float(entry["x"]), float(entry["y"])))
+        try:
+            ids.append(int(entry["id"]))
+            positions.append((float(entry["x"]), float(entry["y"])))
+        except (TypeError, ValueError) as err:
+            raise ValueError(f"{path}: reflectors[{k}] needs an integer id and numeric x, y; got {entry!r}") from err
+        if not all(np.isfinite(positions[-1])):
+            raise ValueError(f"{path}: reflectors[{k}] position is not finite: {entry!r}")
     if len(set(ids)) != len(ids):
         dup = sorted({i for i in ids if ids.count(i) > 1})
         raise ValueError(f"{path}: duplicate reflector ids {dup}")

@@ -1,7 +1,7 @@
 """The scene as data: a scenario YAML (walls, furniture, desk, reflectors, regions, objects), validated.
 
 A malformed file raises :class:`ScenarioError` naming the file and the key path, e.g.
-``paper_lobby.yaml: reflectors.positions[2]: expected [x, y] (2 numbers), got [1.0]``.
+``paper_lobby.yaml: reflectors.positions[2]: expected a list of 2 numbers, got [1.0]``.
 """
 
 from __future__ import annotations
@@ -103,7 +103,7 @@ class _Reader:
         self.source = source
 
     def fail(self, where: str, message: str) -> ScenarioError:
-        return ScenarioError(f"{self.source}: {where}: {message}")
+        return ScenarioError(f"{self.source}: {where}: {message}" if where else f"{self.source}: {message}")
 
     def mapping(self, value: Any, where: str, required: set[str], optional: set[str] = frozenset()) -> dict:
         if not isinstance(value, dict):
@@ -161,13 +161,15 @@ class _Reader:
             raise self.fail(f"{where}.shape", f"expected cylinder, sphere or box, got {shape!r}")
         for key in sorted(need[shape] - d.keys()):
             raise self.fail(where, f"a {shape} needs key {key!r}")
+        dims: dict[str, Any] = {}
+        for key in sorted(need[shape]):  # the dimensions the shape uses must be positive
+            dims[key] = (self.vector(d[key], f"{where}.{key}", 3, positive=True) if key == "size"
+                         else self.number(d[key], f"{where}.{key}", positive=True))
         return ObjectSpec(
             name=str(d["name"]), shape=shape, mass=self.number(d["mass"], f"{where}.mass", positive=True),
             color=self.color(d["color"], f"{where}.color"),
             offset=self.vector(d["offset"], f"{where}.offset", 2),  # type: ignore[arg-type]
-            radius=self.number(d.get("radius", 0.0), f"{where}.radius"),
-            height=self.number(d.get("height", 0.0), f"{where}.height"),
-            size=self.vector(d.get("size", [0.0, 0.0, 0.0]), f"{where}.size", 3),  # type: ignore[arg-type]
+            **dims,
         )
 
 
@@ -183,17 +185,26 @@ def parse_scenario(doc: Any, source: str = "<memory>") -> Scenario:
     if len(positions) < 3:
         raise r.fail("reflectors.positions", f"needs at least 3 reflectors, got {len(positions)}")
     objects = tuple(r.object(o, f"objects[{i}]") for i, o in enumerate(r.items(top.get("objects", []), "objects")))
-    names = [o.name for o in objects]
-    if len(set(names)) != len(names):
-        raise r.fail("objects", f"object names must be unique, got {names}")
+    obstacles = tuple(r.box(o, f"obstacles[{i}]") for i, o in enumerate(r.items(top.get("obstacles", []),
+                                                                                "obstacles")))
+    # Every body in the world is named; these names are taken by the world's own bodies.
+    reserved = {"floor", "walls", "desk", "desk_rays", "robot"}
+    reserved |= {f"wall_{k}" for k in range(len(r.items(walls["segments"], "walls.segments")))}
+    reserved |= {f"reflector_{k}" for k in range(len(positions))}
+    for section, names in (("obstacles", [o.name for o in obstacles]), ("objects", [o.name for o in objects])):
+        if len(set(names)) != len(names):
+            raise r.fail(section, f"names must be unique, got {names}")
+        clash = sorted(set(names) & reserved)
+        if clash:
+            raise r.fail(section, f"name {clash[0]!r} is taken by the world's own bodies")
+        reserved |= set(names)
     return Scenario(
         name=str(top["name"]),
         wall_thickness=r.number(walls["thickness"], "walls.thickness", positive=True),
         wall_height=r.number(walls["height"], "walls.height", positive=True),
         wall_segments=tuple(r.vector(s, f"walls.segments[{i}]", 4)  # type: ignore[misc]
                             for i, s in enumerate(r.items(walls["segments"], "walls.segments"))),
-        obstacles=tuple(r.box(o, f"obstacles[{i}]") for i, o in enumerate(r.items(top.get("obstacles", []),
-                                                                                    "obstacles"))),
+        obstacles=obstacles,
         desk=r.box(top["desk"], "desk", name="desk"),
         reflector_radius=r.number(refl["radius"], "reflectors.radius", positive=True),
         reflector_height=r.number(refl["height"], "reflectors.height", positive=True),

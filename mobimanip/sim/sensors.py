@@ -297,10 +297,14 @@ class WristCamera:
         self.depth_noise_std = float(depth_noise_std)
         f = focal_640 * width / 640.0
         self.K = np.array([[f, 0.0, width / 2.0], [0.0, f, height / 2.0], [0.0, 0.0, 1.0]])
-        # Frustum from the intrinsics (OpenGL: image top is +y of the camera's up vector).
+        # Frustum from the intrinsics (OpenGL: image top is +y of the camera's up vector). TinyRenderer's
+        # row flip puts what the symmetric frustum projects at row v + 1 into row v, so the frustum is
+        # raised by one pixel for the image to obey K (measured: exactly one row at any resolution).
         n = self.near
-        self._projection = sim.projection_matrix(-width / 2 * n / f, width / 2 * n / f, -height / 2 * n / f,
-                                                 height / 2 * n / f, n, self.far)
+        shift = 1.0
+        self._projection = sim.projection_matrix(-width / 2 * n / f, width / 2 * n / f,
+                                                 (-height / 2 + shift) * n / f, (height / 2 + shift) * n / f,
+                                                 n, self.far)
 
     def capture(self, position: np.ndarray, rotation: np.ndarray, rng: np.random.Generator,
                 segmentation: bool = True) -> CameraFrame:
@@ -316,7 +320,7 @@ class WristCamera:
         rgb = rgba[..., :3]
         if preset["noise_std"]:
             noise = rng.standard_normal(rgb.shape, dtype=np.float32)
-            rgb = np.clip(rgb + preset["noise_std"] * noise, 0, 255).astype(np.uint8)
+            rgb = np.clip(np.rint(rgb + preset["noise_std"] * noise), 0, 255).astype(np.uint8)
         if segmentation:
             seg = np.where(seg < 0, -1, seg & ((1 << 24) - 1))
         return CameraFrame(rgb=rgb, depth=depth.astype(np.float32), segmentation=seg, K=self.K.copy())
