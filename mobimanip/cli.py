@@ -1,4 +1,4 @@
-"""The ``mobimanip`` command: ``demo``, ``eval``, ``bench``, ``policies``, ``export-map``."""
+"""The ``mobimanip`` command: ``demo``, ``eval``, ``bench``, ``policies``, ``reproduce``, ``export-map``."""
 
 from __future__ import annotations
 
@@ -56,6 +56,15 @@ def _cmd_policies(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_reproduce(args: argparse.Namespace) -> int:
+    _torch_one_thread()
+    if args.what == "localization":
+        from mobimanip.training.reproduce_localization import reproduce_localization
+
+        reproduce_localization(args.runs, args.seed, args.out or "reproduce/localization")
+    return 0
+
+
 def _cmd_export_map(args: argparse.Namespace) -> int:
     from mobimanip.sim.scenario import load_scenario
     from mobimanip.sim.world import export_map_files
@@ -96,6 +105,13 @@ def build_parser() -> argparse.ArgumentParser:
 
     pol = sub.add_parser("policies", help="list registered policy names")
     pol.set_defaults(func=_cmd_policies)
+
+    rep = sub.add_parser("reproduce", help="regenerate the paper's results in simulation")
+    rep.add_argument("what", choices=["localization"], help="which results")
+    rep.add_argument("--runs", type=int, default=20, help="runs per method for the table")
+    rep.add_argument("--seed", type=int, default=0)
+    rep.add_argument("--out", default=None, help="output directory (default: reproduce/<what>)")
+    rep.set_defaults(func=_cmd_reproduce)
 
     exp = sub.add_parser("export-map", help="write map.yaml/map.pgm/reflectors.yaml for a scenario YAML")
     exp.add_argument("--scenario", default=None, help="scenario YAML (default: the paper's lobby)")

@@ -29,6 +29,10 @@ class GoToPoseController:
         heading_tolerance: and stops turning inside this heading error, radians.
         heading_gate: turn on the spot while the bearing to the target is off by more than this, radians.
         reverse_distance: closer than this, a target behind the robot is reached by backing up, metres.
+        redrive_factor: once aligning, drive again only if the estimate drifts beyond this many
+            position tolerances (hysteresis against estimate jitter).
+        max_redrives: at most this many such corrections per episode, so that a jittery estimate cannot
+            keep the robot circling the target.
     """
 
     max_linear_speed: float = 0.5
@@ -40,6 +44,8 @@ class GoToPoseController:
     heading_tolerance: float = math.radians(0.2)
     heading_gate: float = 0.25
     reverse_distance: float = 0.4
+    redrive_factor: float = 3.0
+    max_redrives: int = 3
 
     def __post_init__(self) -> None:
         self.reset()
@@ -47,6 +53,7 @@ class GoToPoseController:
     def reset(self) -> None:
         """Forget the phase (call at the start of every episode)."""
         self.phase = "drive"
+        self.redrives = 0
 
     def _speed(self, distance: float, limit: float, decel: float) -> float:
         """Largest speed that can still stop within ``distance`` and does not overshoot in one period."""
@@ -58,8 +65,10 @@ class GoToPoseController:
         distance = math.hypot(dx, dy)
         if self.phase == "drive" and distance <= self.position_tolerance:
             self.phase = "align"
-        elif self.phase in ("align", "done") and distance > 3 * self.position_tolerance:
+        elif (self.phase in ("align", "done") and distance > self.redrive_factor * self.position_tolerance
+              and self.redrives < self.max_redrives):
             self.phase = "drive"
+            self.redrives += 1
         if self.phase == "drive":
             bearing = float(wrap_angle(math.atan2(dy, dx) - pose[2]))
             direction = 1.0

@@ -93,6 +93,7 @@ class LocalizationEnv(MobimanipEnv):
         start: Sequence[float] | None = None,
         target: Sequence[float] | None = None,
         distance_range: Sequence[float] = (1.5, 8.0),
+        kidnap: Sequence[float] | None = None,
     ) -> None:
         """
         Args:
@@ -122,6 +123,8 @@ class LocalizationEnv(MobimanipEnv):
             start: fixed start pose ``(x, y, theta)`` or None for random.
             target: fixed target pose ``(x, y, theta)`` or None for random.
             distance_range: ``(min, max)`` start-target distance for random starts, metres.
+            kidnap: ``(time_s, x, y, theta)``: at that episode time the robot is carried to that map-frame
+                pose; odometry does not see it (the kidnapped-robot problem). None: never.
         """
         super().__init__(render_mode, scenario, base_model,
                          {"max_linear_speed": max_linear_speed, "max_angular_speed": max_angular_speed,
@@ -131,7 +134,7 @@ class LocalizationEnv(MobimanipEnv):
             self._configure(control_dt, lidar_beams, lidar_range_noise, lidar_range_max, lidar_threads,
                             reflector_range_noise, reflector_bearing_noise, reflector_dropout,
                             reflector_blackouts, odometry_alphas, initial_pose_std, position_tolerance,
-                            heading_tolerance, settle_steps, start, target, distance_range)
+                            heading_tolerance, settle_steps, start, target, distance_range, kidnap)
         except BaseException:
             self.close()
             raise
@@ -139,7 +142,7 @@ class LocalizationEnv(MobimanipEnv):
     def _configure(self, control_dt, lidar_beams, lidar_range_noise, lidar_range_max, lidar_threads,
                    reflector_range_noise, reflector_bearing_noise, reflector_dropout, reflector_blackouts,
                    odometry_alphas, initial_pose_std, position_tolerance, heading_tolerance, settle_steps,
-                   start, target, distance_range) -> None:
+                   start, target, distance_range, kidnap) -> None:
         if not control_dt > 0:
             raise ValueError(f"control_dt must be > 0 s, got {control_dt!r}")
         if settle_steps < 1:
@@ -163,6 +166,9 @@ class LocalizationEnv(MobimanipEnv):
         self.fixed_start = self._pose_or_none(start, "start")
         self.fixed_target = self._pose_or_none(target, "target")
         self.distance_range = (float(distance_range[0]), float(distance_range[1]))
+        if kidnap is not None and (len(kidnap) != 4 or not np.isfinite(kidnap).all() or kidnap[0] < 0):
+            raise ValueError(f"kidnap must be (time_s >= 0, x, y, theta), got {kidnap!r}")
+        self.kidnap = None if kidnap is None else tuple(float(v) for v in kidnap)
         self.lidar.set_extra_targets(self.reflector_sensor.targets(float(self.robot.lidar_offset[2])))
 
         v_max, w_max = self.robot.max_linear_speed, self.robot.max_angular_speed
@@ -256,22 +262,25 @@ class LocalizationEnv(MobimanipEnv):
         self._still_steps = 0
         self._collided = False
         obs = self._observe()
+        self._last_errors = self._errors()
         return obs, self._info(success=False)
 
     def step(self, action: Any) -> tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
         command = validate_action(action, self.action_space)
         before = self.robot.pose.copy()
-        err_before = self._errors()
+        err_before = self._last_errors
         self.robot.drive(command, self.control_dt, self.np_random)
         collided = self.world.footprint_collides(self.robot.footprint())
         if collided:  # the bumper stops the robot where it touched
             self.robot.set_pose(before)
         self.odometry.update(before, self.robot.pose, self.np_random)
         self.time += self.control_dt
+        if self.kidnap is not None and self.time - self.control_dt < self.kidnap[0] <= self.time:
+            self.robot.set_pose(self.kidnap[1:])  # carried away: the wheels (odometry) see nothing
         still = abs(command[0]) <= 0.002 and abs(command[1]) <= 0.005
         self._still_steps = self._still_steps + 1 if still else 0
         obs = self._observe()
-        pos_err, head_err = self._errors()
+        pos_err, head_err = self._last_errors = self._errors()
         settled = self._still_steps >= self.settle_steps
         success = settled and pos_err < self.position_tolerance and head_err < self.heading_tolerance
         reward = (err_before[0] - pos_err) + 0.1 * (err_before[1] - head_err) - 0.001
@@ -280,19 +289,28 @@ class LocalizationEnv(MobimanipEnv):
         terminated = settled or collided
         return obs, float(reward), terminated, False, self._info(success, collided)
 
-    def raw_step_calls(self) -> Callable[[], None]:
-        """The simulator calls one step makes (place the base, one batched scan), with fixed inputs.
+    def raw_step_calls(self, poses: np.ndarray | None = None) -> Callable[[], None]:
+        """The simulator calls one step makes (place the base, one batched scan), with precomputed inputs.
 
-        ``mobimanip bench`` times it to get the simulator's limit on this env's step rate.
+        ``mobimanip bench`` times it to get the simulator's limit on this env's step rate. ``poses``
+        ``(k, 3)`` (map frame) are cycled through so that the rays meet the scene as the env's do (one fixed
+        pose would keep the same BVH nodes in cache); the default is the current pose.
         """
         from mobimanip.sim.client import RAY_GROUP
         from mobimanip.sim.robot import yaw_quaternion
 
-        x, y, th = self.robot.pose
-        ray_from, ray_to = (a.copy() for a in self.lidar.rays(self.robot.lidar_origin(), th))
-        position, quaternion = (x, y, 0.0), yaw_quaternion(th)
+        poses = np.atleast_2d(self.robot.pose if poses is None else np.asarray(poses, float))
+        saved = self.robot.pose.copy()
+        inputs = []
+        for x, y, th in poses:
+            self.robot.pose = np.array([x, y, th])
+            ray_from, ray_to = (a.copy() for a in self.lidar.rays(self.robot.lidar_origin(), th))
+            inputs.append(((x, y, 0.0), yaw_quaternion(th), ray_from, ray_to))
+        self.robot.pose = saved
+        counter = iter(range(1 << 62))
 
         def call() -> None:
+            position, quaternion, ray_from, ray_to = inputs[next(counter) % len(inputs)]
             self.sim.set_base_pose("robot", position, quaternion)
             self.sim.raw_ray_test(ray_from, ray_to, RAY_GROUP, self.lidar.num_threads)
 
@@ -300,9 +318,10 @@ class LocalizationEnv(MobimanipEnv):
 
     # -- helpers ----------------------------------------------------------------------------------
     def _errors(self) -> tuple[float, float]:
-        pose = self.robot.pose
-        return (float(np.hypot(pose[0] - self.target[0], pose[1] - self.target[1])),
-                float(abs(wrap_angle(pose[2] - self.target[2]))))
+        """True ``(position error m, heading error rad)`` of the robot against the target."""
+        x, y, th = self.robot.pose.tolist()
+        tx, ty, tth = self.target.tolist()
+        return math.hypot(x - tx, y - ty), abs(math.remainder(th - tth, 2 * math.pi))
 
     def _observe(self) -> dict[str, np.ndarray]:
         pose = self.robot.pose
@@ -322,7 +341,7 @@ class LocalizationEnv(MobimanipEnv):
         return obs
 
     def _info(self, success: bool, collided: bool = False) -> dict[str, Any]:
-        pos_err, head_err = self._errors()
+        pos_err, head_err = self._last_errors
         pose = self.robot.pose
         return {
             "is_success": bool(success),

@@ -2,9 +2,13 @@
 
 from mobimanip.policies.base import Policy
 from mobimanip.policies.dead_reckoning import DeadReckoningNavigator, make_dead_reckoning
+from mobimanip.policies.localizing import LOCALIZATION_POLICIES, LocalizingNavigator
 from mobimanip.policies.registry import PolicySpec, list_policies, make, register_policy
 
 register_policy("dead-reckoning", make_dead_reckoning, ("mobimanip/Localization-v0",),
                 "odometry-only navigator: start-pose guess (+) wheel odometry, turn-drive-turn docking")
+for _name, (_factory, _help) in LOCALIZATION_POLICIES.items():
+    register_policy(_name, _factory, ("mobimanip/Localization-v0",), _help)
 
-__all__ = ["DeadReckoningNavigator", "Policy", "PolicySpec", "list_policies", "make", "register_policy"]
+__all__ = ["DeadReckoningNavigator", "LocalizingNavigator", "Policy", "PolicySpec", "list_policies", "make",
+           "register_policy"]

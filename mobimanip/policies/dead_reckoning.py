@@ -20,10 +20,11 @@ from mobimanip.policies.base import Policy
 
 @dataclass
 class NavigatorState:
-    """Per-episode state: the controller and the latest map-frame pose estimate."""
+    """Per-episode state: the controller, the latest map-frame pose estimate and the localizer (if any)."""
 
     controller: GoToPoseController
     pose: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    localizer: Any = None
 
 
 class DeadReckoningNavigator(Policy):

@@ -124,8 +124,7 @@ class MobileManipulator:
         """Chassis outline points ``(n, 2)`` in the map frame for ``pose`` (default: the current pose)."""
         x, y, th = self.pose if pose is None else pose
         c, s = math.cos(th), math.sin(th)
-        pts = self._footprint
-        return np.c_[x + c * pts[:, 0] - s * pts[:, 1], y + s * pts[:, 0] + c * pts[:, 1]]
+        return self._footprint @ np.array([[c, s], [-s, c]]) + (x, y)
 
     def lidar_origin(self) -> np.ndarray:
         """World position of the lidar for the current pose, metres."""

@@ -36,8 +36,15 @@ def bench_env(env_id: str, seconds: float = 3.0, seed: int = 0, rounds: int = 10
     try:
         env.reset(seed=seed)
         env.action_space.seed(seed)
-        raw_call = env.unwrapped.raw_step_calls()
+        poses = []  # a warm-up rollout: the raw calls replay its poses
+        for _ in range(200):
+            _, _, terminated, truncated, _ = env.step(env.action_space.sample())
+            poses.append(env.unwrapped.robot.pose.copy())
+            if terminated or truncated:
+                env.reset()
+        raw_call = env.unwrapped.raw_step_calls(np.array(poses))
         raw_call()
+        env.reset(seed=seed)
         steps = raw_calls = 0
         stepping = raw_time = 0.0
         resets: list[float] = []
@@ -110,6 +117,7 @@ def run_bench(env_ids: list[str] | None = None, seconds: float = 3.0, out: str |
     for env_id in tqdm(env_ids, desc="bench envs", disable=not progress):
         report["envs"][env_id] = bench_env(env_id, seconds)
     report["raw"] = bench_raw(seconds)
+    report["localizers"] = bench_localizers()
     print(format_table(report))
     if out is not None:
         path = Path(out)
@@ -132,4 +140,64 @@ def format_table(report: dict[str, Any]) -> str:
               f"{raw['camera_frames_per_s']:9.1f} frames/s "
               f"({raw['camera_frames_with_segmentation_per_s']:.1f} with segmentation)",
               f"  camera sees: {', '.join(raw['camera_bodies_in_view'])}"]
+    if "localizers" in report:
+        lines += ["", "localizer update (60 beams) [ms] against the particle count:"]
+        for name, curve in report["localizers"].items():
+            cells = "  ".join(f"{n:>6d}: {t:6.2f}" for n, t in zip(curve["particles"], curve["update_ms"], strict=True))
+            lines.append(f"  {name:15s} {cells}")
     return "\n".join(lines)
+
+
+def bench_localizers(particles: tuple[int, ...] = (500, 1000, 2000, 5000, 10000, 20000), repeats: int = 30,
+                     seed: int = 0) -> dict[str, dict[str, list[float]]]:
+    """Milliseconds per filter update of AMCL and the reflector AMCL (Algorithm 1) against the particle count.
+
+    The inputs are a real scan (1440 beams, 60 used) and reflector returns of Localization-v0 at a reset
+    pose; the count is pinned (``min_particles = max_particles``) so every update costs what its size says.
+    """
+    from mobimanip.classical.amcl import AMCL, AMCLParams
+    from mobimanip.classical.reflector_amcl import ReflectorAMCL
+    from mobimanip.envs.localization import LocalizationEnv
+    from mobimanip.maps import load_landmarks, load_occupancy_map
+
+    env = LocalizationEnv()
+    try:
+        obs, info = env.reset(seed=seed)
+        files = env.prior_knowledge()
+    finally:
+        env.close()
+    occupancy, landmarks = load_occupancy_map(files["map_yaml"]), load_landmarks(files["landmarks"])
+    ranges = obs["lidar"].astype(float)
+    angles = -np.pi + 2 * np.pi * np.arange(len(ranges)) / len(ranges)
+    returns = obs["reflectors"][obs["reflector_mask"].astype(bool)].astype(float)
+    truth = np.array(info["true_pose"])
+    cov = np.diag([0.05**2, 0.05**2, 0.03**2])
+    report: dict[str, dict[str, list[float]]] = {}
+    for name in ("amcl", "reflector-amcl"):
+        times = []
+        for n in particles:
+            params = AMCLParams(min_particles=n, max_particles=n)
+            rng = np.random.default_rng(seed)
+            if name == "amcl":
+                filt = AMCL(occupancy, params, rng=rng)
+                filt.initialize(truth, cov)
+
+                def step(k: int, filt: AMCL = filt) -> None:
+                    filt.update(np.array([0.0, 0.0, 0.0]) + k * 1e-3, ranges, angles, force_update=True)
+            else:
+                filt = ReflectorAMCL(occupancy, landmarks, params, rng=rng)
+                filt.initialize(truth, cov)
+
+                def step(k: int, filt: ReflectorAMCL = filt) -> None:
+                    filt.update(np.array([0.0, 0.0, 0.0]) + k * 1e-3, ranges, angles, returns)
+            for k in range(3):
+                step(k)
+            best = float("inf")
+            for rep in range(5):  # the best of five rounds: the least disturbed by the machine's other load
+                start = time.perf_counter()
+                for k in range(repeats):
+                    step(3 + (rep + 1) * repeats + k)
+                best = min(best, (time.perf_counter() - start) / repeats)
+            times.append(1e3 * best)
+        report[name] = {"particles": list(particles), "update_ms": times}
+    return report

@@ -1,0 +1,191 @@
+"""Localizers behind one interface, for the navigator policies and the reproduction of Sec. 4.3.1.
+
+Each takes the robot's own measurements only: wheel odometry ``(x, y, theta)`` in the odom frame, the
+lidar scan (ranges in m at bearings in rad, base frame) and the valid reflector returns ``(k, 2)``
+``(range m, bearing rad)``, and returns the map-frame pose estimate ``(x, y, theta)``.
+
+* :class:`DeadReckoningLocalizer`: the start-pose guess composed with odometry.
+* :class:`TrilaterationLocalizer`: reflectors only (Eq. 1-2); it keeps its last fix when fewer than three
+  reflectors are identified, and so fails during a reflector outage (Fig. 10).
+* :class:`AMCLLocalizer`: nav2-style AMCL on the lidar scan.
+* :class:`TAMCLLocalizer`: AMCL re-initialised around the trilateration pose whenever the two disagree
+  (the paper's "T-AMCL").
+* :class:`ReflectorAMCLLocalizer`: the paper's improved AMCL (Algorithm 1).
+* :class:`ScanMatchingLocalizer`: Hector-SLAM-style scan-to-map matching on the given map.
+"""
+
+from __future__ import annotations
+
+import math
+from abc import ABC, abstractmethod
+from typing import Any
+
+import numpy as np
+
+from mobimanip.classical.amcl import AMCL, AMCLParams
+from mobimanip.classical.geometry import compose, wrap_angle
+from mobimanip.classical.reflector_amcl import ReflectorAMCL, ReflectorAMCLParams
+from mobimanip.classical.reflectors import TriangleLibrary, returns_to_points, trilaterate
+from mobimanip.classical.scan_matching import ScanMatchingLocalizer as _HectorLocalizer
+from mobimanip.maps import Landmarks, OccupancyMap
+
+#: Default uncertainty of the start-pose guess (m, m, rad): what an operator's "2D pose estimate" gives.
+INITIAL_POSE_STD = (0.10, 0.10, 0.05)
+
+
+class Localizer(ABC):
+    """A pose estimator fed with the robot's measurements, one scan at a time."""
+
+    name = "localizer"
+
+    def __init__(self) -> None:
+        self.pose = np.zeros(3)
+
+    @abstractmethod
+    def reset(self, initial_pose: np.ndarray) -> None:
+        """Start an episode from a map-frame guess of the pose."""
+
+    @abstractmethod
+    def update(self, odometry: np.ndarray, ranges: np.ndarray, angles: np.ndarray,
+               returns: np.ndarray) -> np.ndarray:
+        """Fold in one step's measurements; returns the map-frame pose estimate (and sets ``self.pose``)."""
+
+
+class DeadReckoningLocalizer(Localizer):
+    """``initial_pose (+) odometry``: the floor every localizer must beat."""
+
+    name = "dead-reckoning"
+
+    def reset(self, initial_pose: np.ndarray) -> None:
+        self.start = np.asarray(initial_pose, float).copy()
+        self.pose = self.start.copy()
+
+    def update(self, odometry, ranges, angles, returns) -> np.ndarray:
+        self.pose = compose(self.start, np.asarray(odometry, float))
+        return self.pose
+
+
+class TrilaterationLocalizer(Localizer):
+    """Reflector trilateration only (Eq. 1-2). Without three identified reflectors it holds its last fix."""
+
+    name = "trilateration"
+
+    def __init__(self, landmarks: Landmarks, tolerance: float = 0.05, range_std: float = 0.004,
+                 bearing_std: float = math.radians(0.1)) -> None:
+        super().__init__()
+        self.library = TriangleLibrary(landmarks, tolerance=tolerance)
+        self._xy = {int(i): p for i, p in zip(landmarks.ids, landmarks.positions, strict=True)}
+        self.range_std, self.bearing_std = range_std, bearing_std
+
+    def fix(self, returns: np.ndarray) -> Any:
+        """The trilateration of ``returns`` (a :class:`~mobimanip.classical.reflectors.Trilateration`) or None."""
+        if len(returns) < 3:
+            return None
+        ident = self.library.identify(returns_to_points(returns[:, 0], returns[:, 1]))
+        if ident.num_identified < 3:
+            return None
+        known = ident.ids >= 0
+        xy = np.array([self._xy[int(i)] for i in ident.ids[known]])
+        return trilaterate(xy, returns[known, 0], returns[known, 1], self.range_std, self.bearing_std)
+
+    def reset(self, initial_pose: np.ndarray) -> None:
+        self.pose = np.asarray(initial_pose, float).copy()
+
+    def update(self, odometry, ranges, angles, returns) -> np.ndarray:
+        tri = self.fix(returns)
+        if tri is not None:
+            self.pose = tri.pose.copy()
+        return self.pose
+
+
+class AMCLLocalizer(Localizer):
+    """nav2-style AMCL started from a Gaussian around the start-pose guess."""
+
+    name = "amcl"
+
+    def __init__(self, occupancy: OccupancyMap, params: AMCLParams | None = None,
+                 rng: np.random.Generator | None = None, initial_pose_std=INITIAL_POSE_STD,
+                 range_max: float = 30.0) -> None:
+        super().__init__()
+        self.filter = AMCL(occupancy, params, rng=rng, range_max=range_max)
+        self.initial_cov = np.diag(np.square(initial_pose_std))
+
+    def reset(self, initial_pose: np.ndarray) -> None:
+        self.filter.initialize(np.asarray(initial_pose, float), self.initial_cov)
+        self.pose = np.asarray(initial_pose, float).copy()
+
+    def update(self, odometry, ranges, angles, returns) -> np.ndarray:
+        self.filter.update(np.asarray(odometry, float), ranges, angles)
+        self.pose = self.filter.estimate()[0]
+        return self.pose
+
+
+class TAMCLLocalizer(AMCLLocalizer):
+    """T-AMCL: AMCL whose particle cloud is re-initialised around the trilateration pose ``mu_G`` whenever
+    the AMCL estimate and ``mu_G`` differ by more than ``reinit_distance`` or ``reinit_angle``."""
+
+    name = "t-amcl"
+
+    def __init__(self, occupancy: OccupancyMap, landmarks: Landmarks, params: AMCLParams | None = None,
+                 rng: np.random.Generator | None = None, initial_pose_std=INITIAL_POSE_STD,
+                 reinit_distance: float = 0.05, reinit_angle: float = 0.10, range_max: float = 30.0) -> None:
+        super().__init__(occupancy, params, rng, initial_pose_std, range_max)
+        self.trilateration = TrilaterationLocalizer(landmarks)
+        self.reinit_distance, self.reinit_angle = reinit_distance, reinit_angle
+        self.reinitialisations = 0
+
+    def update(self, odometry, ranges, angles, returns) -> np.ndarray:
+        super().update(odometry, ranges, angles, returns)
+        tri = self.trilateration.fix(returns)
+        if tri is not None:
+            gap = np.hypot(*(tri.pose[:2] - self.pose[:2]))
+            if gap > self.reinit_distance or abs(wrap_angle(tri.pose[2] - self.pose[2])) > self.reinit_angle:
+                cov = tri.cov + np.diag([1e-6, 1e-6, 1e-6])
+                self.filter.initialize(tri.pose, cov)
+                self.pose = tri.pose.copy()
+                self.reinitialisations += 1
+        return self.pose
+
+
+class ReflectorAMCLLocalizer(Localizer):
+    """The paper's improved AMCL (Algorithm 1), see :mod:`mobimanip.classical.reflector_amcl`."""
+
+    name = "reflector-amcl"
+
+    def __init__(self, occupancy: OccupancyMap, landmarks: Landmarks, params: AMCLParams | None = None,
+                 reflector_params: ReflectorAMCLParams | None = None, rng: np.random.Generator | None = None,
+                 initial_pose_std=INITIAL_POSE_STD, range_max: float = 30.0) -> None:
+        super().__init__()
+        self.filter = ReflectorAMCL(occupancy, landmarks, params, reflector_params, rng=rng, range_max=range_max)
+        self.initial_cov = np.diag(np.square(initial_pose_std))
+
+    def reset(self, initial_pose: np.ndarray) -> None:
+        self.filter.initialize(np.asarray(initial_pose, float), self.initial_cov)
+        self.pose = np.asarray(initial_pose, float).copy()
+
+    def update(self, odometry, ranges, angles, returns) -> np.ndarray:
+        self.filter.update(np.asarray(odometry, float), ranges, angles, returns)
+        self.pose = self.filter.estimate()[0]
+        return self.pose
+
+
+class ScanMatchingLocalizer(Localizer):
+    """Hector-SLAM-style scan-to-map matching (Gauss-Newton on a multi-resolution map), odometry-predicted."""
+
+    name = "scan-matching"
+
+    def __init__(self, occupancy: OccupancyMap, **kwargs: Any) -> None:
+        super().__init__()
+        self.matcher = _HectorLocalizer(occupancy, **kwargs)
+
+    def reset(self, initial_pose: np.ndarray) -> None:
+        self.matcher.reset(np.asarray(initial_pose, float))
+        self.pose = np.asarray(initial_pose, float).copy()
+
+    def update(self, odometry, ranges, angles, returns) -> np.ndarray:
+        self.pose = np.asarray(self.matcher.update(np.asarray(odometry, float), ranges, angles), float)
+        return self.pose
+
+
+__all__ = ["AMCLLocalizer", "DeadReckoningLocalizer", "Localizer", "ReflectorAMCLLocalizer",
+           "ScanMatchingLocalizer", "TAMCLLocalizer", "TrilaterationLocalizer"]

@@ -1,0 +1,141 @@
+"""Navigators that dock on a localizer's estimate: one registered policy per localizer (Sec. 4.3.1).
+
+They read only observations and the files a real robot loads (the map and the reflector landmarks, from
+``env.unwrapped.prior_knowledge()``). Each episode gets a fresh localizer whose random generator is seeded
+from the policy's ``seed`` and the episode's first observation, so the same env seed gives the same run.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from mobimanip.classical.amcl import AMCLParams
+from mobimanip.classical.localizers import (
+    AMCLLocalizer,
+    Localizer,
+    ReflectorAMCLLocalizer,
+    ScanMatchingLocalizer,
+    TAMCLLocalizer,
+    TrilaterationLocalizer,
+)
+from mobimanip.classical.reflector_amcl import ReflectorAMCLParams
+from mobimanip.maps import load_landmarks, load_occupancy_map
+from mobimanip.policies.dead_reckoning import DeadReckoningNavigator, NavigatorState
+
+#: AMCL settings of the localization policies, where they differ from nav2's defaults: filter updates
+#: every 2 cm / 0.02 rad (nav2: 0.25 m / 0.2 rad, too coarse to dock within a centimetre) and motion noise
+#: matched to a calibrated base (nav2's 0.2 is deliberately pessimistic), and random-particle recovery
+#: on with ROS 1's values (nav2's default 0 turns it off, and AMCL could never recover a kidnapped robot).
+#: AMCL, T-AMCL and the reflector AMCL all use these, so the comparison is fair.
+DOCKING_AMCL = {"update_min_d": 0.02, "update_min_a": 0.02, "alpha1": 0.05, "alpha2": 0.05, "alpha3": 0.05,
+                "alpha4": 0.05, "recovery_alpha_slow": 0.001, "recovery_alpha_fast": 0.1}
+
+#: Docking on a localizer: stop translating within 2 mm of the estimate, drive again beyond 4 mm (the
+#: estimates jitter by a millimetre or two from scan to scan).
+DOCKING_CONTROLLER = {"position_tolerance": 0.002, "redrive_factor": 2.0, "heading_tolerance": math.radians(0.3)}
+
+
+class LocalizingNavigator(DeadReckoningNavigator):
+    """Turn-drive-turn docking on the estimate of a :class:`~mobimanip.classical.localizers.Localizer`.
+
+    Args:
+        observation_space, action_space: the env's spaces.
+        make_localizer: ``rng -> Localizer``, called at the start of every episode.
+        name: the registered name.
+        seed: seeds the localizers' generators (with the episode's first observation).
+        control_dt: the env step, seconds.
+        controller_kwargs: :class:`~mobimanip.classical.navigation.GoToPoseController` arguments.
+    """
+
+    def __init__(self, observation_space: gym.Space, action_space: gym.spaces.Box,
+                 make_localizer: Callable[[np.random.Generator], Localizer], name: str, seed: int = 0,
+                 control_dt: float = 0.125, **controller_kwargs: Any) -> None:
+        super().__init__(observation_space, action_space, control_dt, **{**DOCKING_CONTROLLER, **controller_kwargs})
+        self.make_localizer = make_localizer
+        self.name = name
+        self.seed = int(seed)
+        beams = observation_space["lidar"].shape[0]
+        self.angles = -math.pi + 2 * math.pi * np.arange(beams) / beams  # the env's documented beam layout
+
+    def estimate(self, observation: dict[str, np.ndarray], state: NavigatorState) -> np.ndarray:
+        initial = np.asarray(observation["initial_pose"], float)
+        if state.localizer is None:
+            entropy = [self.seed, *np.frombuffer(np.asarray(observation["initial_pose"], np.float32).tobytes(),
+                                                 np.uint32).tolist()]
+            state.localizer = self.make_localizer(np.random.default_rng(entropy))
+            state.localizer.reset(initial)
+        mask = np.asarray(observation["reflector_mask"]).astype(bool)
+        returns = np.asarray(observation["reflectors"], float)[mask]
+        return state.localizer.update(np.asarray(observation["odometry"], float),
+                                      np.asarray(observation["lidar"], float), self.angles, returns)
+
+
+def _prior(env: gym.Env):
+    files = env.unwrapped.prior_knowledge()
+    return load_occupancy_map(files["map_yaml"]), load_landmarks(files["landmarks"])
+
+
+def _navigator(env: gym.Env, name: str, make: Callable[[np.random.Generator], Localizer], seed: int,
+               controller: dict[str, Any] | None) -> LocalizingNavigator:
+    dt = getattr(env.unwrapped, "control_dt", 0.125)
+    return LocalizingNavigator(env.observation_space, env.action_space, make, name, seed, dt, **(controller or {}))
+
+
+def _amcl_params(overrides: dict[str, Any] | None) -> AMCLParams:
+    return AMCLParams.from_dict({**DOCKING_AMCL, **(overrides or {})})
+
+
+def make_amcl(env: gym.Env, seed: int = 0, amcl: dict[str, Any] | None = None,
+              controller: dict[str, Any] | None = None) -> LocalizingNavigator:
+    """AMCL on the lidar scan (``amcl``: nav2 parameter overrides)."""
+    occupancy, _ = _prior(env)
+    params = _amcl_params(amcl)
+    return _navigator(env, "amcl", lambda rng: AMCLLocalizer(occupancy, params, rng), seed, controller)
+
+
+def make_reflector_amcl(env: gym.Env, seed: int = 0, amcl: dict[str, Any] | None = None,
+                        reflector: dict[str, Any] | None = None,
+                        controller: dict[str, Any] | None = None) -> LocalizingNavigator:
+    """The paper's reflector-enhanced AMCL (``reflector``: :class:`ReflectorAMCLParams` overrides)."""
+    occupancy, landmarks = _prior(env)
+    params, rparams = _amcl_params(amcl), ReflectorAMCLParams(**(reflector or {}))
+    return _navigator(env, "reflector-amcl",
+                      lambda rng: ReflectorAMCLLocalizer(occupancy, landmarks, params, rparams, rng), seed, controller)
+
+
+def make_t_amcl(env: gym.Env, seed: int = 0, amcl: dict[str, Any] | None = None,
+                controller: dict[str, Any] | None = None) -> LocalizingNavigator:
+    """AMCL re-initialised by trilateration when the two disagree."""
+    occupancy, landmarks = _prior(env)
+    params = _amcl_params(amcl)
+    return _navigator(env, "t-amcl", lambda rng: TAMCLLocalizer(occupancy, landmarks, params, rng), seed,
+                      controller)
+
+
+def make_trilateration(env: gym.Env, seed: int = 0, controller: dict[str, Any] | None = None
+                       ) -> LocalizingNavigator:
+    """Reflector trilateration only (Eq. 1-2)."""
+    _, landmarks = _prior(env)
+    return _navigator(env, "trilateration", lambda rng: TrilaterationLocalizer(landmarks), seed, controller)
+
+
+def make_scan_matching(env: gym.Env, seed: int = 0, matcher: dict[str, Any] | None = None,
+                       controller: dict[str, Any] | None = None) -> LocalizingNavigator:
+    """Hector-SLAM-style scan-to-map matching."""
+    occupancy, _ = _prior(env)
+    return _navigator(env, "scan-matching", lambda rng: ScanMatchingLocalizer(occupancy, **(matcher or {})), seed,
+                      controller)
+
+
+LOCALIZATION_POLICIES = {
+    "amcl": (make_amcl, "AMCL (nav2 likelihood field, KLD sampling) + docking navigator"),
+    "reflector-amcl": (make_reflector_amcl, "the paper's reflector-enhanced AMCL (Alg. 1) + docking navigator"),
+    "t-amcl": (make_t_amcl, "AMCL re-initialised by reflector trilateration + docking navigator"),
+    "trilateration": (make_trilateration, "reflector trilateration only (Eq. 1-2) + docking navigator"),
+    "scan-matching": (make_scan_matching, "Hector-style scan-to-map matching + docking navigator"),
+}

@@ -1,0 +1,241 @@
+"""``mobimanip reproduce localization``: the paper's localization results (Sec. 4.3.1) in simulation.
+
+* Table 2 analogue: N runs from random starts per method; mean |x|, |y| and position error (cm), heading
+  error (rad) and success rate (final position error < 1.1 cm), as Markdown and JSON.
+* Fig. 9 analogue: the position and yaw error of the estimate against time, AMCL vs scan matching vs ours.
+* Fig. 10 analogue: fewer than three reflectors visible for an interval; error against time for
+  trilateration only, AMCL, T-AMCL and ours, and each one's time to get back under 2 cm.
+* Kidnapping: the robot is carried away mid-run; each method's time to recover.
+* The Cramer-Rao lower bound of the position error at the target, beside ours.
+
+Errors in the figures are those of each method's *estimate* against the true pose; Table 2's are those
+of the robot's final pose against the target, as in the paper.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+from tqdm.auto import tqdm
+
+import mobimanip
+from mobimanip import policies
+from mobimanip.classical.reflectors import TriangleLibrary, crlb_position_rms, returns_to_points
+from mobimanip.maps import load_landmarks
+
+ENV_ID = "mobimanip/Localization-v0"
+TABLE_METHODS = ("dead-reckoning", "trilateration", "amcl", "t-amcl", "scan-matching", "reflector-amcl")
+LABELS = {"dead-reckoning": "Dead reckoning", "trilateration": "Trilateration only", "amcl": "AMCL [5]",
+          "t-amcl": "T-AMCL", "scan-matching": "Scan matching (Hector-style) [35]", "reflector-amcl": "Ours"}
+#: The paper's Table 2 (cm, cm, cm, rad, success rate), for the side-by-side.
+PAPER_TABLE2 = {"amcl": (3.91, 3.32, 5.14, 0.027, 0.20), "scan-matching": (4.63, 3.84, 6.12, 0.032, 0.35),
+                "reflector-amcl": (0.82, 0.73, 1.09, 0.017, 0.90)}
+RECOVERED = 0.02  # m: "back under 2 cm"
+
+
+@dataclass
+class Trace:
+    """One episode, step by step (times in s, poses in the map frame)."""
+
+    method: str
+    seed: int
+    time: list[float] = field(default_factory=list)
+    true_pose: list[tuple[float, float, float]] = field(default_factory=list)
+    estimate: list[np.ndarray] = field(default_factory=list)
+    visible: list[int] = field(default_factory=list)
+    final: dict[str, Any] = field(default_factory=dict)
+
+    def errors(self) -> tuple[np.ndarray, np.ndarray]:
+        """Position (m) and yaw (rad) error of the estimate at every step."""
+        truth, est = np.array(self.true_pose), np.array(self.estimate)
+        pos = np.hypot(*(est[:, :2] - truth[:, :2]).T)
+        yaw = np.abs((est[:, 2] - truth[:, 2] + np.pi) % (2 * np.pi) - np.pi)
+        return pos, yaw
+
+    def time_under(self, threshold: float, after: float) -> float | None:
+        """Seconds from ``after`` until the estimate's position error is first below ``threshold`` (None: never)."""
+        pos, _ = self.errors()
+        t = np.array(self.time)
+        hits = np.flatnonzero((t >= after) & (pos < threshold))
+        return None if len(hits) == 0 else float(t[hits[0]] - after)
+
+
+def run_trace(method: str, seed: int, env_kwargs: dict[str, Any] | None = None) -> Trace:
+    """One episode of ``method`` from ``reset(seed=seed)``, recording the estimate after every step."""
+    env = gym.make(ENV_ID, **(env_kwargs or {}))
+    trace = Trace(method, seed)
+    try:
+        policy = policies.make(method, env)
+        obs, info = env.reset(seed=seed)
+        start = np.array([True])
+        while True:
+            # The policy's estimate after predict() is of the pose at which ``obs`` was taken: pair it with
+            # that step's true pose, not the next one (which would add a control period of lag).
+            action, _ = policy.predict(obs, episode_start=start)
+            start = np.array([False])
+            trace.time.append(info["time"])
+            trace.true_pose.append(info["true_pose"])
+            trace.estimate.append(np.array(policy.pose_estimate(), float))
+            trace.visible.append(info["reflectors_visible"])
+            obs, _, terminated, truncated, info = env.step(action)
+            if terminated or truncated:
+                break
+        target = env.unwrapped.target
+        x, y, _ = info["true_pose"]
+        trace.final = {"is_success": bool(info["is_success"]), "position_error": info["position_error"],
+                       "heading_error": info["heading_error"], "x_error": abs(x - target[0]),
+                       "y_error": abs(y - target[1]), "time": info["time"], "collision": info["collision"],
+                       "truncated": bool(truncated and not terminated)}
+    finally:
+        env.close()
+    return trace
+
+
+def table2(runs: int, seed: int, methods=TABLE_METHODS) -> dict[str, Any]:
+    """Table 2 analogue: per method, means over ``runs`` episodes seeded ``seed..seed+runs-1``."""
+    rows: dict[str, Any] = {}
+    for method in methods:
+        finals = [run_trace(method, seed + k).final
+                  for k in tqdm(range(runs), desc=f"table 2: {method}", unit="run", mininterval=1.0)]
+        rows[method] = {
+            "x_cm": 100 * float(np.mean([f["x_error"] for f in finals])),
+            "y_cm": 100 * float(np.mean([f["y_error"] for f in finals])),
+            "position_cm": 100 * float(np.mean([f["position_error"] for f in finals])),
+            "position_cm_std": 100 * float(np.std([f["position_error"] for f in finals])),
+            "theta_rad": float(np.mean([f["heading_error"] for f in finals])),
+            "success_rate": float(np.mean([f["position_error"] < 0.011 for f in finals])),
+            "env_success_rate": float(np.mean([f["is_success"] for f in finals])),
+            "runs": finals,
+        }
+    return rows
+
+
+def table2_markdown(rows: dict[str, Any]) -> str:
+    lines = ["| Method | x (cm) | y (cm) | position (cm) | theta (rad) | success (< 1.1 cm) | paper |",
+             "| --- | ---: | ---: | ---: | ---: | ---: | --- |"]
+    for method, r in rows.items():
+        paper = PAPER_TABLE2.get(method)
+        ref = f"{paper[2]:.2f} cm, {paper[3]:.3f} rad, {paper[4]:.2f}" if paper else ""
+        lines.append(f"| {LABELS.get(method, method)} | {r['x_cm']:.2f} | {r['y_cm']:.2f} | "
+                     f"{r['position_cm']:.2f} ± {r['position_cm_std']:.2f} | {r['theta_rad']:.4f} | "
+                     f"{r['success_rate']:.2f} | {ref} |")
+    return "\n".join(lines)
+
+
+def _plot_errors(traces: list[Trace], path: Path, title: str, shade: tuple[float, float] | None = None) -> Path:
+    fig, (ax_pos, ax_yaw) = plt.subplots(1, 2, figsize=(13, 4.2))
+    for trace in traces:
+        pos, yaw = trace.errors()
+        label = LABELS.get(trace.method, trace.method)
+        ax_pos.plot(trace.time, 100 * pos, label=label)
+        ax_yaw.plot(trace.time, yaw, label=label)
+    for ax, unit in ((ax_pos, "position error of the estimate [cm]"), (ax_yaw, "yaw error of the estimate [rad]")):
+        ax.set_xlabel("time [s]")
+        ax.set_ylabel(unit)
+        ax.set_yscale("log")
+        ax.grid(True, which="both", alpha=0.3)
+        if shade:
+            ax.axvspan(*shade, color="grey", alpha=0.2, label="< 3 reflectors visible")
+    ax_pos.axhline(100 * RECOVERED, color="k", lw=0.8, ls=":")
+    ax_pos.legend(fontsize=8)
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def crlb_at_target(seed: int) -> dict[str, float]:
+    """CRLB of the position error for the reflectors visible at the target of episode ``seed``."""
+    env = gym.make(ENV_ID)
+    env.reset(seed=seed)
+    target = env.unwrapped.target.copy()
+    sensor = env.unwrapped.reflector_sensor
+    files = env.unwrapped.prior_knowledge()
+    env.close()
+    env = gym.make(ENV_ID, start=tuple(target), target=tuple(target), reflector_range_noise=0.0,
+                   reflector_bearing_noise=0.0)
+    obs, _ = env.reset(seed=seed)
+    env.close()
+    landmarks = load_landmarks(files["landmarks"])
+    returns = obs["reflectors"][obs["reflector_mask"].astype(bool)].astype(float)
+    ident = TriangleLibrary(landmarks).identify(returns_to_points(returns[:, 0], returns[:, 1]))
+    xy = landmarks.positions[[list(landmarks.ids).index(i) for i in ident.ids if i >= 0]]
+    rms = crlb_position_rms(xy, target, sensor.range_std, sensor.bearing_std)
+    return {"crlb_position_rms_m": float(rms), "reflectors": len(xy), "target": target.tolist()}
+
+
+def reproduce_localization(runs: int = 20, seed: int = 0, out: str | Path = "reproduce/localization",
+                           methods=TABLE_METHODS) -> dict[str, Any]:
+    """Everything above; writes ``table2.md``, ``table2.json``, ``fig9.png``, ``fig10.png``, ``summary.json``."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    rows = table2(runs, seed, methods)
+    (out / "table2.md").write_text(table2_markdown(rows) + "\n")
+    (out / "table2.json").write_text(json.dumps(rows, indent=2) + "\n")
+
+    fig9 = [run_trace(m, seed) for m in ("amcl", "scan-matching", "reflector-amcl")]
+    _plot_errors(fig9, out / "fig9.png", f"Fig. 9 analogue (seed {seed}): estimate error against time")
+
+    outage = (6.0, 14.0)
+    kwargs = {"reflector_blackouts": [(outage[0], outage[1], 2)], "distance_range": (6.0, 8.0)}
+    fig10 = [run_trace(m, seed, kwargs) for m in ("trilateration", "amcl", "t-amcl", "reflector-amcl")]
+    _plot_errors(fig10, out / "fig10.png", f"Fig. 10 analogue: at most 2 reflectors from {outage[0]} to "
+                 f"{outage[1]} s", shade=outage)
+    after_outage = {t.method: t.time_under(RECOVERED, outage[1]) for t in fig10}
+    during_outage = {}
+    for t in fig10:
+        pos, _ = t.errors()
+        inside = (np.array(t.time) >= outage[0]) & (np.array(t.time) < outage[1])
+        during_outage[t.method] = {"max_cm": 100 * float(pos[inside].max()) if inside.any() else None,
+                                   "mean_cm": 100 * float(pos[inside].mean()) if inside.any() else None}
+
+    kidnap_time = 4.0
+    env = gym.make(ENV_ID)
+    env.reset(seed=seed)
+    work = env.unwrapped.scenario.work_area
+    env.close()
+    kidnap = {"kidnap": (kidnap_time, work.center[0] - 2.5, work.center[1] + 1.0, 0.5), "distance_range": (6.0, 8.0)}
+    kid = [run_trace(m, seed, kidnap) for m in ("amcl", "t-amcl", "scan-matching", "reflector-amcl")]
+    after_kidnap = {t.method: t.time_under(RECOVERED, kidnap_time + 1e-9) for t in kid}
+    _plot_errors(kid, out / "kidnap.png", f"Kidnapping at {kidnap_time} s", shade=(kidnap_time, kidnap_time + 0.125))
+
+    bound = crlb_at_target(seed)
+    summary = {
+        "runs": runs, "seed": seed,
+        "table2": {m: {k: v for k, v in r.items() if k != "runs"} for m, r in rows.items()},
+        "outage": {"interval_s": outage, "time_to_under_2cm_after_s": after_outage,
+                   "estimate_error_during": during_outage},
+        "kidnap": {"at_s": kidnap_time, "to_pose": kidnap["kidnap"][1:], "time_to_under_2cm_s": after_kidnap},
+        "crlb": bound,
+        "version": mobimanip.__version__,
+    }
+    (out / "summary.json").write_text(json.dumps(summary, indent=2, default=float) + "\n")
+    print(table2_markdown(rows))
+    print()
+    ours = rows.get("reflector-amcl")
+    if ours:
+        print(f"CRLB of the position error at the target of seed {seed} ({bound['reflectors']} reflectors): "
+              f"{100 * bound['crlb_position_rms_m']:.3f} cm rms; ours: {ours['position_cm']:.3f} cm mean final error")
+    for name, value in after_outage.items():
+        during = during_outage[name]
+        print(f"reflector outage {outage[0]}-{outage[1]} s: {LABELS[name]} estimate error during it mean "
+              f"{during['mean_cm']:.2f} cm, max {during['max_cm']:.2f} cm; back under 2 cm after it in "
+              f"{'never' if value is None else f'{value:.2f} s'}")
+    for name, value in after_kidnap.items():
+        print(f"after the kidnapping, {LABELS[name]} back under 2 cm in "
+              f"{'never' if value is None else f'{value:.2f} s'}")
+    print(f"wrote {out.resolve()}/{{table2.md,table2.json,fig9.png,fig10.png,kidnap.png,summary.json}}")
+    return summary
+
+
+__all__ = ["Trace", "crlb_at_target", "reproduce_localization", "run_trace", "table2", "table2_markdown"]

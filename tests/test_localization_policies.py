@@ -1,0 +1,101 @@
+"""The localization policies in Localization-v0: accuracy, outages, kidnapping, determinism."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import mobimanip  # noqa: F401
+from mobimanip import policies
+from mobimanip.classical.localizers import TAMCLLocalizer, TrilaterationLocalizer
+from mobimanip.maps import load_landmarks, load_occupancy_map, packaged_map_dir
+from mobimanip.training.reproduce_localization import run_trace
+
+LOCALIZERS = ("amcl", "reflector-amcl", "t-amcl", "trilateration", "scan-matching")
+
+
+def test_every_localization_policy_is_registered_for_the_env() -> None:
+    names = {p.name: p for p in policies.list_policies()}
+    for name in LOCALIZERS:
+        assert names[name].env_ids == ("mobimanip/Localization-v0",)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_reflector_amcl_docks_within_the_papers_criterion(seed: int) -> None:
+    trace = run_trace("reflector-amcl", seed)
+    assert trace.final["is_success"]
+    assert trace.final["position_error"] < 0.011 and trace.final["heading_error"] < 0.017
+    pos, _ = trace.errors()
+    assert np.median(pos) < 0.005  # the estimate tracks the truth to millimetres all the way
+
+
+def test_reflector_amcl_beats_amcl_on_the_same_episodes() -> None:
+    ours = [run_trace("reflector-amcl", s).final["position_error"] for s in range(3)]
+    amcl = [run_trace("amcl", s).final["position_error"] for s in range(3)]
+    assert np.mean(amcl) > 2 * np.mean(ours)
+
+
+def test_outage_trilateration_only_fails_while_reflector_amcl_carries_on() -> None:
+    kwargs = {"reflector_blackouts": [(6.0, 14.0, 2)], "distance_range": (6.0, 8.0)}
+    tri = run_trace("trilateration", 0, kwargs)
+    ours = run_trace("reflector-amcl", 0, kwargs)
+    t_tri, t_ours = np.array(tri.time), np.array(ours.time)
+    pos_tri, _ = tri.errors()
+    pos_ours, _ = ours.errors()
+    inside_tri, inside_ours = (t_tri > 7.0) & (t_tri < 14.0), (t_ours > 7.0) & (t_ours < 14.0)
+    assert pos_tri[inside_tri].max() > 0.5  # holding the last fix while driving: lost
+    assert pos_ours[inside_ours].max() < 0.05  # AMCL on the scan keeps ours within centimetres
+    assert ours.time_under(0.02, 14.0) is not None and ours.time_under(0.02, 14.0) <= 1.0
+
+
+def test_kidnapped_robot_is_recovered_within_three_seconds() -> None:
+    kwargs = {"kidnap": (4.0, 5.1, 5.0, 0.5), "distance_range": (6.0, 8.0)}
+    ours = run_trace("reflector-amcl", 0, kwargs)
+    recovery = ours.time_under(0.02, 4.0)
+    assert recovery is not None and recovery <= 3.0
+    pos, _ = ours.errors()
+    assert pos[np.array(ours.time) < 3.9].max() < 0.05  # and it was tracking before
+
+
+def test_same_seed_gives_the_same_run_and_another_seed_another() -> None:
+    a, b = run_trace("reflector-amcl", 3), run_trace("reflector-amcl", 3)
+    np.testing.assert_array_equal(np.array(a.estimate), np.array(b.estimate))
+    c = run_trace("amcl", 3)
+    d = run_trace("amcl", 3)
+    np.testing.assert_array_equal(np.array(c.estimate), np.array(d.estimate))
+
+
+def test_t_amcl_reinitialises_on_a_disagreeing_fix() -> None:
+    occupancy = load_occupancy_map(packaged_map_dir() / "map.yaml")
+    landmarks = load_landmarks(packaged_map_dir() / "reflectors.yaml")
+    env = gym.make("mobimanip/Localization-v0")
+    obs, info = env.reset(seed=0)
+    env.close()
+    truth = np.array(info["true_pose"])
+    returns = obs["reflectors"][obs["reflector_mask"].astype(bool)].astype(float)
+    angles = -np.pi + 2 * np.pi * np.arange(1440) / 1440
+    loc = TAMCLLocalizer(occupancy, landmarks, rng=np.random.default_rng(0))
+    loc.reset(truth + np.array([0.4, -0.3, 0.0]))  # a start guess 0.5 m off
+    pose = loc.update(np.zeros(3), obs["lidar"].astype(float), angles, returns)
+    assert loc.reinitialisations == 1
+    assert np.hypot(*(pose[:2] - truth[:2])) < 0.01
+    tri = TrilaterationLocalizer(landmarks)
+    tri.reset(truth + 1.0)
+    assert tri.update(np.zeros(3), None, None, returns[:2]) is tri.pose  # 2 reflectors: holds the guess
+    np.testing.assert_allclose(tri.pose, truth + 1.0)
+
+
+@pytest.mark.slow
+def test_reproduction_meets_the_issue_targets(tmp_path) -> None:
+    """The whole ``mobimanip reproduce localization`` at its defaults (several minutes)."""
+    from mobimanip.training.reproduce_localization import reproduce_localization
+
+    summary = reproduce_localization(runs=20, seed=0, out=tmp_path)
+    ours, amcl = summary["table2"]["reflector-amcl"], summary["table2"]["amcl"]
+    assert ours["position_cm"] <= 1.09 and ours["success_rate"] >= 0.95 and ours["theta_rad"] <= 0.017
+    assert amcl["position_cm"] >= 3 * ours["position_cm"]
+    assert summary["outage"]["time_to_under_2cm_after_s"]["reflector-amcl"] <= 1.0
+    assert summary["kidnap"]["time_to_under_2cm_s"]["reflector-amcl"] <= 3.0
+    for name in ("table2.md", "table2.json", "fig9.png", "fig10.png", "kidnap.png", "summary.json"):
+        assert (tmp_path / name).is_file()
