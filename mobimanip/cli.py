@@ -26,11 +26,11 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 
 
 def _cmd_eval(args: argparse.Namespace) -> int:
-    from mobimanip.training.evaluate import evaluate, load_env_kwargs
+    from mobimanip.training.evaluate import evaluate, load_env_kwargs, load_policy_kwargs
 
     _torch_one_thread()
     doc = evaluate(args.env, args.policy, args.episodes, args.seed, load_env_kwargs(args.env_kwargs),
-                   out=args.out, progress=not args.quiet)
+                   load_policy_kwargs(args.policy_kwargs, args.env), out=args.out, progress=not args.quiet)
     summary = doc["summary"]
     print(f"{args.policy} on {args.env}: success rate {summary['success_rate']:.2f} over {args.episodes} episodes")
     for key, stats in summary.items():
@@ -93,6 +93,7 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--seed", type=int, default=0)
     ev.add_argument("--out", default=None, help="results JSON path")
     ev.add_argument("--env-kwargs", default=None, help="YAML file of env kwargs")
+    ev.add_argument("--policy-kwargs", default=None, help="configs/ YAML keyed by env id (e.g. configs/amcl.yml)")
     ev.add_argument("--quiet", action="store_true", help="no progress bar")
     ev.set_defaults(func=_cmd_eval)
 

@@ -28,7 +28,7 @@ def test_demo_writes_map_picture_camera_frame_and_results(tmp_path) -> None:
         assert path.is_file() and str(path) in out.stdout  # it ends by saying where the files are
     assert Image.open(tmp_path / "demo" / "top_down.png").size[0] > 800
     doc = json.loads((tmp_path / "demo" / "results.json").read_text())
-    assert doc["env_id"] == "mobimanip/Localization-v0" and doc["policy"] == "dead-reckoning"
+    assert doc["env_id"] == "mobimanip/Localization-v0" and doc["policy"] == "reflector-amcl"
     assert len(doc["episodes"]) == 1 and "position_error" in doc["summary"]
 
 
@@ -59,3 +59,19 @@ def test_bench_writes_the_documented_json(tmp_path, seconds: str) -> None:
     assert {"step_simulation_per_s", "lidar_scans_per_s", "camera_frames_per_s"} <= raw.keys()
     assert "desk" in raw["camera_bodies_in_view"]  # the camera frames are of the desk scene
     assert "steps/s" in out.stdout  # the printed table
+
+
+def test_eval_takes_policy_kwargs_from_a_configs_file(tmp_path) -> None:
+    import pathlib
+
+    config = pathlib.Path(__file__).resolve().parent.parent / "configs" / "reflector-amcl.yml"
+    out = _run("eval", "--env", "mobimanip/Localization-v0", "--policy", "reflector-amcl", "--episodes", "1",
+               "--policy-kwargs", str(config), "--out", str(tmp_path / "r.json"), "--quiet")
+    assert out.returncode == 0, out.stderr
+    doc = json.loads((tmp_path / "r.json").read_text())
+    assert doc["policy_kwargs"]["reflector"]["alpha"] == 154.0
+    assert doc["summary"]["success_rate"] == 1.0
+    bad = tmp_path / "bad.yml"
+    bad.write_text("mobimanip/Other-v0: {}\n")
+    out = _run("eval", "--env", "mobimanip/Localization-v0", "--policy", "amcl", "--policy-kwargs", str(bad))
+    assert out.returncode == 2 and "Localization-v0" in out.stderr

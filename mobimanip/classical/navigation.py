@@ -33,6 +33,8 @@ class GoToPoseController:
             position tolerances (hysteresis against estimate jitter).
         max_redrives: at most this many such corrections per episode, so that a jittery estimate cannot
             keep the robot circling the target.
+        align_angular_speed: yaw-rate limit of the final turn to the target heading and of the turns
+            within ``reverse_distance`` of the target, rad/s (None: the maximum).
     """
 
     max_linear_speed: float = 0.5
@@ -46,6 +48,7 @@ class GoToPoseController:
     reverse_distance: float = 0.4
     redrive_factor: float = 3.0
     max_redrives: int = 3
+    align_angular_speed: float | None = None
 
     def __post_init__(self) -> None:
         self.reset()
@@ -74,7 +77,9 @@ class GoToPoseController:
             direction = 1.0
             if distance < self.reverse_distance and abs(bearing) > math.pi / 2:
                 bearing, direction = float(wrap_angle(bearing + math.pi)), -1.0
-            omega = math.copysign(self._speed(abs(bearing), self.max_angular_speed, self.angular_decel), bearing)
+            near = distance < self.reverse_distance and self.align_angular_speed is not None
+            turn_limit = self.align_angular_speed if near else self.max_angular_speed
+            omega = math.copysign(self._speed(abs(bearing), turn_limit, self.angular_decel), bearing)
             if abs(bearing) > self.heading_gate:
                 return np.array([0.0, omega])
             v = self._speed(distance, self.max_linear_speed, self.linear_decel) * math.cos(bearing)
@@ -83,5 +88,6 @@ class GoToPoseController:
         if self.phase == "done" or abs(heading_error) <= self.heading_tolerance:
             self.phase = "done"
             return np.zeros(2)
-        speed = self._speed(abs(heading_error), self.max_angular_speed, self.angular_decel)
+        limit = self.max_angular_speed if self.align_angular_speed is None else self.align_angular_speed
+        speed = self._speed(abs(heading_error), limit, self.angular_decel)
         return np.array([0.0, math.copysign(speed, heading_error)])

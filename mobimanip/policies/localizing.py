@@ -28,16 +28,19 @@ from mobimanip.maps import load_landmarks, load_occupancy_map
 from mobimanip.policies.dead_reckoning import DeadReckoningNavigator, NavigatorState
 
 #: AMCL settings of the localization policies, where they differ from nav2's defaults: filter updates
-#: every 2 cm / 0.02 rad (nav2: 0.25 m / 0.2 rad, too coarse to dock within a centimetre) and motion noise
-#: matched to a calibrated base (nav2's 0.2 is deliberately pessimistic), and random-particle recovery
+#: every 2 cm / 0.02 rad (nav2: 0.25 m / 0.2 rad, too coarse to dock within a centimetre); motion noise
+#: alphas of 0.05 (nav2's 0.2 is deliberately pessimistic; 0.005, near the simulated base's true noise,
+#: made AMCL overconfident: 6.4 cm mean final error over 8 runs against 2.9 cm); random-particle recovery
 #: on with ROS 1's values (nav2's default 0 turns it off, and AMCL could never recover a kidnapped robot).
 #: AMCL, T-AMCL and the reflector AMCL all use these, so the comparison is fair.
 DOCKING_AMCL = {"update_min_d": 0.02, "update_min_a": 0.02, "alpha1": 0.05, "alpha2": 0.05, "alpha3": 0.05,
                 "alpha4": 0.05, "recovery_alpha_slow": 0.001, "recovery_alpha_fast": 0.1}
 
 #: Docking on a localizer: stop translating within 2 mm of the estimate, drive again beyond 4 mm (the
-#: estimates jitter by a millimetre or two from scan to scan).
-DOCKING_CONTROLLER = {"position_tolerance": 0.002, "redrive_factor": 2.0, "heading_tolerance": math.radians(0.3)}
+#: estimates jitter by a millimetre or two from scan to scan), and turn to the final heading at 0.4 rad/s
+#: (fast turns spread the particle cloud and the estimate wanders by up to a centimetre).
+DOCKING_CONTROLLER = {"position_tolerance": 0.002, "redrive_factor": 2.0, "heading_tolerance": math.radians(0.3),
+                      "align_angular_speed": 0.4}
 
 
 class LocalizingNavigator(DeadReckoningNavigator):

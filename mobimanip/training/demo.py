@@ -19,7 +19,7 @@ from mobimanip.maps import OCCUPIED, UNKNOWN, load_landmarks, load_occupancy_map
 from mobimanip.training.evaluate import run_episode
 from mobimanip.training.results import results_document, write_results
 
-DEFAULT_POLICY = {"mobimanip/Localization-v0": "dead-reckoning"}
+DEFAULT_POLICY = {"mobimanip/Localization-v0": "reflector-amcl"}
 
 
 def plot_top_down(map_yaml: Path, landmarks_yaml: Path, true_path: np.ndarray, estimated_path: np.ndarray,

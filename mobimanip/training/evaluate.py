@@ -33,6 +33,22 @@ def load_env_kwargs(path: str | Path | None) -> dict[str, Any]:
     return doc
 
 
+def load_policy_kwargs(path: str | Path | None, env_id: str) -> dict[str, Any]:
+    """Policy kwargs for ``env_id`` from a configs/ YAML keyed by env id (rl-baselines3-zoo style)."""
+    if path is None:
+        return {}
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"policy kwargs file not found: {path}")
+    doc = yaml.safe_load(path.read_text()) or {}
+    if not isinstance(doc, dict) or env_id not in doc:
+        raise ValueError(f"{path}: expected a mapping keyed by env id with an entry for {env_id!r}")
+    entry = doc[env_id] or {}
+    if not isinstance(entry, dict):
+        raise ValueError(f"{path}: {env_id}: expected a mapping of policy kwargs")
+    return entry
+
+
 def run_episode(env: gym.Env, policy: Any, seed: int,
                 on_step: Callable[[dict[str, Any], dict[str, Any]], None] | None = None) -> dict[str, Any]:
     """One episode from ``reset(seed=seed)``; returns its metric record (``is_success``, return, length, ...).
