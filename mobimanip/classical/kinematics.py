@@ -22,6 +22,8 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
+from mobimanip.sim.assets import ARM_JOINTS, ROBOT_URDF
+
 __all__ = [
     "DEFAULT_URDF",
     "UR5E_DH",
@@ -31,17 +33,10 @@ __all__ = [
     "dh_forward_kinematics",
 ]
 
-DEFAULT_URDF: Path = Path(__file__).resolve().parents[1] / "sim" / "assets" / "mobile_manipulator.urdf"
-"""The robot URDF of the project (located without importing :mod:`mobimanip.sim`, which imports pybullet)."""
+DEFAULT_URDF: Path = ROBOT_URDF
+"""The robot URDF of the project."""
 
-UR5E_JOINT_NAMES: tuple[str, ...] = (
-    "shoulder_pan_joint",
-    "shoulder_lift_joint",
-    "elbow_joint",
-    "wrist_1_joint",
-    "wrist_2_joint",
-    "wrist_3_joint",
-)
+UR5E_JOINT_NAMES: tuple[str, ...] = ARM_JOINTS
 """Names of the six UR5e joints in the URDF, base to tip."""
 
 

@@ -63,6 +63,8 @@ class Lidar:
         self.angle_min = -math.pi if full_circle else -fov / 2
         self.angles = self.angle_min + self.angle_increment * np.arange(num_beams)
         self._unit = np.stack([np.cos(self.angles), np.sin(self.angles)], axis=1)
+        self._reach = self.range_max * self._unit  # beam end points in the sensor frame
+        self._to_xy = np.empty_like(self._reach)
         self.set_extra_targets(np.zeros((0, 3)))
 
     def set_extra_targets(self, targets: np.ndarray) -> None:
@@ -79,8 +81,9 @@ class Lidar:
         n = self.num_beams
         c, s = math.cos(yaw), math.sin(yaw)
         self._from[:] = origin_xyz
-        self._to[:n, 0] = origin_xyz[0] + self.range_max * (c * self._unit[:, 0] - s * self._unit[:, 1])
-        self._to[:n, 1] = origin_xyz[1] + self.range_max * (s * self._unit[:, 0] + c * self._unit[:, 1])
+        np.matmul(self._reach, np.array([[c, s], [-s, c]]), out=self._to_xy)
+        self._to_xy += origin_xyz[:2]
+        self._to[:n, :2] = self._to_xy
         self._to[:n, 2] = origin_xyz[2]
         return self._from, self._to
 

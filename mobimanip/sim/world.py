@@ -163,12 +163,15 @@ class World:
     def footprint_collides(self, points_xy: np.ndarray) -> bool:
         """Whether any of the map-frame points ``(n, 2)`` lies in an occupied or outside cell."""
         grid = self.collision_grid
-        cells = grid.world_to_cell(points_xy)
         rows, cols = grid.shape
-        inside = (cells[:, 0] >= 0) & (cells[:, 0] < rows) & (cells[:, 1] >= 0) & (cells[:, 1] < cols)
-        if not inside.all():
+        col = ((points_xy[:, 0] - grid.origin[0]) / grid.resolution).astype(np.intp)
+        row = ((points_xy[:, 1] - grid.origin[1]) / grid.resolution).astype(np.intp)
+        # astype truncates towards zero, so -0.5 maps to 0: test the coordinates, not just the indices.
+        if (points_xy[:, 0] < grid.origin[0]).any() or (points_xy[:, 1] < grid.origin[1]).any():
             return True
-        return bool((grid.grid[cells[:, 0], cells[:, 1]] != FREE).any())
+        if (col >= cols).any() or (row >= rows).any():
+            return True
+        return bool(grid.grid[row, col].any())  # FREE is 0; occupied and unknown are not
 
     def export_map_files(self, directory: str | Path, resolution: float = 0.05, lidar_height: float = 0.30) -> Path:
         """Write ``map.yaml``, ``map.pgm`` and ``reflectors.yaml`` into ``directory``; returns it."""

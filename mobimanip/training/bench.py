@@ -123,8 +123,30 @@ def run_bench(env_ids: list[str] | None = None, seconds: float = 3.0, out: str |
         path = Path(out)
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_text(json.dumps(report, indent=2) + "\n")
-        print(f"wrote {path}")
+        plot = plot_localizers(report["localizers"], path.with_name(path.stem + "_localizers.png"))
+        print(f"wrote {path} and {plot}")
     return report
+
+
+def plot_localizers(curves: dict[str, dict[str, list[float]]], path: Path) -> Path:
+    """Update time against particle count, on linear axes so that linear growth reads as a line."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.5, 4))
+    for name, curve in curves.items():
+        ax.plot(curve["particles"], curve["update_ms"], "o-", label=name)
+    ax.axhline(3.0, color="k", ls=":", lw=0.8, label="3 ms")
+    ax.set_xlabel("particles")
+    ax.set_ylabel("one filter update [ms] (60 beams)")
+    ax.grid(True, alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
 
 
 def format_table(report: dict[str, Any]) -> str:

@@ -131,7 +131,8 @@ def table2_markdown(rows: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def _plot_errors(traces: list[Trace], path: Path, title: str, shade: tuple[float, float] | None = None) -> Path:
+def _plot_errors(traces: list[Trace], path: Path, title: str, shade: tuple[float, float] | None = None,
+                 shade_label: str = "< 3 reflectors visible") -> Path:
     fig, (ax_pos, ax_yaw) = plt.subplots(1, 2, figsize=(13, 4.2))
     for trace in traces:
         pos, yaw = trace.errors()
@@ -144,7 +145,7 @@ def _plot_errors(traces: list[Trace], path: Path, title: str, shade: tuple[float
         ax.set_yscale("log")
         ax.grid(True, which="both", alpha=0.3)
         if shade:
-            ax.axvspan(*shade, color="grey", alpha=0.2, label="< 3 reflectors visible")
+            ax.axvspan(*shade, color="grey", alpha=0.2, label=shade_label)
     ax_pos.axhline(100 * RECOVERED, color="k", lw=0.8, ls=":")
     ax_pos.legend(fontsize=8)
     fig.suptitle(title)
@@ -207,7 +208,8 @@ def reproduce_localization(runs: int = 20, seed: int = 0, out: str | Path = "rep
     kidnap = {"kidnap": (kidnap_time, work.center[0] - 2.5, work.center[1] + 1.0, 0.5), "distance_range": (6.0, 8.0)}
     kid = [run_trace(m, seed, kidnap) for m in ("amcl", "t-amcl", "scan-matching", "reflector-amcl")]
     after_kidnap = {t.method: t.time_under(RECOVERED, kidnap_time + 1e-9) for t in kid}
-    _plot_errors(kid, out / "kidnap.png", f"Kidnapping at {kidnap_time} s", shade=(kidnap_time, kidnap_time + 0.125))
+    _plot_errors(kid, out / "kidnap.png", f"Kidnapping at {kidnap_time} s: carried to {kidnap['kidnap'][1:]}",
+                 shade=(kidnap_time, kidnap_time + 0.125), shade_label="kidnapping")
 
     bound = crlb_at_target(seed)
     summary = {
@@ -224,8 +226,9 @@ def reproduce_localization(runs: int = 20, seed: int = 0, out: str | Path = "rep
     print()
     ours = rows.get("reflector-amcl")
     if ours:
-        print(f"CRLB of the position error at the target of seed {seed} ({bound['reflectors']} reflectors): "
-              f"{100 * bound['crlb_position_rms_m']:.3f} cm rms; ours: {ours['position_cm']:.3f} cm mean final error")
+        print(f"single-scan CRLB of the position error at the target of seed {seed} ({bound['reflectors']} "
+              f"reflectors): {100 * bound['crlb_position_rms_m']:.3f} cm rms; ours: {ours['position_cm']:.3f} cm "
+              "mean final error (the filter combines many scans while it docks, so it can go below it)")
     for name, value in after_outage.items():
         during = during_outage[name]
         print(f"reflector outage {outage[0]}-{outage[1]} s: {LABELS[name]} estimate error during it mean "
