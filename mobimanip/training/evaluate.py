@@ -20,33 +20,30 @@ METRIC_KEYS = ("position_error", "heading_error", "collision", "reflectors_visib
                "tracking_error_px", "tracking_error_m", "manipulability", "grasped")
 
 
-def load_env_kwargs(path: str | Path | None) -> dict[str, Any]:
-    """Read env kwargs from a YAML mapping file (None -> ``{}``)."""
-    if path is None:
-        return {}
-    path = Path(path)
+def _load_mapping(path: Path, what: str) -> dict[str, Any]:
+    """A YAML file that holds one mapping; errors name the file and what it was meant to hold."""
     if not path.is_file():
-        raise FileNotFoundError(f"env kwargs file not found: {path}")
+        raise FileNotFoundError(f"{what} file not found: {path}")
     doc = yaml.safe_load(path.read_text()) or {}
     if not isinstance(doc, dict):
-        raise ValueError(f"{path}: expected a mapping of env kwargs, got {type(doc).__name__}")
+        raise ValueError(f"{path}: expected a mapping of {what}, got {type(doc).__name__}")
     return doc
+
+
+def load_env_kwargs(path: str | Path | None) -> dict[str, Any]:
+    """Read env kwargs from a YAML mapping file (None -> ``{}``)."""
+    return {} if path is None else _load_mapping(Path(path), "env kwargs")
 
 
 def load_policy_kwargs(path: str | Path | None, env_id: str) -> dict[str, Any]:
     """Policy kwargs for ``env_id`` from a configs/ YAML keyed by env id (rl-baselines3-zoo style)."""
     if path is None:
         return {}
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"policy kwargs file not found: {path}")
-    doc = yaml.safe_load(path.read_text()) or {}
-    if not isinstance(doc, dict) or env_id not in doc:
-        raise ValueError(f"{path}: expected a mapping keyed by env id with an entry for {env_id!r}")
-    entry = doc[env_id] or {}
-    if not isinstance(entry, dict):
-        raise ValueError(f"{path}: {env_id}: expected a mapping of policy kwargs")
-    return entry
+    doc = _load_mapping(Path(path), "policy kwargs")
+    entry = doc.get(env_id)
+    if env_id not in doc or not isinstance(entry or {}, dict):
+        raise ValueError(f"{path}: expected a mapping keyed by env id with a mapping for {env_id!r}")
+    return entry or {}
 
 
 def run_episode(env: gym.Env, policy: Any, seed: int,
