@@ -571,7 +571,7 @@ class IBVSController:
             q0_dot = np.zeros(kin.nq)
         q_dot = self._solve(q, J_t, v_c[dofs], q0_dot)  # Eq. 13
         q_dot = scale_to_velocity_limit(q_dot, p.max_joint_speed_fraction * kin.v_max)
-        q_dot = np.clip(q_dot, np.minimum((kin.q_lower - q) / dt, 0.0), np.inf)
+        q_dot = np.clip(q_dot, np.minimum((kin.q_lower - q) / dt, 0.0), np.maximum((kin.q_upper - q) / dt, 0.0))
         q_dot = np.where(joint_limit_blocked(q, q_dot, kin.q_lower, kin.q_upper, p.joint_limit_margin), 0.0, q_dot)
 
         status = STATUS_CONVERGED if np.linalg.norm(error) < p.converged_px else STATUS_RUNNING
