@@ -32,6 +32,9 @@ ARM_LOOK_AHEAD = (2.282, -2.39, 2.766, -2.864, -0.826, -2.05)
 
 BASE_MODELS = ("kinematic", "dynamic")
 
+#: Torque limit of each drive-wheel motor in the dynamic base model, N m.
+WHEEL_TORQUE = 60.0
+
 
 def yaw_quaternion(theta: float) -> tuple[float, float, float, float]:
     """Quaternion ``(x, y, z, w)`` of a rotation by ``theta`` radians about z."""
@@ -119,6 +122,7 @@ class MobileManipulator:
         if self.base_model == "dynamic":
             self.sim.set_base_velocity("robot", (0, 0, 0), (0, 0, 0))
             self.sim.reset_joints("robot", self.wheel_joints, [0.0, 0.0])
+            self.sim.velocity_control("robot", self.wheel_joints, [0.0, 0.0], [WHEEL_TORQUE] * 2)  # brakes on
 
     def footprint(self, pose: Sequence[float] | None = None) -> np.ndarray:
         """Chassis outline points ``(n, 2)`` in the map frame for ``pose`` (default: the current pose)."""
@@ -163,7 +167,7 @@ class MobileManipulator:
             v, w = self.twist
             half = assets.WHEEL_SEPARATION / 2
             wheel = np.array([v - w * half, v + w * half]) / assets.WHEEL_RADIUS
-            self.sim.velocity_control("robot", self.wheel_joints, wheel, [60.0, 60.0])
+            self.sim.velocity_control("robot", self.wheel_joints, wheel, [WHEEL_TORQUE] * 2)
             self.sim.step(max(1, round(dt / self.sim.time_step)))
             pos, quat = self.sim.base_pose("robot")
             yaw = math.atan2(2 * (quat[3] * quat[2] + quat[0] * quat[1]), 1 - 2 * (quat[1] ** 2 + quat[2] ** 2))
@@ -192,6 +196,33 @@ class MobileManipulator:
         if self.base_model == "dynamic":
             force = [assets.GRIPPER_FORCE_LIMIT] * 2
             self.sim.position_control("robot", self.finger_joints, [opening / 2, opening / 2], force)
+
+    def command_arm_velocities(self, q_dot: Sequence[float]) -> None:
+        """Joint velocity motors (rad/s) with the UR5e's torque limits; needs ``base_model="dynamic"`` physics.
+
+        Raises:
+            ValueError: for a wrong shape or a velocity beyond the joints' limits.
+        """
+        q_dot = np.asarray(q_dot, dtype=float)
+        if q_dot.shape != (6,) or not np.isfinite(q_dot).all():
+            raise ValueError(f"arm joint velocities must be 6 finite numbers, got {q_dot!r}")
+        if (np.abs(q_dot) > self.arm_max_velocity + 1e-9).any():
+            index = int(np.argmax(np.abs(q_dot) - self.arm_max_velocity))
+            raise ValueError(f"joint velocity {q_dot[index]:.3f} rad/s at index {index} exceeds the UR5e limit "
+                             f"{self.arm_max_velocity[index]:.3f}")
+        self.sim.velocity_control("robot", self.arm_joints, q_dot, self.arm_max_effort)
+
+    def command_gripper(self, opening: float) -> None:
+        """Drive the fingers towards a gap of ``opening`` metres at most with the 2F-85's 110 N and 0.15 m/s."""
+        if not 0.0 <= opening <= 2 * assets.FINGER_STROKE + 1e-9:
+            raise ValueError(f"gripper opening must lie in [0, {2 * assets.FINGER_STROKE}] m, got {opening}")
+        self.sim.position_control("robot", self.finger_joints, [opening / 2, opening / 2],
+                                  [assets.GRIPPER_FORCE_LIMIT] * 2, max_velocity=assets.FINGER_VELOCITY_LIMIT)
+
+    def gripper_opening(self) -> float:
+        """The gap between the fingers, metres."""
+        positions, _ = self.sim.joint_states("robot", self.finger_joints)
+        return float(positions.sum())
 
     def link_pose(self, link: str) -> tuple[np.ndarray, np.ndarray]:
         """World pose ``(position, rotation matrix)`` of a named link's URDF frame."""
