@@ -18,6 +18,12 @@ from mobimanip.sim.scenario import ScenarioError
 
 ENV_IDS = list(mobimanip.ENV_IDS)
 
+#: The ground-truth metrics each stage's ``info`` carries (design.md: is_success plus the stage's metrics).
+INFO_KEYS = {
+    "mobimanip/Localization-v0": {"true_pose", "position_error", "heading_error", "collision"},
+    "mobimanip/TrackGrasp-v0": {"true_pose", "tracking_error_px", "tracking_error_m", "manipulability", "grasped"},
+}
+
 
 def _equal_obs(a: dict | np.ndarray, b: dict | np.ndarray) -> bool:
     if isinstance(a, dict):
@@ -38,6 +44,7 @@ def _rollout(env: gym.Env, seed: int, steps: int) -> list:
 
 
 def test_registry_lists_every_stage_env() -> None:
+    assert set(INFO_KEYS) == set(ENV_IDS)
     assert "mobimanip/Localization-v0" in gym.registry
     gym.register_envs(mobimanip)  # the documented idiom works
     for env_id in ENV_IDS:
@@ -73,7 +80,7 @@ def test_random_rollout_of_1000_steps_stays_in_spaces(env_id: str) -> None:
             assert env.observation_space.contains(obs)
             assert math.isfinite(reward)
             assert isinstance(info["is_success"], bool)
-            assert {"true_pose", "position_error"} <= info.keys()
+            assert INFO_KEYS[env_id] <= info.keys()
             if terminated or truncated:
                 episodes += 1
                 obs, info = env.reset()
@@ -205,7 +212,7 @@ def test_actions_outside_the_box_are_clipped_to_it(env_id: str) -> None:
             twin_obs, *_ = twin.step(clipped)
             assert _equal_obs(obs, twin_obs)
         with pytest.raises(ValueError, match="shape"):
-            env.step(np.zeros(7))
+            env.step(np.zeros(env.action_space.shape[0] + 1))
     finally:
         env.close()
         twin.close()

@@ -2,5 +2,6 @@
 
 from mobimanip.envs.base import MobimanipEnv, validate_action
 from mobimanip.envs.localization import LocalizationEnv
+from mobimanip.envs.track_grasp import TrackGraspEnv
 
-__all__ = ["LocalizationEnv", "MobimanipEnv", "validate_action"]
+__all__ = ["LocalizationEnv", "MobimanipEnv", "TrackGraspEnv", "validate_action"]

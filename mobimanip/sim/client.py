@@ -60,6 +60,8 @@ class SimClient:
         self.bodies: dict[str, int] = {}
         self._pb.setTimeStep(time_step)
         self._pb.setGravity(0.0, 0.0, -9.81)
+        # Contact pairs in a fixed order: a restored state then steps bit for bit like the first time.
+        self._pb.setPhysicsEngineParameter(deterministicOverlappingPairs=1)
         if gui:
             self._pb.configureDebugVisualizer(pybullet.COV_ENABLE_GUI, 0)
 
@@ -229,6 +231,27 @@ class SimClient:
         """World pose of a link's URDF frame (not its centre of mass): ``(position, quaternion xyzw)``."""
         state = self.pb.getLinkState(self.bodies[name], link, computeForwardKinematics=True)
         return np.asarray(state[4]), np.asarray(state[5])
+
+    def fix_base(self, name: str) -> int:
+        """Weld a body's base to the world where it stands (a fixed constraint); returns the constraint id."""
+        position, quaternion = self.pb.getBasePositionAndOrientation(self.bodies[name])
+        return self.pb.createConstraint(self.bodies[name], -1, -1, -1, pybullet.JOINT_FIXED, [0, 0, 0], [0, 0, 0],
+                                        list(position), childFrameOrientation=list(quaternion))
+
+    def link_contact_count(self, name_a: str, link_a: int, name_b: str) -> int:
+        """Contact points between one link of body ``name_a`` and body ``name_b`` (after the last step)."""
+        return len(self.pb.getContactPoints(bodyA=self.bodies[name_a], bodyB=self.bodies[name_b], linkIndexA=link_a))
+
+    def jacobian(self, name: str, link: int, positions: Sequence[float]) -> tuple[np.ndarray, np.ndarray]:
+        """``(linear (3, n), angular (3, n))`` Jacobian of a link frame's origin for all ``n`` movable joints'
+        ``positions`` (pybullet order); for a floating base the first 6 columns are the base's, and the
+        joint columns are expressed in the base's axes."""
+        state = self.pb.getLinkState(self.bodies[name], link, computeForwardKinematics=True)
+        com_to_frame = self.pb.multiplyTransforms(*self.pb.invertTransform(state[0], state[1]), state[4], state[5])
+        zeros = [0.0] * len(positions)
+        linear, angular = self.pb.calculateJacobian(self.bodies[name], link, list(com_to_frame[0]), list(positions),
+                                                    zeros, zeros)
+        return np.asarray(linear), np.asarray(angular)
 
     def contact_count(self, name_a: str, name_b: str | None = None) -> int:
         body_b = -1 if name_b is None else self.bodies[name_b]

@@ -124,6 +124,12 @@ class MobileManipulator:
             self.sim.reset_joints("robot", self.wheel_joints, [0.0, 0.0])
             self.sim.velocity_control("robot", self.wheel_joints, [0.0, 0.0], [WHEEL_TORQUE] * 2)  # brakes on
 
+    def park(self) -> None:
+        """Lock the base where it stands (dynamic model): brakes on and a stand, so it neither rolls nor tips."""
+        if self.base_model != "dynamic":
+            raise ValueError("park() is for base_model='dynamic'; the kinematic base never moves by itself")
+        self.sim.fix_base("robot")
+
     def footprint(self, pose: Sequence[float] | None = None) -> np.ndarray:
         """Chassis outline points ``(n, 2)`` in the map frame for ``pose`` (default: the current pose)."""
         x, y, th = self.pose if pose is None else pose
@@ -218,6 +224,19 @@ class MobileManipulator:
             raise ValueError(f"gripper opening must lie in [0, {2 * assets.FINGER_STROKE}] m, got {opening}")
         self.sim.position_control("robot", self.finger_joints, [opening / 2, opening / 2],
                                   [assets.GRIPPER_FORCE_LIMIT] * 2, max_velocity=assets.FINGER_VELOCITY_LIMIT)
+
+    def tcp_jacobian(self) -> np.ndarray:
+        """``(6, 6)`` Jacobian of the TCP for the arm joints: linear rows first, base_link axes, at the TCP."""
+        movable = sorted(self.wheel_joints + self.arm_joints + self.finger_joints)
+        positions, _ = self.sim.joint_states("robot", movable)
+        linear, angular = self.sim.jacobian("robot", self.links[assets.TCP_LINK], positions)
+        columns = [6 + movable.index(j) for j in self.arm_joints]  # the floating base's 6 columns come first
+        return np.vstack([linear[:, columns], angular[:, columns]])
+
+    def finger_contacts(self, body: str) -> tuple[int, int]:
+        """Contact points of the left and right finger with ``body``."""
+        left, right = (self.links[name] for name in assets.FINGER_LINKS)
+        return self.sim.link_contact_count("robot", left, body), self.sim.link_contact_count("robot", right, body)
 
     def gripper_opening(self) -> float:
         """The gap between the fingers, metres."""

@@ -330,3 +330,32 @@ class WristCamera:
         if segmentation:
             seg = np.where(seg < 0, -1, seg & ((1 << 24) - 1))
         return CameraFrame(rgb=rgb, depth=depth.astype(np.float32), segmentation=seg, K=self.K.copy())
+
+
+def detect_from_mask(frame: CameraFrame, body: int, rng: np.random.Generator, jitter_px: float = 1.5,
+                     miss_prob: float = 0.05, min_pixels: int = 4) -> np.ndarray:
+    """A detector's output for one body, made from the ground-truth segmentation mask plus detector noise.
+
+    The format the learned detector fills later: ``[u, v, w, h, depth, valid]`` with the bounding-box
+    centre ``(u, v)`` and size ``(w, h)`` in pixels, the depth (m) at the centre (the median depth of the
+    body's pixels in the central third of the box, as a depth lookup at a detection centre does) and 1 for
+    a valid detection. The box corners jitter with ``jitter_px`` (Gaussian, px); a body with fewer than
+    ``min_pixels`` pixels, or missed with probability ``miss_prob``, gives all zeros.
+    """
+    if frame.segmentation.size == 0:
+        raise ValueError("the frame has no segmentation mask: capture it with segmentation=True")
+    rows, cols = np.nonzero(frame.segmentation == body)
+    detection = np.zeros(6)
+    if len(rows) < min_pixels or rng.random() < miss_prob:
+        return detection
+    corners = np.array([cols.min(), rows.min(), cols.max() + 1.0, rows.max() + 1.0])
+    corners = corners + jitter_px * rng.standard_normal(4)
+    height, width = frame.segmentation.shape
+    x0, y0, x1, y1 = np.clip(corners, 0.0, [width, height, width, height])
+    if x1 - x0 < 1.0 or y1 - y0 < 1.0:
+        return detection
+    u, v, w, h = (x0 + x1) / 2, (y0 + y1) / 2, x1 - x0, y1 - y0
+    central = (np.abs(cols + 0.5 - u) <= w / 6 + 0.5) & (np.abs(rows + 0.5 - v) <= h / 6 + 0.5)
+    depths = frame.depth[rows[central], cols[central]] if central.any() else frame.depth[rows, cols]
+    detection[:] = (u, v, w, h, float(np.median(depths)), 1.0)
+    return detection

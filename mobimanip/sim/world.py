@@ -148,6 +148,8 @@ class World:
             else:
                 sim.add_box(obj.name, [v / 2 for v in obj.size], [x, y, z], 0.0, obj.mass, obj.color)
             sim.set_collision_group(obj.name, OBJECT_GROUP, ALL_GROUPS)
+            # Felt, cardboard and plastic do not roll or spin freely on a desk (pybullet's defaults are 0).
+            sim.set_friction(obj.name, -1, lateral=0.8, rolling=0.001, spinning=0.002)
         # The floor goes last: TinyRenderer draws bodies in creation order and skips the shading of pixels
         # that are already nearer, so drawing the floor after the desk and objects halves a frame's cost.
         seg = np.array(sc.wall_segments)

@@ -87,7 +87,8 @@ Composed with :data:`CAMERA_BODY_RPY` it gives ``CAMERA_OPTICAL_RPY`` of :mod:`m
 # Masses of the non-arm links [kg].
 _BASE_LINK_MASS = 1.0
 _CHASSIS_MASS = 70.0
-_CHASSIS_COM = (-0.05, 0.0, 0.30)  # behind the axle so that the base rests on the caster [m]
+# Behind the axle (the battery sits at the rear): the base stays on its caster with the arm reaching out.
+_CHASSIS_COM = (-0.20, 0.0, 0.25)  # [m]
 _WHEEL_MASS = 2.0
 _CASTER_MASS = 0.5
 _LIDAR_MASS = 0.1

@@ -81,7 +81,7 @@
   </joint>
   <link name="chassis_link">
     <inertial>
-      <origin xyz="-0.05 0 0.3" rpy="0 0 0"/>
+      <origin xyz="-0.2 0 0.25" rpy="0 0 0"/>
       <mass value="70"/>
       <inertia ixx="3.66735833333" ixy="0" ixz="0" iyy="6.0768225" iyz="0" izz="5.24503583333"/>
     </inertial>

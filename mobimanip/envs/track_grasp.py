@@ -1,0 +1,370 @@
+"""``mobimanip/TrackGrasp-v0``: track a moving object on the desk with the wrist camera, grasp it, lift it."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any, ClassVar
+
+import numpy as np
+from gymnasium import spaces
+
+from mobimanip.envs.base import MobimanipEnv, validate_action
+from mobimanip.sim import assets
+from mobimanip.sim.robot import ARM_DESK_VIEW
+from mobimanip.sim.sensors import WristCamera, detect_from_mask
+
+OBS_MODES = ("state", "detection", "rgbd")
+CONTROLS = ("ee_twist", "joint_velocity")
+MOTIONS = ("linear", "random_walk", "conveyor")
+
+#: The target starts at least this far (m, centre to centre) from every other object.
+START_CLEARANCE = 0.09
+
+#: Finger contacts are checked every this many physics steps (each check is two contact queries).
+CONTACT_CHECK_EVERY = 3
+
+
+class TrackGraspEnv(MobimanipEnv):
+    """Dynamic tracking grasp (paper Sec. 3.2.2 and 4.3.3).
+
+    ## Description
+    The base is parked (locked: it neither rolls nor tips) 0.75 m before the desk centre; the objects of
+    Fig. 11 stand on the desk and one of them, the target, moves on the desk surface (an operator pushing
+    it, or a conveyor). The arm must keep it in view, grasp it with the 2F-85-like gripper and lift it.
+    Physics runs at 240 Hz; the env steps at the controller's rate (``control_hz``, 20 Hz by default).
+    While the target is moved it is carried kinematically; once both fingers touch it, the physics alone
+    holds it.
+
+    ## Action Space
+    ``Box(7,)`` float32, clipped to the box; NaN/inf raise ``ValueError``.
+
+    * ``control="ee_twist"``: TCP twist ``(vx, vy, vz, wx, wy, wz)`` in the base_link frame (m/s, rad/s),
+      mapped to joint velocities by the damped pseudo-inverse of the TCP Jacobian, then the gripper command.
+    * ``control="joint_velocity"``: the six arm joint velocities (rad/s), then the gripper command.
+
+    The gripper command ``g`` in ``[-1, 1]`` sets the finger gap target to ``(g + 1) / 2 * 85 mm``
+    (``-1`` closes with at most 110 N, ``1`` opens).
+
+    ## Observation Space
+    A ``Dict``; every mode has ``joint_pos`` (6, rad), ``joint_vel`` (6, rad/s) and ``gripper`` (1, the
+    finger gap in m). Further:
+
+    * ``state``: ``target_cam`` (3,): the target's centre in the camera's optical frame (m; z forward).
+    * ``detection``: ``detection`` (6,): bounding-box centre ``u, v`` and size ``w, h`` (px), depth at the
+      centre (m) and a validity flag, from the segmentation mask with box jitter and missed frames
+      (:func:`mobimanip.sim.sensors.detect_from_mask`); invalid rows are zero.
+    * ``rgbd``: ``rgb`` (H, W, 3) uint8 and ``depth`` (H, W, 1) float32 m from the wrist camera.
+
+    ## Rewards
+    ``-distance(TCP, target)`` (m) per step, ``+0.5`` per step while the target is lifted by the gripper,
+    ``+10`` on success, ``-5`` if the target leaves the desk.
+
+    ## Starting State
+    The arm looks down at the desk (``ARM_DESK_VIEW``), the gripper is open; the target (``target`` or one
+    drawn uniformly) starts at a random place in the camera's view, at least 9 cm from the other objects
+    (the scenario's place if there is none), and moves at ``object_speed`` m/s: ``linear``
+    (a random direction, bouncing off the desk edges), ``random_walk`` (the heading diffuses at
+    ``turn_std`` rad/sqrt(s)) or ``conveyor`` (along the desk's long side, wrapping round).
+
+    ## Episode End
+    Terminated on success (the target's bottom at least ``lift_height`` above the desk, grasped, for
+    ``hold_time`` s) or when the target falls off the desk. Truncated by the ``TimeLimit`` (400 steps).
+
+    ## Info
+    ``is_success``, ``tracking_error_px`` (target centre to image centre, px; NaN when out of view),
+    ``tracking_error_m`` (TCP to target centre, m), ``manipulability`` (sqrt det(J J^T), Eq. 14),
+    ``grasped``, ``lift_height`` (m), ``target`` (name), ``target_position`` (map frame, m), ``true_pose``
+    (the parked base, map frame). For evaluation only.
+
+    ## Version History
+    * v0: initial release.
+    """
+
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array", "human"], "render_fps": 20}
+
+    def __init__(
+        self,
+        render_mode: str | None = None,
+        scenario: str | Path | None = None,
+        target: str | None = None,
+        object_speed: float = 0.05,
+        motion: str = "linear",
+        turn_std: float = 1.0,
+        obs_mode: str = "state",
+        control: str = "ee_twist",
+        control_hz: float = 20.0,
+        camera_size: Sequence[int] = (128, 128),
+        lighting: str = "normal",
+        detection_jitter_px: float = 1.5,
+        detection_miss_prob: float = 0.05,
+        max_tcp_speed: float = 0.25,
+        max_tcp_angular_speed: float = 1.0,
+        max_joint_speed: float = 1.5,
+        lift_height: float = 0.05,
+        hold_time: float = 1.0,
+    ) -> None:
+        """
+        Args:
+            render_mode: ``"rgb_array"``, ``"human"`` or None.
+            scenario: scenario YAML path; None for the paper's lobby.
+            target: object name to grasp, or None for one drawn at every reset.
+            object_speed: target speed on the desk, m/s.
+            motion: ``"linear"``, ``"random_walk"`` or ``"conveyor"``.
+            turn_std: heading diffusion of ``random_walk``, rad/sqrt(s).
+            obs_mode: ``"state"``, ``"detection"`` or ``"rgbd"``.
+            control: ``"ee_twist"`` or ``"joint_velocity"``.
+            control_hz: env steps per second (the physics runs at 240 Hz).
+            camera_size: ``(width, height)`` of the wrist camera, px.
+            lighting: ``"high"``, ``"normal"`` or ``"dark"`` (Table 3).
+            detection_jitter_px: std of the bounding-box jitter, px.
+            detection_miss_prob: probability that a visible target is not detected in a frame.
+            max_tcp_speed: action bound of the linear TCP twist, m/s.
+            max_tcp_angular_speed: action bound of the angular TCP twist, rad/s.
+            max_joint_speed: action bound of the joint velocities, rad/s (UR5e limit pi).
+            lift_height: success height of the target's bottom above the desk, m.
+            hold_time: how long it must stay there, s.
+        """
+        super().__init__(render_mode, scenario, base_model="dynamic")
+        try:
+            self._configure(target, object_speed, motion, turn_std, obs_mode, control, control_hz, camera_size,
+                            lighting, detection_jitter_px, detection_miss_prob, max_tcp_speed,
+                            max_tcp_angular_speed, max_joint_speed, lift_height, hold_time)
+        except BaseException:
+            self.close()
+            raise
+
+    def _configure(self, target, object_speed, motion, turn_std, obs_mode, control, control_hz, camera_size,
+                   lighting, detection_jitter_px, detection_miss_prob, max_tcp_speed, max_tcp_angular_speed,
+                   max_joint_speed, lift_height, hold_time) -> None:
+        names = self.world.object_names
+        if target is not None and target not in names:
+            raise ValueError(f"target must be one of {list(names)} or None, got {target!r}")
+        for name, value, allowed in (("motion", motion, MOTIONS), ("obs_mode", obs_mode, OBS_MODES),
+                                     ("control", control, CONTROLS)):
+            if value not in allowed:
+                raise ValueError(f"{name} must be one of {allowed}, got {value!r}")
+        for name, value in (("object_speed", object_speed), ("turn_std", turn_std), ("lift_height", lift_height),
+                            ("hold_time", hold_time), ("detection_jitter_px", detection_jitter_px)):
+            if not (math.isfinite(value) and value >= 0):
+                raise ValueError(f"{name} must be a non-negative number, got {value!r}")
+        if not 0 < control_hz <= 240 or 240 % control_hz:
+            raise ValueError(f"control_hz must divide the 240 Hz physics rate, got {control_hz!r}")
+        if not 0 < max_joint_speed <= math.pi:
+            raise ValueError(f"max_joint_speed must lie in (0, pi] rad/s (the UR5e limit), got {max_joint_speed!r}")
+        if not 0 <= detection_miss_prob <= 1:
+            raise ValueError(f"detection_miss_prob must lie in [0, 1], got {detection_miss_prob!r}")
+        self.target_choice, self.motion, self.obs_mode, self.control = target, motion, obs_mode, control
+        self.object_speed, self.turn_std = float(object_speed), float(turn_std)
+        self.control_dt = 1.0 / control_hz
+        self.substeps = round(240 / control_hz)
+        self.lift_height, self.hold_time = float(lift_height), float(hold_time)
+        self.jitter_px, self.miss_prob = float(detection_jitter_px), float(detection_miss_prob)
+        self.camera = WristCamera(self.sim, int(camera_size[0]), int(camera_size[1]), lighting=lighting)
+        desk = self.scenario.desk
+        self.desk_top = desk.size[2]
+        self._desk_lo = np.array(desk.center) - np.array(desk.size[:2]) / 2
+        self._desk_hi = np.array(desk.center) + np.array(desk.size[:2]) / 2
+        self.base_pose = np.array([desk.center[0] - 0.75, desk.center[1], 0.0])
+        self.robot.set_pose(self.base_pose)
+        self.robot.park()
+        self.robot.set_arm(ARM_DESK_VIEW)
+        self.robot.set_gripper(2 * assets.FINGER_STROKE)
+        self.robot.command_gripper(2 * assets.FINGER_STROKE)
+        # Step once and put everything back before the snapshot: the first step of a new constraint (the
+        # parked base) initialises solver state that restoreState does not reset, and without this the first
+        # episode after construction would differ from every later one with the same seed.
+        self.sim.step()
+        self.robot.set_pose(self.base_pose)
+        self.robot.set_arm(ARM_DESK_VIEW)
+        self.robot.set_gripper(2 * assets.FINGER_STROKE)
+        self._snapshot()
+        self._heights = {o.name: o.standing_height for o in self.scenario.objects}
+
+        if control == "ee_twist":
+            high = np.r_[[max_tcp_speed] * 3, [max_tcp_angular_speed] * 3, 1.0].astype(np.float32)
+        else:
+            high = np.r_[[max_joint_speed] * 6, 1.0].astype(np.float32)
+        self.action_space = spaces.Box(-high, high, dtype=np.float32)
+        lower, upper = self.robot.arm_lower.astype(np.float32), self.robot.arm_upper.astype(np.float32)
+        vmax = self.robot.arm_max_velocity.astype(np.float32) * 2  # motors may overshoot briefly
+        obs: dict[str, spaces.Space] = {
+            "joint_pos": spaces.Box(lower, upper, dtype=np.float32),
+            "joint_vel": spaces.Box(-vmax, vmax, dtype=np.float32),
+            "gripper": spaces.Box(0.0, 2 * assets.FINGER_STROKE + 0.01, (1,), np.float32),
+        }
+        w, h = self.camera.width, self.camera.height
+        if obs_mode == "state":
+            obs["target_cam"] = spaces.Box(-10.0, 10.0, (3,), np.float32)
+        elif obs_mode == "detection":
+            obs["detection"] = spaces.Box(np.zeros(6, np.float32),
+                                          np.array([w, h, w, h, self.camera.far, 1.0], np.float32), dtype=np.float32)
+        else:
+            obs["rgb"] = spaces.Box(0, 255, (h, w, 3), np.uint8)
+            obs["depth"] = spaces.Box(0.0, self.camera.far * 1.1, (h, w, 1), np.float32)
+        self.observation_space = spaces.Dict(obs)
+        self.target_name = names[0]
+        self.time = 0.0
+
+    # -- target motion ------------------------------------------------------------------------
+    def _start_motion(self) -> None:
+        """Put the target in the camera's view, clear of the other objects, and pick its heading."""
+        if self.motion == "conveyor":
+            self._heading = math.pi / 2  # along +y, the desk's long side in the paper's lobby
+        else:
+            self._heading = float(self.np_random.uniform(-math.pi, math.pi))
+        position, rotation = self.robot.camera_pose()
+        centre = position[:2] + rotation[:2, 2] * (position[2] - self.desk_top) / max(-rotation[2, 2], 1e-3)
+        others = np.array([self.sim.base_pose(n)[0][:2] for n in self.world.object_names if n != self.target_name])
+        half = np.array([0.10, 0.15])  # the start window, m: about the middle of a 128 px view at 0.6 m
+        lo, hi = np.maximum(centre - half, self._desk_lo + 0.05), np.minimum(centre + half, self._desk_hi - 0.05)
+        xy = self.sim.base_pose(self.target_name)[0][:2].copy()
+        for _ in range(100):  # seeded rejection sampling; keep the scenario's place if the desk is too crowded
+            candidate = self.np_random.uniform(lo, hi)
+            if len(others) == 0 or np.min(np.hypot(*(others - candidate).T)) > START_CLEARANCE:
+                xy = candidate
+                break
+        self._target_xy = xy
+        self._target_z = self.desk_top + self._heights[self.target_name] / 2
+        self.sim.set_base_pose(self.target_name, (xy[0], xy[1], self._target_z), (0.0, 0.0, 0.0, 1.0))
+
+    def _advance_target(self, dt: float) -> None:
+        """Move the (not yet grasped) target ``dt`` seconds along its path; it stays upright and on the desk."""
+        margin = 0.05
+        lo, hi = self._desk_lo + margin, self._desk_hi - margin
+        if self.motion == "random_walk":
+            self._heading += self.turn_std * math.sqrt(dt) * float(self.np_random.standard_normal())
+        step = self.object_speed * dt * np.array([math.cos(self._heading), math.sin(self._heading)])
+        xy = self._target_xy + step
+        if self.motion == "conveyor":
+            if xy[1] > hi[1]:
+                xy[1] = lo[1]
+        else:
+            for axis in (0, 1):  # bounce off the desk edges
+                if not lo[axis] <= xy[axis] <= hi[axis]:
+                    xy[axis] = np.clip(xy[axis], lo[axis], hi[axis])
+                    c, s = math.cos(self._heading), math.sin(self._heading)
+                    self._heading = math.atan2(s if axis == 0 else -s, -c if axis == 0 else c)
+        velocity = (xy - self._target_xy) / dt
+        self._target_xy = xy
+        self.sim.set_base_pose(self.target_name, (xy[0], xy[1], self._target_z), (0.0, 0.0, 0.0, 1.0))
+        self.sim.set_base_velocity(self.target_name, (velocity[0], velocity[1], 0.0), (0.0, 0.0, 0.0))
+
+    # -- gym API --------------------------------------------------------------------------------
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None
+              ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+        super().reset(seed=seed)
+        self._restore()
+        names = self.world.object_names
+        self.target_name = self.target_choice or names[int(self.np_random.integers(len(names)))]
+        self._start_motion()
+        self.time = 0.0
+        self._held = 0.0
+        self._grasped = False
+        self._last_frame = None
+        obs = self._observe()
+        return obs, self._info(False)
+
+    def step(self, action: Any) -> tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
+        command = validate_action(action, self.action_space)
+        if self.control == "ee_twist":
+            jac = self.robot.tcp_jacobian()
+            q_dot = jac.T @ np.linalg.solve(jac @ jac.T + 1e-4 * np.eye(6), command[:6])
+        else:
+            q_dot = command[:6]
+        limit = self.robot.arm_max_velocity
+        scale = max(1.0, float(np.max(np.abs(q_dot) / limit)))  # keep the direction, respect the limits
+        self.robot.command_arm_velocities(q_dot / scale)
+        self.robot.command_gripper((float(command[6]) + 1.0) / 2.0 * 2 * assets.FINGER_STROKE)
+        dt = self.sim.time_step
+        for k in range(self.substeps):
+            if not self._grasped:
+                self._advance_target(dt)
+            self.sim.step()
+            if (k + 1) % CONTACT_CHECK_EVERY == 0 or k == self.substeps - 1:
+                left, right = self.robot.finger_contacts(self.target_name)
+                self._grasped = left > 0 and right > 0
+        self.time += self.control_dt
+        position = self.sim.base_pose(self.target_name)[0]
+        lift = position[2] - self._heights[self.target_name] / 2 - self.desk_top
+        lifted = self._grasped and lift >= self.lift_height
+        self._held = self._held + self.control_dt if lifted else 0.0
+        success = self._held >= self.hold_time - 1e-9
+        on_desk = bool(np.all(position[:2] >= self._desk_lo - 0.02) and np.all(position[:2] <= self._desk_hi + 0.02))
+        fell = position[2] < self.desk_top - 0.05 or (not on_desk and position[2] < self.desk_top + 0.02)
+        obs = self._observe()
+        info = self._info(success)
+        reward = -info["tracking_error_m"] + (0.5 if lifted else 0.0) + (10.0 if success else 0.0)
+        reward -= 5.0 if fell else 0.0
+        return obs, float(reward), bool(success or fell), False, info
+
+    # -- observations ---------------------------------------------------------------------------
+    def _target_in_camera(self) -> np.ndarray:
+        position, rotation = self.robot.camera_pose()
+        return rotation.T @ (self.sim.base_pose(self.target_name)[0] - position)
+
+    def _observe(self) -> dict[str, np.ndarray]:
+        q, qd = self.robot.arm_state()
+        space = self.observation_space
+        obs = {"joint_pos": np.clip(q, space["joint_pos"].low, space["joint_pos"].high).astype(np.float32),
+               "joint_vel": np.clip(qd, space["joint_vel"].low, space["joint_vel"].high).astype(np.float32),
+               "gripper": np.array([np.clip(self.robot.gripper_opening(), 0.0, space["gripper"].high[0])],
+                                   np.float32)}
+        if self.obs_mode == "state":
+            obs["target_cam"] = np.clip(self._target_in_camera(), -10.0, 10.0).astype(np.float32)
+            return obs
+        position, rotation = self.robot.camera_pose()
+        frame = self.camera.capture(position, rotation, self.np_random, segmentation=self.obs_mode == "detection")
+        self._last_frame = frame
+        if self.obs_mode == "detection":
+            obs["detection"] = detect_from_mask(frame, self.sim.bodies[self.target_name], self.np_random,
+                                                self.jitter_px, self.miss_prob).astype(np.float32)
+        else:
+            obs["rgb"] = frame.rgb
+            obs["depth"] = np.clip(frame.depth, 0.0, space["depth"].high.max())[..., None]
+        return obs
+
+    def _info(self, success: bool) -> dict[str, Any]:
+        position = self.sim.base_pose(self.target_name)[0]
+        tcp, _ = self.robot.link_pose(assets.TCP_LINK)
+        in_cam = self._target_in_camera()
+        K = self.camera.K
+        if in_cam[2] > 1e-3:
+            u, v = K[0, 0] * in_cam[0] / in_cam[2] + K[0, 2], K[1, 1] * in_cam[1] / in_cam[2] + K[1, 2]
+            inside = 0 <= u < self.camera.width and 0 <= v < self.camera.height
+            error_px = float(math.hypot(u - K[0, 2], v - K[1, 2])) if inside else float("nan")
+        else:
+            error_px = float("nan")
+        jac = self.robot.tcp_jacobian()
+        base = self.robot.pose
+        return {
+            "is_success": bool(success),
+            "true_pose": (float(base[0]), float(base[1]), float(base[2])),
+            "tracking_error_px": error_px,
+            "tracking_error_m": float(np.linalg.norm(position - tcp)),
+            "manipulability": float(math.sqrt(max(np.linalg.det(jac @ jac.T), 0.0))),
+            "grasped": bool(self._grasped),
+            "lift_height": float(position[2] - self._heights[self.target_name] / 2 - self.desk_top),
+            "target": self.target_name,
+            "target_position": tuple(float(v) for v in position),
+            "time": self.time,
+        }
+
+    def raw_step_calls(self, poses: np.ndarray | None = None) -> Callable[[], None]:
+        """The simulator calls one step makes: the target moves and the physics steps ``substeps`` times, plus
+        one camera frame in the image modes (``poses`` is ignored: the base does not move here)."""
+        position, _ = self.sim.base_pose(self.target_name)
+        quaternion = (0.0, 0.0, 0.0, 1.0)
+        camera_pose = self.robot.camera_pose()
+        rng = np.random.default_rng(0)
+        segmentation = self.obs_mode == "detection"
+
+        def call() -> None:
+            for _ in range(self.substeps):
+                self.sim.set_base_pose(self.target_name, position, quaternion)
+                self.sim.step()
+            if self.obs_mode != "state":
+                self.camera.capture(*camera_pose, rng, segmentation=segmentation)
+
+        return call

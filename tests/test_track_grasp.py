@@ -1,0 +1,97 @@
+"""Behaviour of mobimanip/TrackGrasp-v0: the moving target, detections, control modes, bad kwargs."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import mobimanip  # noqa: F401
+from mobimanip.sim import assets
+
+ENV_ID = "mobimanip/TrackGrasp-v0"
+
+
+def _still(env: gym.Env) -> np.ndarray:
+    """No arm motion, gripper open."""
+    action = np.zeros(env.action_space.shape, np.float32)
+    action[6] = 1.0
+    return action
+
+
+@pytest.mark.parametrize("motion", ["linear", "conveyor", "random_walk"])
+def test_target_moves_at_the_commanded_speed_on_the_desk(motion: str) -> None:
+    env = gym.make(ENV_ID, target="cube", motion=motion, object_speed=0.05)
+    _, info = env.reset(seed=1)
+    start = np.array(info["target_position"])
+    path = [start]
+    for _ in range(20):  # 1 s
+        *_, info = env.step(_still(env))
+        path.append(np.array(info["target_position"]))
+    env.close()
+    steps = np.linalg.norm(np.diff(np.array(path)[:, :2], axis=0), axis=1)
+    # 0.05 m/s x 0.05 s per step (a bounce or a conveyor wrap makes one step shorter or jump)
+    assert np.median(steps) == pytest.approx(0.05 * 0.05, rel=0.05)
+    assert abs(path[-1][2] - start[2]) < 1e-3  # it slides upright on the desk
+    if motion == "conveyor":
+        assert np.all(np.diff(np.array(path)[:, 1])[np.abs(np.diff(np.array(path)[:, 1])) < 0.1] > 0)
+
+
+def test_detection_box_is_centred_on_the_targets_projection() -> None:
+    env = gym.make(ENV_ID, target="tennis_ball", obs_mode="detection", object_speed=0.0, detection_jitter_px=0.0,
+                   detection_miss_prob=0.0)
+    obs, info = env.reset(seed=0)
+    u, v, w, h, depth, valid = obs["detection"]
+    camera = env.unwrapped.camera
+    assert valid == 1.0 and w > 3 and h > 3
+    K = camera.K
+    # tracking_error_px is the projected centre's distance from the principal point
+    assert np.hypot(u - K[0, 2], v - K[1, 2]) == pytest.approx(info["tracking_error_px"], abs=2.0)
+    in_cam = env.unwrapped._target_in_camera()
+    assert in_cam[2] - 0.0335 - 0.01 < depth < in_cam[2]  # the ball's near surface, not its centre
+    env.close()
+    missed = gym.make(ENV_ID, target="tennis_ball", obs_mode="detection", object_speed=0.0, detection_miss_prob=1.0)
+    obs, _ = missed.reset(seed=0)
+    missed.close()
+    assert np.array_equal(obs["detection"], np.zeros(6, np.float32))
+
+
+def test_ee_twist_moves_the_tcp_along_the_command() -> None:
+    env = gym.make(ENV_ID, object_speed=0.0)
+    env.reset(seed=0)
+    robot = env.unwrapped.robot
+    before, _ = robot.link_pose(assets.TCP_LINK)
+    action = _still(env)
+    action[2] = 0.1  # up at 0.1 m/s
+    for _ in range(10):  # 0.5 s
+        env.step(action)
+    after, _ = robot.link_pose(assets.TCP_LINK)
+    env.close()
+    assert after[2] - before[2] == pytest.approx(0.05, rel=0.25)
+    assert np.hypot(*(after[:2] - before[:2])) < 0.01
+
+
+def test_rgbd_frames_have_the_configured_size_and_lighting() -> None:
+    means = {}
+    for lighting in ("high", "dark"):
+        env = gym.make(ENV_ID, obs_mode="rgbd", camera_size=(96, 64), lighting=lighting)
+        obs, _ = env.reset(seed=0)
+        env.close()
+        assert obs["rgb"].shape == (64, 96, 3) and obs["depth"].shape == (64, 96, 1)
+        assert 0.2 < float(np.median(obs["depth"])) < 1.0  # the desk top below the camera
+        means[lighting] = float(obs["rgb"].mean())
+    assert means["dark"] < 0.6 * means["high"]
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    ({"target": "teapot"}, "target"),
+    ({"obs_mode": "pixels"}, "obs_mode"),
+    ({"control": "torque"}, "control"),
+    ({"motion": "orbit"}, "motion"),
+    ({"control_hz": 7.0}, "control_hz"),
+    ({"max_joint_speed": 4.0}, "max_joint_speed"),
+    ({"object_speed": -0.1}, "object_speed"),
+])
+def test_bad_kwargs_are_named(kwargs: dict, message: str) -> None:
+    with pytest.raises(ValueError, match=message):
+        gym.make(ENV_ID, **kwargs)
