@@ -29,7 +29,7 @@ setup(
         "tqdm>=4.60",
         "matplotlib>=3.7",
     ],
-    extras_require={"test": ["pytest>=7", "hypothesis>=6", "ruff>=0.4"]},
+    extras_require={"test": ["pytest>=7", "hypothesis>=6", "ruff>=0.4", "scipy>=1.10"]},
     entry_points={"console_scripts": ["mobimanip=mobimanip.cli:main"]},
     classifiers=[
         "Programming Language :: Python :: 3",
