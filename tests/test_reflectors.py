@@ -12,6 +12,7 @@ from mobimanip.classical.reflectors import (
     TriangleLibrary,
     crlb_position_rms,
     linear_trilateration,
+    locate,
     position_crlb,
     returns_to_points,
     trilaterate,
@@ -343,3 +344,14 @@ def test_bad_input_raises_clear_errors() -> None:
 def test_returns_to_points_in_sensor_frame() -> None:
     points = returns_to_points(np.array([2.0, 1.0, 3.0]), np.array([0.0, math.pi / 2, -math.pi / 2]))
     np.testing.assert_allclose(points, [[2.0, 0.0], [0.0, 1.0], [0.0, -3.0]], atol=1e-15)
+
+
+def test_locate_identifies_and_trilaterates_in_one_call(lobby: Landmarks, library: TriangleLibrary) -> None:
+    pose = np.array([7.6, 4.0, 0.4])
+    ranges, bearings, rows = _observe(lobby.positions, pose)
+    fix = locate(library, np.c_[ranges, bearings])
+    assert fix is not None
+    np.testing.assert_allclose(fix.landmarks_xy, lobby.positions[rows], atol=1e-12)  # in the returns' order
+    np.testing.assert_allclose(fix.trilateration.pose, pose, atol=1e-9)
+    assert locate(library, np.c_[ranges, bearings][:2]) is None  # two reflectors cannot give a fix
+    np.testing.assert_allclose(library.positions_of(lobby.ids[[3, 0]]), lobby.positions[[3, 0]])

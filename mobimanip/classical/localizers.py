@@ -25,7 +25,7 @@ import numpy as np
 from mobimanip.classical.amcl import AMCL, AMCLParams
 from mobimanip.classical.geometry import compose, wrap_angle
 from mobimanip.classical.reflector_amcl import ReflectorAMCL, ReflectorAMCLParams
-from mobimanip.classical.reflectors import TriangleLibrary, returns_to_points, trilaterate
+from mobimanip.classical.reflectors import TriangleLibrary, Trilateration, locate
 from mobimanip.classical.scan_matching import ScanMatchingLocalizer as _HectorLocalizer
 from mobimanip.maps import Landmarks, OccupancyMap
 
@@ -74,19 +74,12 @@ class TrilaterationLocalizer(Localizer):
                  bearing_std: float = math.radians(0.1)) -> None:
         super().__init__()
         self.library = TriangleLibrary(landmarks, tolerance=tolerance)
-        self._xy = {int(i): p for i, p in zip(landmarks.ids, landmarks.positions, strict=True)}
         self.range_std, self.bearing_std = range_std, bearing_std
 
-    def fix(self, returns: np.ndarray) -> Any:
-        """The trilateration of ``returns`` (a :class:`~mobimanip.classical.reflectors.Trilateration`) or None."""
-        if len(returns) < 3:
-            return None
-        ident = self.library.identify(returns_to_points(returns[:, 0], returns[:, 1]))
-        if ident.num_identified < 3:
-            return None
-        known = ident.ids >= 0
-        xy = np.array([self._xy[int(i)] for i in ident.ids[known]])
-        return trilaterate(xy, returns[known, 0], returns[known, 1], self.range_std, self.bearing_std)
+    def fix(self, returns: np.ndarray) -> Trilateration | None:
+        """The trilateration of ``returns`` ``(k, 2)``, or None with fewer than three identified reflectors."""
+        found = locate(self.library, returns, self.range_std, self.bearing_std)
+        return None if found is None else found.trilateration
 
     def reset(self, initial_pose: np.ndarray) -> None:
         self.pose = np.asarray(initial_pose, float).copy()

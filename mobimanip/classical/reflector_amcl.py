@@ -48,7 +48,7 @@ import numpy as np
 
 from mobimanip.classical.amcl import AMCL, AMCLParams
 from mobimanip.classical.geometry import wrap_angle
-from mobimanip.classical.reflectors import TriangleLibrary, returns_to_points, trilaterate
+from mobimanip.classical.reflectors import TriangleLibrary, locate
 from mobimanip.maps import Landmarks, OccupancyMap
 
 #: ``(2 pi)^(-3/2)``, the constant of Eq. 3.
@@ -174,26 +174,11 @@ class ReflectorAMCL:
         self.rng = rng if rng is not None else np.random.default_rng()
         self.amcl = AMCL(occupancy, amcl_params, rng=self.rng, range_max=range_max)
         self.library = TriangleLibrary(landmarks, tolerance=self.params.match_tolerance)
-        self._landmark_xy = {int(i): p for i, p in zip(landmarks.ids, landmarks.positions, strict=True)}
         self.last_fix: np.ndarray | None = None
         self.last_status = "init"
 
     def initialize(self, mean: np.ndarray, cov: np.ndarray) -> None:
         self.amcl.initialize(mean, cov)
-
-    def trilateration(self, returns: np.ndarray):
-        """Identify the reflectors in ``returns`` ``(k, 2)`` (range, bearing) and trilaterate.
-
-        Returns:
-            ``(trilateration or None, identification)``; None when fewer than 3 are identified.
-        """
-        ident = self.library.identify(returns_to_points(returns[:, 0], returns[:, 1]))
-        if ident.num_identified < 3:
-            return None, ident
-        known = ident.ids >= 0
-        xy = np.array([self._landmark_xy[int(i)] for i in ident.ids[known]])
-        tri = trilaterate(xy, returns[known, 0], returns[known, 1], self.params.range_std, self.params.bearing_std)
-        return (tri, xy, returns[known, 1]), ident
 
     def update(self, odometry: np.ndarray, ranges: np.ndarray, angles: np.ndarray, returns: np.ndarray) -> str:
         """One filter cycle. ``returns``: the valid ``(range, bearing)`` rows of the reflector observation.
@@ -202,12 +187,12 @@ class ReflectorAMCL:
             ``"reflectors"`` (Algorithm 1 lines 12-26 ran), ``"amcl"`` (plain AMCL updated) or
             ``"idle"`` (plain AMCL, below its update thresholds).
         """
-        fix, _ident = self.trilateration(returns) if len(returns) >= 3 else (None, None)
-        if fix is None:
+        p = self.params
+        fix = locate(self.library, returns, p.range_std, p.bearing_std)  # Algorithm 1, line 2
+        if fix is None:  # lines 3-10: plain AMCL
             self.last_status = "amcl" if self.amcl.update(odometry, ranges, angles) else "idle"
             return self.last_status
-        tri, xy, bearings = fix
-        p = self.params
+        tri, xy, bearings = fix.trilateration, fix.landmarks_xy, fix.bearings
         amcl = self.amcl
         amcl.predict(odometry, force_update=True)  # line 12: motion model
         mu_g = tri.pose

@@ -212,6 +212,11 @@ class TriangleLibrary:
     def __len__(self) -> int:
         return len(self.entries)
 
+    def positions_of(self, ids: np.ndarray) -> np.ndarray:
+        """Map-frame positions ``(k, 2)`` of the landmarks with these ids, metres."""
+        index = {int(i): k for k, i in enumerate(self._ids)}
+        return self._xy[[index[int(i)] for i in np.asarray(ids).reshape(-1)]]
+
     # ------------------------------------------------------------------ library look-up (Sec. 3.1.2)
     def _candidate_pairs(self, sides: np.ndarray, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Vectorised :meth:`candidates` for ``(t, 3)`` descending sides with per-row tolerance ``tau`` (t,).
@@ -627,6 +632,47 @@ def trilaterate(landmarks_xy: np.ndarray, ranges: np.ndarray, bearings: np.ndarr
     mapped = pose[:2] + np.stack([r * np.cos(phi), r * np.sin(phi)], axis=1) @ np.array([[c, s], [-s, c]])
     rms = float(np.sqrt(np.mean(np.sum((mapped - xy) ** 2, axis=1))))
     return Trilateration(pose=pose, cov=cov, rms_residual=rms)
+
+
+@dataclass(frozen=True)
+class ReflectorFix:
+    """The identified reflectors of one scan and the pose they give.
+
+    Attributes:
+        trilateration: ``mu_G`` and its covariance (Eq. 1-2).
+        landmarks_xy: ``(k, 2)`` map positions of the identified reflectors, metres.
+        ranges: ``(k,)`` their measured ranges, metres.
+        bearings: ``(k,)`` their observed bearings ``phi_i``, radians.
+    """
+
+    trilateration: Trilateration
+    landmarks_xy: np.ndarray
+    ranges: np.ndarray
+    bearings: np.ndarray
+
+
+def locate(library: TriangleLibrary, returns: np.ndarray, range_std: float = 0.004,
+           bearing_std: float = math.radians(0.1)) -> ReflectorFix | None:
+    """Sec. 3.1.2-3.1.3 end to end: identify the returns by triangle matching, then trilaterate them.
+
+    Args:
+        library: the template library M.
+        returns: ``(k, 2)`` valid reflector returns ``(range m, bearing rad)`` in the sensor frame.
+        range_std, bearing_std: the reflector noise, for the trilateration's weights.
+
+    Returns:
+        The fix, or None when fewer than three reflectors are identified.
+    """
+    returns = np.asarray(returns, dtype=float).reshape(-1, 2)
+    if len(returns) < 3:
+        return None
+    ident = library.identify(returns_to_points(returns[:, 0], returns[:, 1]))
+    if ident.num_identified < 3:
+        return None
+    known = ident.ids >= 0
+    xy = library.positions_of(ident.ids[known])
+    ranges, bearings = returns[known, 0], returns[known, 1]
+    return ReflectorFix(trilaterate(xy, ranges, bearings, range_std, bearing_std), xy, ranges, bearings)
 
 
 def position_crlb(landmarks_xy: np.ndarray, pose: np.ndarray, range_std: float = 0.004,

@@ -29,7 +29,7 @@ from tqdm.auto import tqdm
 
 import mobimanip
 from mobimanip import policies
-from mobimanip.classical.reflectors import TriangleLibrary, crlb_position_rms, returns_to_points
+from mobimanip.classical.reflectors import TriangleLibrary, crlb_position_rms, locate
 from mobimanip.maps import load_landmarks
 
 ENV_ID = "mobimanip/Localization-v0"
@@ -169,8 +169,10 @@ def crlb_at_target(seed: int) -> dict[str, float]:
     env.close()
     landmarks = load_landmarks(files["landmarks"])
     returns = obs["reflectors"][obs["reflector_mask"].astype(bool)].astype(float)
-    ident = TriangleLibrary(landmarks).identify(returns_to_points(returns[:, 0], returns[:, 1]))
-    xy = landmarks.positions[[list(landmarks.ids).index(i) for i in ident.ids if i >= 0]]
+    fix = locate(TriangleLibrary(landmarks), returns, sensor.range_std, sensor.bearing_std)
+    if fix is None:
+        raise RuntimeError(f"fewer than 3 reflectors identified at the target {target} of seed {seed}")
+    xy = fix.landmarks_xy
     rms = crlb_position_rms(xy, target, sensor.range_std, sensor.bearing_std)
     return {"crlb_position_rms_m": float(rms), "reflectors": len(xy), "target": target.tolist()}
 
