@@ -47,7 +47,7 @@ def test_detection_box_is_centred_on_the_targets_projection() -> None:
     K = camera.K
     # tracking_error_px is the projected centre's distance from the principal point
     assert np.hypot(u - K[0, 2], v - K[1, 2]) == pytest.approx(info["tracking_error_px"], abs=2.0)
-    in_cam = env.unwrapped._target_in_camera()
+    in_cam = env.unwrapped._target_cam  # the target centre in the optical frame, as observed
     assert in_cam[2] - 0.0335 - 0.01 < depth < in_cam[2]  # the ball's near surface, not its centre
     env.close()
     missed = gym.make(ENV_ID, target="tennis_ball", obs_mode="detection", object_speed=0.0, detection_miss_prob=1.0)

@@ -262,7 +262,6 @@ class TrackGraspEnv(MobimanipEnv):
         self.time = 0.0
         self._held = 0.0
         self._grasped = False
-        self._last_frame = None
         obs = self._observe()
         return obs, self._info(False)
 
@@ -300,11 +299,10 @@ class TrackGraspEnv(MobimanipEnv):
         return obs, float(reward), bool(success or fell), False, info
 
     # -- observations ---------------------------------------------------------------------------
-    def _target_in_camera(self) -> np.ndarray:
-        position, rotation = self.robot.camera_pose()
-        return rotation.T @ (self.sim.base_pose(self.target_name)[0] - position)
-
     def _observe(self) -> dict[str, np.ndarray]:
+        """The observation; also keeps ``self._target_cam`` (target centre in the optical frame) for ``_info``."""
+        position, rotation = self.robot.camera_pose()
+        self._target_cam = rotation.T @ (self.sim.base_pose(self.target_name)[0] - position)
         q, qd = self.robot.arm_state()
         space = self.observation_space
         obs = {"joint_pos": np.clip(q, space["joint_pos"].low, space["joint_pos"].high).astype(np.float32),
@@ -312,11 +310,9 @@ class TrackGraspEnv(MobimanipEnv):
                "gripper": np.array([np.clip(self.robot.gripper_opening(), 0.0, space["gripper"].high[0])],
                                    np.float32)}
         if self.obs_mode == "state":
-            obs["target_cam"] = np.clip(self._target_in_camera(), -10.0, 10.0).astype(np.float32)
+            obs["target_cam"] = np.clip(self._target_cam, -10.0, 10.0).astype(np.float32)
             return obs
-        position, rotation = self.robot.camera_pose()
         frame = self.camera.capture(position, rotation, self.np_random, segmentation=self.obs_mode == "detection")
-        self._last_frame = frame
         if self.obs_mode == "detection":
             obs["detection"] = detect_from_mask(frame, self.sim.bodies[self.target_name], self.np_random,
                                                 self.jitter_px, self.miss_prob).astype(np.float32)
@@ -328,7 +324,7 @@ class TrackGraspEnv(MobimanipEnv):
     def _info(self, success: bool) -> dict[str, Any]:
         position = self.sim.base_pose(self.target_name)[0]
         tcp, _ = self.robot.link_pose(assets.TCP_LINK)
-        in_cam = self._target_in_camera()
+        in_cam = self._target_cam
         K = self.camera.K
         if in_cam[2] > 1e-3:
             u, v = K[0, 0] * in_cam[0] / in_cam[2] + K[0, 2], K[1, 1] * in_cam[1] / in_cam[2] + K[1, 2]
