@@ -1,4 +1,4 @@
-"""The ``mobimanip`` command: ``demo``, ``eval``, ``bench``, ``policies``, ``reproduce``, ``export-map``."""
+"""The ``mobimanip`` command: ``demo``, ``eval``, ``train``, ``bench``, ``policies``, ``reproduce``, ``export-map``."""
 
 from __future__ import annotations
 
@@ -38,6 +38,17 @@ def _cmd_eval(args: argparse.Namespace) -> int:
             print(f"  {key:20s} mean {stats['mean']:.6g}  std {stats['std']:.6g}")
     if args.out:
         print(f"wrote {args.out}")
+    return 0
+
+
+def _cmd_train(args: argparse.Namespace) -> int:
+    from mobimanip.training.train import train
+
+    config = args.config or f"configs/{args.algo}.yml"
+    record = train(args.algo, args.env, config, args.out, args.variant, args.seed, args.timesteps,
+                   args.max_minutes, progress=not args.quiet)
+    print(f"trained {record['algo']} on {record['env_id']} ({record['variant']}): {record['timesteps']} steps in "
+          f"{record['wall_seconds']:.0f} s ({record['steps_per_s']:.1f} steps/s); model {args.out}/model.zip")
     return 0
 
 
@@ -96,6 +107,18 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--policy-kwargs", default=None, help="configs/ YAML keyed by env id (e.g. configs/amcl.yml)")
     ev.add_argument("--quiet", action="store_true", help="no progress bar")
     ev.set_defaults(func=_cmd_eval)
+
+    tr = sub.add_parser("train", help="train an SB3 agent from a configs/ YAML; model, log and curve into --out")
+    tr.add_argument("--algo", default="sac", help="sac, td3 or ppo")
+    tr.add_argument("--env", required=True)
+    tr.add_argument("--config", default=None, help="YAML keyed by env id (default: configs/<algo>.yml)")
+    tr.add_argument("--variant", default=None, help="entry under the env id, e.g. state or detection")
+    tr.add_argument("--out", required=True, help="run directory")
+    tr.add_argument("--seed", type=int, default=0)
+    tr.add_argument("--timesteps", type=int, default=None, help="override the config's n_timesteps")
+    tr.add_argument("--max-minutes", type=float, default=None, help="override the config's wall-clock budget")
+    tr.add_argument("--quiet", action="store_true")
+    tr.set_defaults(func=_cmd_train)
 
     bench = sub.add_parser("bench", help="env steps/s beside the simulator's raw limits")
     bench.add_argument("--out", default=None, help="JSON path")

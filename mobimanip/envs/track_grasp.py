@@ -25,6 +25,9 @@ START_CLEARANCE = 0.09
 #: Finger contacts are checked every this many physics steps (each check is two contact queries).
 CONTACT_CHECK_EVERY = 3
 
+#: ``target_cam`` is clipped to this many metres per axis (the desk lies well inside it).
+TARGET_CAM_RANGE = 3.0
+
 
 class TrackGraspEnv(MobimanipEnv):
     """Dynamic tracking grasp (paper Sec. 3.2.2 and 4.3.3).
@@ -196,7 +199,7 @@ class TrackGraspEnv(MobimanipEnv):
         }
         w, h = self.camera.width, self.camera.height
         if obs_mode == "state":
-            obs["target_cam"] = spaces.Box(-10.0, 10.0, (3,), np.float32)
+            obs["target_cam"] = spaces.Box(-TARGET_CAM_RANGE, TARGET_CAM_RANGE, (3,), np.float32)
         elif obs_mode == "detection":
             obs["detection"] = spaces.Box(np.zeros(6, np.float32),
                                           np.array([w, h, w, h, self.camera.far, 1.0], np.float32), dtype=np.float32)
@@ -310,7 +313,7 @@ class TrackGraspEnv(MobimanipEnv):
                "gripper": np.array([np.clip(self.robot.gripper_opening(), 0.0, space["gripper"].high[0])],
                                    np.float32)}
         if self.obs_mode == "state":
-            obs["target_cam"] = np.clip(self._target_cam, -10.0, 10.0).astype(np.float32)
+            obs["target_cam"] = np.clip(self._target_cam, -TARGET_CAM_RANGE, TARGET_CAM_RANGE).astype(np.float32)
             return obs
         frame = self.camera.capture(position, rotation, self.np_random, segmentation=self.obs_mode == "detection")
         if self.obs_mode == "detection":

@@ -37,19 +37,44 @@ def detect_algorithm(path: str | Path) -> str:
     raise ValueError(f"{path}: cannot tell the SB3 algorithm from its policy class; pass algo=...")
 
 
+def read_training_record(path: Path) -> dict[str, Any]:
+    """The ``train.json`` that ``mobimanip train`` writes beside a model zip, or ``{}`` when there is none."""
+    record = path.with_name("train.json")
+    if not record.is_file():
+        return {}
+    try:
+        doc = json.loads(record.read_text())
+    except json.JSONDecodeError as err:
+        raise ValueError(f"{record} is not valid JSON: {err}") from err
+    return doc if isinstance(doc, dict) else {}
+
+
 class SB3Policy:
     """A saved SB3 model (``.zip``) with the same ``predict`` signature as the classical policies.
+
+    When a ``train.json`` from ``mobimanip train`` lies beside the zip and names an observation wrapper,
+    the same wrapper's mapping is applied to the raw env observations first (it needs ``observation_space``,
+    the env's own).
 
     Args:
         path: the model zip.
         algo: ``"ppo"``, ``"sac"``, ... or None to read it from the zip.
         device: torch device for inference.
+        observation_space: the unwrapped env's observation space (for the observation wrapper).
     """
 
-    def __init__(self, path: str | Path, algo: str | None = None, device: str = "cpu") -> None:
+    def __init__(self, path: str | Path, algo: str | None = None, device: str = "cpu",
+                 observation_space: Any = None) -> None:
         import stable_baselines3
 
         self.path = Path(path)
+        self.training = read_training_record(self.path) if self.path.is_file() else {}
+        self.wrapper = self.training.get("observation_wrapper")
+        if self.wrapper not in (None, "ScaledObservation"):
+            raise ValueError(f"{self.path}: unknown observation_wrapper {self.wrapper!r} in train.json")
+        if self.wrapper and observation_space is None:
+            raise ValueError(f"{self.path} was trained on {self.wrapper}; pass the env's observation_space")
+        self.observation_space = observation_space
         self.algo = (algo or detect_algorithm(self.path)).lower()
         if self.algo not in _ALGORITHMS:
             raise ValueError(f"unknown SB3 algorithm {self.algo!r}; expected one of {_ALGORITHMS}")
@@ -59,6 +84,10 @@ class SB3Policy:
 
     def predict(self, observation: Any, state: Any = None, episode_start: np.ndarray | None = None,
                 deterministic: bool = True) -> tuple[np.ndarray, Any]:
+        if self.wrapper == "ScaledObservation":
+            from mobimanip.envs.wrappers import scale_observation
+
+            observation = scale_observation(observation, self.observation_space)
         return self.model.predict(observation, state=state, episode_start=episode_start,
                                   deterministic=deterministic)
 
