@@ -81,12 +81,17 @@ class MobimanipEnv(gym.Env):
         if Path(self.scenario.source) == DEFAULT_SCENARIO:
             directory = packaged_map_dir(self.scenario.name)
         else:
-            if self._map_tmp is None:
-                self._map_tmp = Path(tempfile.mkdtemp(prefix="mobimanip_map_"))
-                export_map_files(self.scenario, self._map_tmp, MAP_RESOLUTION, float(self.robot.lidar_offset[2]))
-            directory = self._map_tmp
+            directory = self._files_dir()
+            if not (directory / "map.yaml").is_file():
+                export_map_files(self.scenario, directory, MAP_RESOLUTION, float(self.robot.lidar_offset[2]))
         return {"map_yaml": directory / "map.yaml", "landmarks": directory / "reflectors.yaml",
                 "robot_urdf": ROBOT_URDF}
+
+    def _files_dir(self) -> Path:
+        """A temporary directory for the files this env writes for its policies; removed by :meth:`close`."""
+        if self._map_tmp is None:
+            self._map_tmp = Path(tempfile.mkdtemp(prefix="mobimanip_map_"))
+        return self._map_tmp
 
     # -- state ----------------------------------------------------------------------------------
     def _snapshot(self) -> None:

@@ -10,10 +10,11 @@ from typing import Any, ClassVar
 import numpy as np
 from gymnasium import spaces
 
+from mobimanip.camera_info import CameraInfo, write_camera_info
 from mobimanip.envs.base import MobimanipEnv, validate_action
 from mobimanip.sim import assets
 from mobimanip.sim.robot import ARM_DESK_VIEW
-from mobimanip.sim.sensors import WristCamera, detect_from_mask
+from mobimanip.sim.sensors import LIGHTING, WristCamera, detect_from_mask
 
 OBS_MODES = ("state", "detection", "rgbd")
 CONTROLS = ("ee_twist", "joint_velocity")
@@ -37,8 +38,8 @@ class TrackGraspEnv(MobimanipEnv):
     Fig. 11 stand on the desk and one of them, the target, moves on the desk surface (an operator pushing
     it, or a conveyor). The arm must keep it in view, grasp it with the 2F-85-like gripper and lift it.
     Physics runs at 240 Hz; the env steps at the controller's rate (``control_hz``, 20 Hz by default).
-    While the target is moved it is carried kinematically; once both fingers touch it, the physics alone
-    holds it.
+    While the target is moved it is carried kinematically, like an operator's hand; at the first touch of
+    a finger it is let go (keeping its velocity), and from then on the physics alone moves and holds it.
 
     ## Action Space
     ``Box(7,)`` float32, clipped to the box; NaN/inf raise ``ValueError``.
@@ -102,6 +103,7 @@ class TrackGraspEnv(MobimanipEnv):
         lighting: str = "normal",
         detection_jitter_px: float = 1.5,
         detection_miss_prob: float = 0.05,
+        detection_contrast_scale: float = 3.0,
         max_tcp_speed: float = 0.25,
         max_tcp_angular_speed: float = 1.0,
         max_joint_speed: float = 1.5,
@@ -123,6 +125,9 @@ class TrackGraspEnv(MobimanipEnv):
             lighting: ``"high"``, ``"normal"`` or ``"dark"`` (Table 3).
             detection_jitter_px: std of the bounding-box jitter, px.
             detection_miss_prob: probability that a visible target is not detected in a frame.
+            detection_contrast_scale: faint targets are missed more: the recall falls as
+                ``1 - exp(-CNR / scale)`` with the target's contrast-to-noise ratio (0 turns it off; see
+                :func:`mobimanip.sim.sensors.detect_from_mask`).
             max_tcp_speed: action bound of the linear TCP twist, m/s.
             max_tcp_angular_speed: action bound of the angular TCP twist, rad/s.
             max_joint_speed: action bound of the joint velocities, rad/s (UR5e limit pi).
@@ -132,14 +137,16 @@ class TrackGraspEnv(MobimanipEnv):
         super().__init__(render_mode, scenario, base_model="dynamic")
         try:
             self._configure(target, object_speed, motion, turn_std, obs_mode, control, control_hz, camera_size,
-                            lighting, detection_jitter_px, detection_miss_prob, max_tcp_speed,
+                            lighting, detection_jitter_px, detection_miss_prob, detection_contrast_scale,
+                            max_tcp_speed,
                             max_tcp_angular_speed, max_joint_speed, lift_height, hold_time)
         except BaseException:
             self.close()
             raise
 
     def _configure(self, target, object_speed, motion, turn_std, obs_mode, control, control_hz, camera_size,
-                   lighting, detection_jitter_px, detection_miss_prob, max_tcp_speed, max_tcp_angular_speed,
+                   lighting, detection_jitter_px, detection_miss_prob, detection_contrast_scale, max_tcp_speed,
+                   max_tcp_angular_speed,
                    max_joint_speed, lift_height, hold_time) -> None:
         names = self.world.object_names
         if target is not None and target not in names:
@@ -149,7 +156,8 @@ class TrackGraspEnv(MobimanipEnv):
             if value not in allowed:
                 raise ValueError(f"{name} must be one of {allowed}, got {value!r}")
         for name, value in (("object_speed", object_speed), ("turn_std", turn_std), ("lift_height", lift_height),
-                            ("hold_time", hold_time), ("detection_jitter_px", detection_jitter_px)):
+                            ("hold_time", hold_time), ("detection_jitter_px", detection_jitter_px),
+                            ("detection_contrast_scale", detection_contrast_scale)):
             if not (math.isfinite(value) and value >= 0):
                 raise ValueError(f"{name} must be a non-negative number, got {value!r}")
         if not 0 < control_hz <= 240 or 240 % control_hz:
@@ -164,6 +172,7 @@ class TrackGraspEnv(MobimanipEnv):
         self.substeps = round(240 / control_hz)
         self.lift_height, self.hold_time = float(lift_height), float(hold_time)
         self.jitter_px, self.miss_prob = float(detection_jitter_px), float(detection_miss_prob)
+        self.contrast_scale = float(detection_contrast_scale)
         self.camera = WristCamera(self.sim, int(camera_size[0]), int(camera_size[1]), lighting=lighting)
         desk = self.scenario.desk
         self.desk_top = desk.size[2]
@@ -209,6 +218,16 @@ class TrackGraspEnv(MobimanipEnv):
         self.observation_space = spaces.Dict(obs)
         self.target_name = names[0]
         self.time = 0.0
+
+    def prior_knowledge(self) -> dict[str, Path]:
+        """The base class's files plus ``camera_info``: the wrist camera's ROS camera_info YAML."""
+        files = super().prior_knowledge()
+        path = self._files_dir() / "wrist_camera_info.yaml"
+        if not path.is_file():
+            write_camera_info(CameraInfo(self.camera.width, self.camera.height, self.camera.K, assets.CAMERA_LINK),
+                              path)
+        files["camera_info"] = path
+        return files
 
     # -- target motion ------------------------------------------------------------------------
     def _start_motion(self) -> None:
@@ -259,12 +278,14 @@ class TrackGraspEnv(MobimanipEnv):
               ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
         super().reset(seed=seed)
         self._restore()
+        self.robot.hold_arm()
         names = self.world.object_names
         self.target_name = self.target_choice or names[int(self.np_random.integers(len(names)))]
         self._start_motion()
         self.time = 0.0
         self._held = 0.0
         self._grasped = False
+        self._released = False
         obs = self._observe()
         return obs, self._info(False)
 
@@ -281,12 +302,15 @@ class TrackGraspEnv(MobimanipEnv):
         self.robot.command_gripper((float(command[6]) + 1.0) / 2.0 * 2 * assets.FINGER_STROKE)
         dt = self.sim.time_step
         for k in range(self.substeps):
-            if not self._grasped:
+            if not self._released:
                 self._advance_target(dt)
+            self.robot.advance_arm_servo(dt)
+            self._before_physics_step(dt)
             self.sim.step()
             if (k + 1) % CONTACT_CHECK_EVERY == 0 or k == self.substeps - 1:
                 left, right = self.robot.finger_contacts(self.target_name)
                 self._grasped = left > 0 and right > 0
+                self._released = self._released or left > 0 or right > 0
         self.time += self.control_dt
         position = self.sim.base_pose(self.target_name)[0]
         lift = position[2] - self._heights[self.target_name] / 2 - self.desk_top
@@ -300,6 +324,10 @@ class TrackGraspEnv(MobimanipEnv):
         reward = -info["tracking_error_m"] + (0.5 if lifted else 0.0) + (10.0 if success else 0.0)
         reward -= 5.0 if fell else 0.0
         return obs, float(reward), bool(success or fell), False, info
+
+    def _before_physics_step(self, dt: float) -> None:
+        """Hook called before each of the ``substeps`` physics steps of :meth:`step` (``dt`` s); a no-op here
+        (the base stays parked). :mod:`mobimanip.envs.multi.base_arm` drives the base from it."""
 
     # -- observations ---------------------------------------------------------------------------
     def _observe(self) -> dict[str, np.ndarray]:
@@ -318,7 +346,8 @@ class TrackGraspEnv(MobimanipEnv):
         frame = self.camera.capture(position, rotation, self.np_random, segmentation=self.obs_mode == "detection")
         if self.obs_mode == "detection":
             obs["detection"] = detect_from_mask(frame, self.sim.bodies[self.target_name], self.np_random,
-                                                self.jitter_px, self.miss_prob).astype(np.float32)
+                                                self.jitter_px, self.miss_prob, contrast_scale=self.contrast_scale,
+                                                noise_std=LIGHTING[self.camera.lighting]["noise_std"]).astype(np.float32)
         else:
             obs["rgb"] = frame.rgb
             obs["depth"] = np.clip(frame.depth, 0.0, space["depth"].high.max())[..., None]

@@ -227,6 +227,13 @@ class SimClient:
             self.pb.setJointMotorControl2(body, j, pybullet.POSITION_CONTROL, targetPosition=float(q),
                                           force=float(f), **kwargs)
 
+    def servo_control(self, name: str, joints: Sequence[int], positions: Sequence[float],
+                      velocities: Sequence[float], forces: Sequence[float]) -> None:
+        """Joint PD servos tracking a moving reference: target positions and velocities together."""
+        self.pb.setJointMotorControlArray(self.bodies[name], list(joints), pybullet.POSITION_CONTROL,
+                                          targetPositions=list(positions), targetVelocities=list(velocities),
+                                          forces=list(forces))
+
     def link_pose(self, name: str, link: int) -> tuple[np.ndarray, np.ndarray]:
         """World pose of a link's URDF frame (not its centre of mass): ``(position, quaternion xyzw)``."""
         state = self.pb.getLinkState(self.bodies[name], link, computeForwardKinematics=True)
@@ -237,6 +244,28 @@ class SimClient:
         position, quaternion = self.pb.getBasePositionAndOrientation(self.bodies[name])
         return self.pb.createConstraint(self.bodies[name], -1, -1, -1, pybullet.JOINT_FIXED, [0, 0, 0], [0, 0, 0],
                                         list(position), childFrameOrientation=list(quaternion))
+
+    def fixed_base_constraint(self, name: str) -> int:
+        """Id of the fixed constraint that welds body ``name``'s base to the world (made by :meth:`fix_base`).
+
+        Raises:
+            LookupError: if the body's base is not welded to the world.
+        """
+        body = self.bodies[name]
+        for index in range(self.pb.getNumConstraints()):
+            constraint = self.pb.getConstraintUniqueId(index)
+            info = self.pb.getConstraintInfo(constraint)
+            if info[0] == body and info[1] == -1 and info[2] == -1 and info[4] == pybullet.JOINT_FIXED:
+                return constraint
+        raise LookupError(f"body {name!r} has no fixed base constraint; call fix_base({name!r}) first")
+
+    def move_constraint(self, constraint_id: int, position: Sequence[float], quaternion: Sequence[float],
+                        max_force: float | None = None) -> None:
+        """Move the world-side frame of a constraint to ``position`` (m) and ``quaternion`` (x, y, z, w), world
+        frame; the solver then pulls the constrained body there with at most ``max_force`` N (unchanged if None)."""
+        kwargs = {} if max_force is None else {"maxForce": float(max_force)}
+        self.pb.changeConstraint(constraint_id, jointChildPivot=list(position),
+                                 jointChildFrameOrientation=list(quaternion), **kwargs)
 
     def link_contact_count(self, name_a: str, link_a: int, name_b: str) -> int:
         """Contact points between one link of body ``name_a`` and body ``name_b`` (after the last step)."""

@@ -36,6 +36,10 @@ BASE_MODELS = ("kinematic", "dynamic")
 WHEEL_TORQUE = 60.0
 
 
+#: How far (rad) the arm servo's reference may run ahead of the measured joints (a following-error bound).
+MAX_FOLLOWING_ERROR = 0.05
+
+
 def yaw_quaternion(theta: float) -> tuple[float, float, float, float]:
     """Quaternion ``(x, y, z, w)`` of a rotation by ``theta`` radians about z."""
     return (0.0, 0.0, math.sin(theta / 2), math.cos(theta / 2))
@@ -187,6 +191,7 @@ class MobileManipulator:
         if q.shape != (6,):
             raise ValueError(f"arm configuration must have shape (6,), got {q.shape}")
         self.sim.reset_joints("robot", self.arm_joints, q)
+        self._arm_reference, self._arm_velocity = None, np.zeros(6)
         if self.base_model == "dynamic":  # the physics runs: the joint motors must hold the arm there
             self.sim.position_control("robot", self.arm_joints, q, self.arm_max_effort)
 
@@ -216,7 +221,31 @@ class MobileManipulator:
             index = int(np.argmax(np.abs(q_dot) - self.arm_max_velocity))
             raise ValueError(f"joint velocity {q_dot[index]:.3f} rad/s at index {index} exceeds the UR5e limit "
                              f"{self.arm_max_velocity[index]:.3f}")
-        self.sim.velocity_control("robot", self.arm_joints, q_dot, self.arm_max_effort)
+        if self._arm_reference is None:
+            self.hold_arm()
+        q = self.arm_state()[0]  # bound the following error once per command (see advance_arm_servo)
+        self._arm_reference = np.clip(self._arm_reference, q - MAX_FOLLOWING_ERROR, q + MAX_FOLLOWING_ERROR)
+        self._arm_velocity = q_dot
+        self.sim.servo_control("robot", self.arm_joints, self._arm_reference, q_dot, self.arm_max_effort)
+
+    def hold_arm(self) -> None:
+        """Make the arm's current joint positions the servo reference, at rest (after a reset or a restore)."""
+        self._arm_reference = self.arm_state()[0]
+        self._arm_velocity = np.zeros(6)
+
+    def advance_arm_servo(self, dt: float) -> None:
+        """Integrate the commanded joint velocities into the servo reference over ``dt`` seconds and re-send it.
+
+        A real UR5e's ``speedj`` tracks a velocity by servoing an integrated position reference, so gravity
+        does not make the arm drift as a bare velocity motor lets it (0.07 rad/s at the shoulder here). Call
+        once per physics step while velocities are commanded. Each new command pulls the reference back to
+        within ``MAX_FOLLOWING_ERROR`` of the measured joints, so an arm blocked by the desk does not wind up.
+        """
+        if self._arm_reference is None:
+            return
+        self._arm_reference = self._arm_reference + self._arm_velocity * dt
+        self.sim.servo_control("robot", self.arm_joints, self._arm_reference, self._arm_velocity,
+                               self.arm_max_effort)
 
     def command_gripper(self, opening: float) -> None:
         """Drive the fingers towards a gap of ``opening`` metres at most with the 2F-85's 110 N and 0.15 m/s."""

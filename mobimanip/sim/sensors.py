@@ -332,8 +332,31 @@ class WristCamera:
         return CameraFrame(rgb=rgb, depth=depth.astype(np.float32), segmentation=seg, K=self.K.copy())
 
 
+def contrast_to_noise(frame: CameraFrame, rows: np.ndarray, cols: np.ndarray, noise_std: float,
+                      ring_px: int = 3) -> float:
+    """Colour contrast of a body against its surroundings in units of the image noise (a CNR).
+
+    The mean RGB of the body's pixels against that of the pixels in a ``ring_px`` band around its box that
+    belong to other bodies; the Euclidean distance of the two means over ``noise_std`` (grey levels). The
+    ``rgb`` of the frame must have been rendered (it is, whatever the observation mode).
+    """
+    height, width = frame.segmentation.shape
+    r0, r1 = max(rows.min() - ring_px, 0), min(rows.max() + ring_px + 1, height)
+    c0, c1 = max(cols.min() - ring_px, 0), min(cols.max() + ring_px + 1, width)
+    window = frame.segmentation[r0:r1, c0:c1]
+    body = frame.segmentation[rows[0], cols[0]]
+    outside = window != body
+    if not outside.any():
+        return float("inf")  # the body fills the view: nothing to lose it against
+    rgb = frame.rgb.astype(np.float64)
+    inside_mean = rgb[rows, cols].mean(axis=0)
+    outside_mean = rgb[r0:r1, c0:c1][outside].mean(axis=0)
+    return float(np.linalg.norm(inside_mean - outside_mean) / max(noise_std, 1.0))
+
+
 def detect_from_mask(frame: CameraFrame, body: int, rng: np.random.Generator, jitter_px: float = 1.5,
-                     miss_prob: float = 0.05, min_pixels: int = 4) -> np.ndarray:
+                     miss_prob: float = 0.05, min_pixels: int = 4, contrast_scale: float = 0.0,
+                     noise_std: float = 2.0) -> np.ndarray:
     """A detector's output for one body, made from the ground-truth segmentation mask plus detector noise.
 
     The format the learned detector fills later: ``[u, v, w, h, depth, valid]`` with the bounding-box
@@ -341,6 +364,12 @@ def detect_from_mask(frame: CameraFrame, body: int, rng: np.random.Generator, ji
     body's pixels in the central third of the box, as a depth lookup at a detection centre does) and 1 for
     a valid detection. The box corners jitter with ``jitter_px`` (Gaussian, px); a body with fewer than
     ``min_pixels`` pixels, or missed with probability ``miss_prob``, gives all zeros.
+
+    With ``contrast_scale > 0`` the detector also misses faint targets: a visible body is detected with
+    probability ``(1 - miss_prob) * (1 - exp(-CNR / contrast_scale))``, where CNR is its colour contrast
+    against its surroundings over the image noise ``noise_std`` (:func:`contrast_to_noise`). A blue stick on
+    the brown desk in the dark preset is then missed far more often than in high light, as Table 3 reports of
+    the real detector. This is a model of a detector's recall, not a measured one.
     """
     if frame.segmentation.size == 0:
         raise ValueError("the frame has no segmentation mask: capture it with segmentation=True")
@@ -348,6 +377,10 @@ def detect_from_mask(frame: CameraFrame, body: int, rng: np.random.Generator, ji
     detection = np.zeros(6)
     if len(rows) < min_pixels or rng.random() < miss_prob:
         return detection
+    if contrast_scale > 0.0:
+        cnr = contrast_to_noise(frame, rows, cols, noise_std)
+        if rng.random() < math.exp(-cnr / contrast_scale):
+            return detection
     corners = np.array([cols.min(), rows.min(), cols.max() + 1.0, rows.max() + 1.0])
     corners = corners + jitter_px * rng.standard_normal(4)
     height, width = frame.segmentation.shape
