@@ -378,6 +378,10 @@ class IBVSParams:
             optical axis free (point features stay centred whatever the roll) and gives Eq. 13 a one-dimensional
             null space in which the arm climbs the manipulability gradient.
         manipulability_frame: Frame whose Jacobian defines ``Omega`` (Eq. 14).
+        feature_dofs: Components of the camera twist that the feature law ``-lambda L^+ e`` may use (the others
+            come from the feed-forward only). The default (all 6) is the classical law. ``(0, 1, 2)`` with a
+            point and its depth (``desired_depth`` in :meth:`IBVSController.step`) servos by translation alone,
+            so the camera keeps the orientation the feed-forward holds (a gripper that stays vertical).
     """
 
     gain: float = 0.5
@@ -389,9 +393,14 @@ class IBVSParams:
     joint_limit_margin: float = 0.05
     task_dofs: tuple[int, ...] = (0, 1, 2, 3, 4, 5)
     manipulability_frame: str = "tcp"
+    feature_dofs: tuple[int, ...] = (0, 1, 2, 3, 4, 5)
 
     def __post_init__(self) -> None:
         """Validates the parameters."""
+        self.feature_dofs = tuple(int(i) for i in self.feature_dofs)
+        if not self.feature_dofs or len(set(self.feature_dofs)) != len(self.feature_dofs) or not all(
+                0 <= i < 6 for i in self.feature_dofs):
+            raise ValueError(f"feature_dofs must be distinct indices in 0..5, got {self.feature_dofs}")
         self.task_dofs = tuple(int(i) for i in self.task_dofs)
         if not self.task_dofs or len(set(self.task_dofs)) != len(self.task_dofs):
             raise ValueError(f"task_dofs must be distinct indices, got {self.task_dofs}")
@@ -514,6 +523,40 @@ class IBVSController:
             q_dot[~active] = 0.0
         return q_dot
 
+    def realise(self, q: np.ndarray, camera_twist: np.ndarray, dt: float
+                ) -> tuple[np.ndarray | None, float, float]:
+        """Joint velocities that give a camera twist: steps 3-6 of the class docstring (Eq. 13-14).
+
+        Args:
+            q: Arm joint angles, shape (6,) [rad].
+            camera_twist: ``(v, omega)`` of the camera in camera axes [m/s, rad/s], shape (6,); only the
+                ``task_dofs`` components are enforced.
+            dt: Control period [s].
+
+        Returns:
+            ``(q_dot, condition, manipulability)``; ``q_dot`` is None when the task Jacobian is singular.
+        """
+        p, kin = self.params, self.kinematics
+        q = _as_vector(q, kin.nq, "q")
+        v_c = _as_vector(camera_twist, 6, "camera_twist")
+        T_bc = kin.forward(q, self.camera_frame)
+        J_cam = jacobian_in_camera(kin.jacobian(q, self.camera_frame), T_bc)
+        omega = manipulability(J_cam)
+        dofs = list(p.task_dofs)
+        J_t = J_cam[dofs]
+        condition = float(np.linalg.cond(J_t))
+        if not np.isfinite(condition) or condition > p.singular_condition:
+            return None, condition, omega
+        if p.nullspace_gain > 0.0 and len(dofs) < 6:
+            q0_dot = p.nullspace_gain * manipulability_gradient(kin, q, p.manipulability_frame)  # Eq. 14
+        else:
+            q0_dot = np.zeros(kin.nq)
+        q_dot = self._solve(q, J_t, v_c[dofs], q0_dot)  # Eq. 13
+        q_dot = scale_to_velocity_limit(q_dot, p.max_joint_speed_fraction * kin.v_max)
+        q_dot = np.clip(q_dot, np.minimum((kin.q_lower - q) / dt, 0.0), np.maximum((kin.q_upper - q) / dt, 0.0))
+        q_dot = np.where(joint_limit_blocked(q, q_dot, kin.q_lower, kin.q_upper, p.joint_limit_margin), 0.0, q_dot)
+        return q_dot, condition, omega
+
     def step(
         self,
         q: np.ndarray,
@@ -522,6 +565,7 @@ class IBVSController:
         desired_px: np.ndarray,
         dt: float,
         velocity_ff_cam: np.ndarray | None = None,
+        desired_depth: float | None = None,
     ) -> IBVSCommand:
         """One control step.
 
@@ -533,6 +577,10 @@ class IBVSController:
             dt: Control period [s] (bounds the per-step joint motion at the position limits).
             velocity_ff_cam: Optional feed-forward camera twist in camera axes [m/s, rad/s], shape (6,),
                 added to ``v_c`` (e.g. the twist that follows a moving target, or cancels the base motion).
+            desired_depth: Optional desired depth ``Z*`` [m] of the points' centroid. It adds the log-depth
+                feature ``log(Z / Z*)`` of 2.5-D visual servoing (Malis, Chaumette & Boudet, IEEE T-RA 15(2),
+                1999), whose interaction row is ``[0, 0, -1/Z, -y, x, 0]`` at the centroid's normalised
+                coordinates ``(x, y)``, so the camera also servos its distance to the target.
 
         Returns:
             The command.
@@ -553,26 +601,23 @@ class IBVSController:
 
         error = (s - s_star).reshape(-1)  # Eq. 10
         L = interaction_matrix(s, z, self.K)
-        v_c = -p.gain * damped_pinv(L, p.damping) @ error + v_ff  # Eq. 11-12
+        features, L_f = error, L
+        if desired_depth is not None:
+            if not (np.isfinite(desired_depth) and desired_depth > 0.0):
+                raise ValueError(f"desired_depth must be finite and > 0 m, got {desired_depth}")
+            fx, fy, cx, cy = _as_intrinsics(self.K)
+            x, y = (np.mean(s[:, 0]) - cx) / fx, (np.mean(s[:, 1]) - cy) / fy
+            z_mean = float(np.mean(z))
+            features = np.r_[error, np.log(z_mean / desired_depth)]
+            L_f = np.vstack([L, [0.0, 0.0, -1.0 / z_mean, -y, x, 0.0]])
+        cols = list(p.feature_dofs)
+        v_c = v_ff.copy()
+        v_c[cols] += -p.gain * damped_pinv(L_f[:, cols], p.damping) @ features  # Eq. 11-12
 
-        T_bc = kin.forward(q, self.camera_frame)
-        J_cam = jacobian_in_camera(kin.jacobian(q, self.camera_frame), T_bc)
-        omega = manipulability(J_cam)
-        dofs = list(p.task_dofs)
-        J_t = J_cam[dofs]
-        condition = float(np.linalg.cond(J_t))
-        if not np.isfinite(condition) or condition > p.singular_condition:
+        q_dot, condition, omega = self.realise(q, v_c, dt)
+        if q_dot is None:
             self._log(error, condition, omega, STATUS_FAILED)
             return IBVSCommand(np.zeros(kin.nq), np.zeros(6), error, STATUS_FAILED, omega)
-
-        if p.nullspace_gain > 0.0 and len(dofs) < 6:
-            q0_dot = p.nullspace_gain * manipulability_gradient(kin, q, p.manipulability_frame)  # Eq. 14
-        else:
-            q0_dot = np.zeros(kin.nq)
-        q_dot = self._solve(q, J_t, v_c[dofs], q0_dot)  # Eq. 13
-        q_dot = scale_to_velocity_limit(q_dot, p.max_joint_speed_fraction * kin.v_max)
-        q_dot = np.clip(q_dot, np.minimum((kin.q_lower - q) / dt, 0.0), np.maximum((kin.q_upper - q) / dt, 0.0))
-        q_dot = np.where(joint_limit_blocked(q, q_dot, kin.q_lower, kin.q_upper, p.joint_limit_margin), 0.0, q_dot)
 
         status = STATUS_CONVERGED if np.linalg.norm(error) < p.converged_px else STATUS_RUNNING
         self._log(error, condition, omega, status)

@@ -2,6 +2,7 @@
 
 from mobimanip.policies.base import Policy
 from mobimanip.policies.dead_reckoning import DeadReckoningNavigator, make_dead_reckoning
+from mobimanip.policies.ibvs import IBVSGraspPolicy, make_ibvs, make_ibvs_predictive
 from mobimanip.policies.localizing import LOCALIZATION_POLICIES, LocalizingNavigator
 from mobimanip.policies.registry import PolicySpec, list_policies, make, register_policy
 
@@ -10,5 +11,10 @@ register_policy("dead-reckoning", make_dead_reckoning, ("mobimanip/Localization-
 for _name, (_factory, _help) in LOCALIZATION_POLICIES.items():
     register_policy(_name, _factory, ("mobimanip/Localization-v0",), _help)
 
-__all__ = ["DeadReckoningNavigator", "LocalizingNavigator", "Policy", "PolicySpec", "list_policies", "make",
-           "register_policy"]
+register_policy("ibvs", make_ibvs, ("mobimanip/TrackGrasp-v0",),
+                "the paper's tracking grasp: IBVS on the detected box, approach along the optical axis, close, lift")
+register_policy("ibvs-predictive", make_ibvs_predictive, ("mobimanip/TrackGrasp-v0",),
+                "ours: the IBVS grasp with a constant-velocity Kalman feed-forward of the target's motion")
+
+__all__ = ["DeadReckoningNavigator", "IBVSGraspPolicy", "LocalizingNavigator", "Policy", "PolicySpec",
+           "list_policies", "make", "register_policy"]

@@ -1,0 +1,411 @@
+"""The dynamic tracking grasp of paper Sec. 3.2.2 as reference policies for ``mobimanip/TrackGrasp-v0``.
+
+``ibvs`` (the paper): image-based visual servoing of the detected box centre with the wrist camera, then an
+approach along the optical axis, close, lift; when the target is lost the arm stops and waits for it.
+``ibvs-predictive`` (ours): the same, plus a constant-velocity Kalman filter on the target's position in the
+(parked) base frame whose velocity is fed forward into the servo law, so that the lag of the proportional law
+(``v / lambda``) vanishes and the blind part of the approach follows the predicted motion.
+
+The servo law is :class:`~mobimanip.classical.ibvs.IBVSController` (Eq. 10-14): the point feature and its
+log-depth drive the camera's translation, the feed-forward holds the camera pointing straight down (the
+gripper vertical), and the roll about the optical axis is left free so that the null-space term of Eq. 13
+climbs the manipulability gradient (Eq. 14).
+
+Frames: ``base_link`` (x forward, z up) for positions and velocities; the camera optical frame (x right,
+y down, z forward) for image quantities and camera twists.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from mobimanip.camera_info import read_camera_info
+from mobimanip.classical.ibvs import IBVSController, IBVSParams, twist_to_base
+from mobimanip.classical.kinematics import ArmKinematics
+from mobimanip.classical.prediction import ConstantVelocityKalman
+from mobimanip.policies.base import Policy
+
+#: Phases of one grasp attempt, in order (``retreat`` leads back to ``track`` after a missed grasp).
+PHASES = ("track", "approach", "plunge", "close", "lift", "hold", "retreat")
+
+#: Gripper commands of the env's action (``-1`` closes, ``1`` opens).
+OPEN, CLOSE = 1.0, -1.0
+
+
+@dataclass
+class GraspParams:
+    """Settings of the grasp sequence around the servo law.
+
+    Attributes:
+        gain: ``lambda`` of Eq. 11 [1/s].
+        nullspace_gain: ``k0`` of Eq. 13 (manipulability ascent in the free roll).
+        orientation_gain: gain of the feed-forward that keeps the optical axis vertical [1/s].
+        track_depth: camera-to-target depth kept while tracking [m].
+        approach_depth: depth down to which the approach is still servoed (the target still in view) [m].
+        approach_speed: speed of the descent along the optical axis [m/s].
+        align_px: image error under which the approach starts (and above which it pauses) [px].
+        align_steps: consecutive aligned steps needed to start the approach (and, within ``plunge_px``
+            at the approach depth, the final plunge).
+        plunge_px: image error under which the final, partly blind, plunge starts [px].
+        hold_time_constant: the plain law holds its lateral command low-passed with this time constant
+            through the blind part (in steady tracking the command equals the target's velocity) [s].
+        min_servo_depth: below this depth the lateral servo stops and the held velocity carries on [m].
+        grasp_below_top: how far below the seen top surface the TCP (between the fingertips) goes [m].
+        close_time: time the fingers get to close before the lift [s].
+        min_grip_gap: a finger gap below this after closing means the grasp missed [m].
+        lift_speed: speed of the lift, straight up [m/s].
+        lift_distance: how far to lift [m].
+        retreat_distance: how far to back off along the optical axis after a missed grasp [m].
+        predictive: feed the Kalman velocity forward (``ibvs-predictive``); False is the paper's law.
+        accel_std: the Kalman filter's process noise [m/s^2] (the target bounces off the desk edges).
+        measurement_std: its measurement noise [m] (box jitter and depth noise at about 0.3 m).
+        max_coast: seconds the predictive policy follows the prediction without a detection [s].
+    """
+
+    gain: float = 4.0
+    nullspace_gain: float = 0.5
+    orientation_gain: float = 2.0
+    track_depth: float = 0.30
+    approach_depth: float = 0.20
+    approach_speed: float = 0.15
+    align_px: float = 8.0
+    align_steps: int = 3
+    plunge_px: float = 3.0
+    min_servo_depth: float = 0.14
+    hold_time_constant: float = 0.5
+    grasp_below_top: float = 0.04
+    close_time: float = 0.6
+    min_grip_gap: float = 0.004
+    lift_speed: float = 0.10
+    lift_distance: float = 0.12
+    retreat_distance: float = 0.15
+    predictive: bool = False
+    accel_std: float = 1.0
+    measurement_std: float = 0.006
+    max_coast: float = 1.0
+
+    def __post_init__(self) -> None:
+        for name in ("gain", "orientation_gain", "track_depth", "approach_depth", "approach_speed", "align_px",
+                     "close_time", "lift_speed", "lift_distance", "measurement_std"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be a positive number, got {value!r}")
+        if self.approach_depth > self.track_depth:
+            raise ValueError(f"approach_depth ({self.approach_depth}) must not exceed track_depth "
+                             f"({self.track_depth})")
+        if self.align_steps < 1:
+            raise ValueError(f"align_steps must be >= 1, got {self.align_steps}")
+
+
+@dataclass
+class GraspState:
+    """Per-env state of :class:`IBVSGraspPolicy`."""
+
+    phase: str = "track"
+    phase_time: float = 0.0
+    aligned_steps: int = 0
+    desired_depth: float = 0.30
+    last_depth: float = 0.30
+    travel: float = 0.0  # distance still to go along the optical axis in plunge / lift / retreat [m]
+    hold_velocity: np.ndarray = field(default_factory=lambda: np.zeros(3))  # base_link [m/s]
+    R_down: np.ndarray | None = None  # the camera orientation to hold (base_link), set at the first step
+    tracker: ConstantVelocityKalman | None = None
+    lost_time: float = 0.0
+    attempts: int = 0
+    history: dict[str, list] = field(default_factory=lambda: {"phase": [], "error_px": [], "manipulability": []})
+
+
+def _rotation_log(R: np.ndarray) -> np.ndarray:
+    """``theta * u`` of a rotation matrix (its axis-angle vector) [rad]."""
+    cos = np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0)
+    angle = math.acos(cos)
+    w = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+    if angle < 1e-9:
+        return 0.5 * w
+    return angle / (2.0 * math.sin(angle)) * w
+
+
+def pointing_down(R: np.ndarray) -> np.ndarray:
+    """The orientation nearest to ``R`` (base_link) whose optical axis (column z) points straight down."""
+    z, down = R[:, 2], np.array([0.0, 0.0, -1.0])
+    axis = np.cross(z, down)
+    s, c = np.linalg.norm(axis), float(np.dot(z, down))
+    if s < 1e-12:
+        return R.copy()
+    k = axis / s
+    Kx = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
+    rotation = np.eye(3) + s * Kx + (1.0 - c) * Kx @ Kx  # Rodrigues
+    return rotation @ R
+
+
+class IBVSGraspPolicy(Policy):
+    """Track the detected target with IBVS, approach along the optical axis, close, lift (Sec. 3.2.2).
+
+    Observations: TrackGrasp-v0's ``detection`` mode (``joint_pos``, ``gripper`` and the ``detection`` row
+    ``u, v, w, h, depth, valid``). Actions: ``joint_velocity`` (rad/s) or ``ee_twist`` (the TCP twist that
+    the joint velocities give, base_link), then the gripper command.
+
+    Args:
+        observation_space: the env's observation space.
+        action_space: the env's action space.
+        camera_info: path of the wrist camera's ROS camera_info YAML.
+        robot_urdf: path of the robot URDF (kinematics by pinocchio).
+        control_dt: the env's control period [s].
+        control: ``"joint_velocity"`` or ``"ee_twist"``.
+        params: the grasp sequence's settings.
+    """
+
+    name = "ibvs"
+
+    def __init__(self, observation_space: gym.Space, action_space: gym.Space, camera_info: Any, robot_urdf: Any,
+                 control_dt: float, control: str = "joint_velocity", params: GraspParams | None = None) -> None:
+        super().__init__(observation_space, action_space)
+        if not isinstance(observation_space, gym.spaces.Dict) or "detection" not in observation_space.spaces:
+            raise ValueError("the IBVS policy needs TrackGrasp-v0's obs_mode='detection' "
+                             f"(a 'detection' entry), got {observation_space}")
+        if control not in ("joint_velocity", "ee_twist"):
+            raise ValueError(f"control must be 'joint_velocity' or 'ee_twist', got {control!r}")
+        if not (math.isfinite(control_dt) and control_dt > 0):
+            raise ValueError(f"control_dt must be > 0 s, got {control_dt!r}")
+        self.params = params or GraspParams()
+        self.camera = read_camera_info(camera_info)
+        self.kinematics = ArmKinematics(robot_urdf)
+        self.control, self.dt = control, float(control_dt)
+        self.controller = IBVSController(
+            self.kinematics, self.camera.K,
+            IBVSParams(gain=self.params.gain, nullspace_gain=self.params.nullspace_gain, damping=1e-2,
+                       max_joint_speed_fraction=0.5, task_dofs=(0, 1, 2, 3, 4), feature_dofs=(0, 1, 2)),
+            camera_frame=self.camera.frame_id)
+        #: The lateral servo of the final approach: the point feature by camera translation in its image plane.
+        self.lateral = IBVSController(
+            self.kinematics, self.camera.K,
+            IBVSParams(gain=self.params.gain, nullspace_gain=self.params.nullspace_gain, damping=1e-2,
+                       max_joint_speed_fraction=0.5, task_dofs=(0, 1, 2, 3, 4), feature_dofs=(0, 1)),
+            camera_frame=self.camera.frame_id)
+        T_ct = np.linalg.inv(self.kinematics.forward(np.zeros(6), self.camera.frame_id)) @ \
+            self.kinematics.forward(np.zeros(6), "tcp")
+        #: The TCP's position in the camera frame [m]: lateral offset and distance along the optical axis.
+        self.tcp_in_camera = T_ct[:3, 3].copy()
+        self.name = "ibvs-predictive" if self.params.predictive else "ibvs"
+
+    def new_state(self) -> GraspState:
+        p = self.params
+        tracker = ConstantVelocityKalman(dim=3, accel_std=p.accel_std, measurement_std=p.measurement_std,
+                                         max_coast=p.max_coast) if p.predictive else None
+        return GraspState(desired_depth=p.track_depth, last_depth=p.track_depth, tracker=tracker)
+
+    # -- helpers ---------------------------------------------------------------------------------
+    def _detection(self, observation: dict[str, np.ndarray]) -> tuple[np.ndarray, float] | None:
+        row = np.asarray(observation["detection"], float).reshape(-1)
+        if row.shape != (6,):
+            raise ValueError(f"detection must have 6 entries (u, v, w, h, depth, valid), got shape {row.shape}")
+        bad = np.flatnonzero(~np.isfinite(row))
+        if bad.size:
+            raise ValueError(f"detection contains NaN or inf at index {int(bad[0])}: {row.tolist()}")
+        if row[5] < 0.5 or row[4] <= 0.0:
+            return None
+        return self.top_centre(row), float(row[4])
+
+    def top_centre(self, row: np.ndarray) -> np.ndarray:
+        """The image point of the target's top face centre [px], from its box ``u, v, w, h``.
+
+        Seen from above by a camera off the object's axis (the wrist camera sits 7 cm beside the TCP), an
+        upright object shows its top face and part of its side; vertical edges point away from the principal
+        point (their vanishing point when the optical axis is vertical). The top face therefore lies at the
+        box's end farthest from the principal point: the box centre is shifted outwards by half the side's
+        projected length, ``|h - w| / 2`` along the dominant image axis. For a 20 cm stick at 0.2 m this
+        removes a 1.7 cm bias of the grasp point, more than a thin object tolerates between 2 cm wide pads.
+        """
+        u, v, w, h = (float(x) for x in row[:4])
+        cx, cy = self.camera.K[0, 2], self.camera.K[1, 2]
+        if abs(v - cy) >= abs(u - cx):
+            v += math.copysign(max(h - w, 0.0) / 2.0, v - cy)
+        else:
+            u += math.copysign(max(w - h, 0.0) / 2.0, u - cx)
+        return np.array([u, v])
+
+    def _desired_point(self, depth: float) -> np.ndarray:
+        """Where the target's top centre appears when the TCP is straight below the camera's line of sight [px]."""
+        K, t = self.camera.K, self.tcp_in_camera
+        return np.array([K[0, 0] * t[0] / depth + K[0, 2], K[1, 1] * t[1] / depth + K[1, 2]])
+
+    def _camera_twist_for(self, T_bc: np.ndarray, velocity_base: np.ndarray, state: GraspState) -> np.ndarray:
+        """Camera twist (camera axes) translating at ``velocity_base`` and turning the optical axis down."""
+        R = T_bc[:3, :3]
+        omega = -self.params.orientation_gain * _rotation_log(state.R_down.T @ R)
+        return np.r_[R.T @ velocity_base, omega]
+
+    def _joint_velocities(self, q: np.ndarray, twist_cam: np.ndarray) -> np.ndarray:
+        """Joint velocities realising a camera twist (Eq. 13 with manipulability ascent, no image feature)."""
+        q_dot, _, _ = self.controller.realise(q, twist_cam, self.dt)
+        return np.zeros(6) if q_dot is None else q_dot
+
+    def _action(self, q: np.ndarray, q_dot: np.ndarray, gripper: float) -> np.ndarray:
+        command = self.kinematics.jacobian(q, "tcp") @ q_dot if self.control == "ee_twist" else q_dot
+        action = np.r_[command, gripper]
+        return np.clip(action, self.action_space.low, self.action_space.high)
+
+    def _target_in_base(self, T_bc: np.ndarray, pixel: np.ndarray, depth: float) -> np.ndarray:
+        K = self.camera.K
+        ray = np.array([(pixel[0] - K[0, 2]) / K[0, 0], (pixel[1] - K[1, 2]) / K[1, 1], 1.0])
+        return T_bc[:3, :3] @ (depth * ray) + T_bc[:3, 3]
+
+    def _set_phase(self, state: GraspState, phase: str) -> None:
+        state.phase, state.phase_time, state.aligned_steps = phase, 0.0, 0
+
+    # -- the policy --------------------------------------------------------------------------------
+    def _usable(self, detection: tuple[np.ndarray, float] | None, row: np.ndarray) -> bool:
+        """A detection whose box lies inside the image (a box cut by the border has a biased centre)."""
+        if detection is None:
+            return False
+        u, v, w, h = row[:4]
+        W, H = self.camera.width, self.camera.height
+        return u - w / 2 > 0.5 and v - h / 2 > 0.5 and u + w / 2 < W - 0.5 and v + h / 2 < H - 0.5
+
+    def act(self, observation: dict[str, np.ndarray], state: GraspState) -> np.ndarray:
+        p = self.params
+        q = np.asarray(observation["joint_pos"], float)
+        gap = float(np.asarray(observation["gripper"]).reshape(-1)[0])
+        detection = self._detection(observation)
+        if not self._usable(detection, np.asarray(observation["detection"], float).reshape(-1)):
+            detection = None
+        T_bc = self.kinematics.forward(q, self.camera.frame_id)
+        if state.R_down is None:
+            state.R_down = pointing_down(T_bc[:3, :3])
+        target_velocity = np.zeros(3)  # base_link, m/s: the feed-forward (ours) or nothing (the paper)
+        if state.tracker is not None:
+            z = self._target_in_base(T_bc, *detection) if detection is not None else None
+            state.tracker.step(self.dt, z)
+            if state.tracker.initialized and not state.tracker.lost:
+                target_velocity = state.tracker.velocity.copy()
+                target_velocity[2] = 0.0  # the target moves on the desk
+                if detection is None:  # ours: servo on where the prediction puts it while it is missing
+                    detection = self._predicted_detection(T_bc, state.tracker.position)
+        state.lost_time = 0.0 if detection is not None else state.lost_time + self.dt
+        state.phase_time += self.dt
+        state.history["phase"].append(state.phase)
+        axis = T_bc[:3, :3][:, 2]  # the optical axis in base_link (pointing down)
+
+        if state.phase in ("track", "approach"):
+            if detection is None:  # the paper: stop and wait for the target to reappear
+                state.aligned_steps = 0
+                return self._action(q, np.zeros(6), OPEN)
+            pixel, depth = detection
+            desired = self._desired_point(depth)
+            error = float(np.linalg.norm(pixel - desired))
+            if state.phase == "track":
+                state.aligned_steps = state.aligned_steps + 1 if error < p.align_px else 0
+                if state.aligned_steps >= p.align_steps:
+                    self._set_phase(state, "approach")
+            elif error < 2.0 * p.align_px:  # descend while aligned, pause otherwise
+                state.desired_depth = max(p.approach_depth, state.desired_depth - p.approach_speed * self.dt)
+                at_depth = state.desired_depth <= p.approach_depth and depth < p.approach_depth + 0.02
+                state.aligned_steps = state.aligned_steps + 1 if at_depth and error < p.plunge_px else 0
+                if state.aligned_steps >= p.align_steps:  # settled over the target: the final approach
+                    state.travel = depth + p.grasp_below_top - self.tcp_in_camera[2]
+                    self._set_phase(state, "plunge")
+            feed_forward = self._camera_twist_for(T_bc, target_velocity, state)
+            command = self.controller.step(q, pixel[None], np.array([depth]), desired[None], self.dt,
+                                           velocity_ff_cam=feed_forward, desired_depth=state.desired_depth)
+            self._remember_lateral(state, T_bc, command.camera_twist, target_velocity)
+            state.history["error_px"].append(error)
+            state.history["manipulability"].append(command.manipulability)
+            return self._action(q, command.q_dot, OPEN)
+
+        if state.phase in ("plunge", "close"):
+            descent = 0.0
+            if state.phase == "plunge":
+                descent = min(state.travel, p.approach_speed * self.dt) / self.dt
+                state.travel -= descent * self.dt
+                if state.travel <= 1e-6:
+                    self._set_phase(state, "close")
+            elif state.phase_time >= p.close_time:
+                missed = gap < p.min_grip_gap
+                state.travel = p.retreat_distance if missed else p.lift_distance
+                state.attempts += int(missed)
+                self._set_phase(state, "retreat" if missed else "lift")
+            q_dot = self._follow(q, T_bc, detection, state, target_velocity, axis * descent)
+            return self._action(q, q_dot, OPEN if state.phase == "plunge" else CLOSE)
+        if state.phase == "lift":
+            step = min(state.travel, p.lift_speed * self.dt)
+            state.travel -= step
+            if state.travel <= 1e-6:
+                self._set_phase(state, "hold")
+            twist = self._camera_twist_for(T_bc, np.array([0.0, 0.0, step / self.dt]), state)
+            return self._action(q, self._joint_velocities(q, twist), CLOSE)
+        if state.phase == "hold":
+            if gap < p.min_grip_gap:  # dropped it: back off and try again
+                state.travel = p.retreat_distance
+                state.attempts += 1
+                self._set_phase(state, "retreat")
+            return self._action(q, np.zeros(6), CLOSE)
+        # retreat: open, back off along the optical axis, then track again
+        step = min(state.travel, p.approach_speed * self.dt)
+        state.travel -= step
+        if state.travel <= 1e-6:
+            state.desired_depth = p.track_depth
+            self._set_phase(state, "track")
+        twist = self._camera_twist_for(T_bc, -axis * step / self.dt, state)
+        return self._action(q, self._joint_velocities(q, twist), OPEN)
+
+    def _predicted_detection(self, T_bc: np.ndarray, position: np.ndarray) -> tuple[np.ndarray, float] | None:
+        """The image point and depth where the tracker's predicted position lies, if it is in front of the camera."""
+        in_cam = T_bc[:3, :3].T @ (position - T_bc[:3, 3])
+        if in_cam[2] <= 0.05:
+            return None
+        K = self.camera.K
+        pixel = np.array([K[0, 0] * in_cam[0] / in_cam[2] + K[0, 2], K[1, 1] * in_cam[1] / in_cam[2] + K[1, 2]])
+        return pixel, float(in_cam[2])
+
+    def _remember_lateral(self, state: GraspState, T_bc: np.ndarray, camera_twist: np.ndarray,
+                          target_velocity: np.ndarray) -> None:
+        """The lateral velocity to hold when the target goes out of sight: the plain law's last horizontal
+        command (a zero-order hold), or the tracker's estimate."""
+        if self.params.predictive:
+            state.hold_velocity = target_velocity.copy()
+        else:
+            v_base = T_bc[:3, :3] @ camera_twist[:3]
+            alpha = min(1.0, self.dt / self.params.hold_time_constant)
+            state.hold_velocity = (1 - alpha) * state.hold_velocity + alpha * np.array([v_base[0], v_base[1], 0.0])
+
+    def _follow(self, q: np.ndarray, T_bc: np.ndarray, detection: tuple[np.ndarray, float] | None,
+                state: GraspState, target_velocity: np.ndarray, extra_velocity: np.ndarray) -> np.ndarray:
+        """Move along ``extra_velocity`` (base_link, m/s) while keeping the target centred under the TCP: the
+        lateral image servo while the target is seen far enough away, else the held lateral velocity."""
+        if detection is not None and detection[1] >= self.params.min_servo_depth:
+            pixel, depth = detection
+            feed_forward = self._camera_twist_for(T_bc, target_velocity + extra_velocity, state)
+            command = self.lateral.step(q, pixel[None], np.array([depth]), self._desired_point(depth)[None],
+                                        self.dt, velocity_ff_cam=feed_forward)
+            self._remember_lateral(state, T_bc, command.camera_twist - feed_forward, target_velocity)
+            return command.q_dot
+        lateral = target_velocity if self.params.predictive else state.hold_velocity
+        twist = self._camera_twist_for(T_bc, lateral + extra_velocity, state)
+        return self._joint_velocities(q, twist)
+
+
+def _make(env: gym.Env, predictive: bool, **kwargs: Any) -> IBVSGraspPolicy:
+    unwrapped = env.unwrapped
+    files = unwrapped.prior_knowledge()
+    params = GraspParams(predictive=predictive, **kwargs)
+    return IBVSGraspPolicy(env.observation_space, env.action_space, files["camera_info"], files["robot_urdf"],
+                           unwrapped.control_dt, unwrapped.control, params)
+
+
+def make_ibvs(env: gym.Env, **kwargs: Any) -> IBVSGraspPolicy:
+    """The paper's IBVS grasp for a TrackGrasp-v0 env (``obs_mode="detection"``); kwargs: :class:`GraspParams`."""
+    return _make(env, False, **kwargs)
+
+
+def make_ibvs_predictive(env: gym.Env, **kwargs: Any) -> IBVSGraspPolicy:
+    """IBVS grasp with the constant-velocity Kalman feed-forward (ours); kwargs: :class:`GraspParams`."""
+    return _make(env, True, **kwargs)
+
+
+__all__ = ["PHASES", "GraspParams", "GraspState", "IBVSGraspPolicy", "make_ibvs", "make_ibvs_predictive",
+           "pointing_down", "twist_to_base"]
