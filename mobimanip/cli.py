@@ -73,6 +73,11 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
         from mobimanip.training.reproduce_localization import reproduce_localization
 
         reproduce_localization(args.runs, args.seed, args.out or "reproduce/localization")
+    elif args.what == "tracking":
+        from mobimanip.training.reproduce_tracking import reproduce_tracking
+
+        reproduce_tracking(args.trials, args.seed, args.out or "reproduce/tracking",
+                           tuple(args.part or ("sweep", "table3")))
     return 0
 
 
@@ -131,8 +136,11 @@ def build_parser() -> argparse.ArgumentParser:
     pol.set_defaults(func=_cmd_policies)
 
     rep = sub.add_parser("reproduce", help="regenerate the paper's results in simulation")
-    rep.add_argument("what", choices=["localization"], help="which results")
-    rep.add_argument("--runs", type=int, default=20, help="runs per method for the table")
+    rep.add_argument("what", choices=["localization", "tracking"], help="which results")
+    rep.add_argument("--runs", type=int, default=20, help="localization: runs per method for the table")
+    rep.add_argument("--trials", type=int, default=10, help="tracking: episodes per table cell / sweep point")
+    rep.add_argument("--part", action="append", choices=["sweep", "table3"], default=None,
+                     help="tracking: which part (repeatable; default both)")
     rep.add_argument("--seed", type=int, default=0)
     rep.add_argument("--out", default=None, help="output directory (default: reproduce/<what>)")
     rep.set_defaults(func=_cmd_reproduce)
