@@ -6,7 +6,7 @@ mobimanip/TrackGrasp-v0:
   state:
     env_kwargs: {obs_mode: state, control: ee_twist}
     n_timesteps: 1000000      # the time budget below usually ends training first on 2 cores
-    max_minutes: 90
+    max_minutes: 85
     policy: MultiInputPolicy
     learning_rate: 3.0e-4
     buffer_size: 1000000
@@ -20,7 +20,7 @@ mobimanip/TrackGrasp-v0:
   detection:
     env_kwargs: {obs_mode: detection, control: ee_twist}
     n_timesteps: 1000000
-    max_minutes: 90
+    max_minutes: 85
     policy: MultiInputPolicy
     learning_rate: 3.0e-4
     buffer_size: 1000000
