@@ -374,3 +374,43 @@ def test_params_validation() -> None:
     for bad in ({"task_dofs": (0, 0)}, {"task_dofs": (6,)}, {"gain": 0.0}, {"max_joint_speed_fraction": 1.5}):
         with pytest.raises(ValueError):
             IBVSParams(**bad)
+
+
+# -------------------------------------------------------------------- 2.5-D: log-depth, translation only
+def test_point_and_log_depth_by_translation_reach_the_standoff_without_turning(kin: ArmKinematics) -> None:
+    """feature_dofs=(0, 1, 2) + desired_depth: the point centred AND its depth at Z*, the orientation unchanged."""
+    start = Q_GOAL
+    target = _points_base(kin, np.array([[0.06, -0.04, 0.45]]), start)  # off-centre, 0.45 m away
+    controller = IBVSController(kin, K_D435, IBVSParams(gain=1.0, feature_dofs=(0, 1, 2)))
+    q = start.copy()
+    R0 = kin.forward(q, CAMERA)[:3, :3]
+    for _ in range(200):
+        s, z = _observe(kin, target, q)
+        cmd = controller.step(q, s, z, np.array([[320.0, 240.0]]), DT, desired_depth=0.30)
+        assert np.allclose(cmd.camera_twist[3:], 0.0)  # no rotation from the feature law
+        q = q + cmd.q_dot * DT
+    s, z = _observe(kin, target, q)
+    assert np.linalg.norm(s - [320.0, 240.0]) < 1.0
+    assert abs(z[0] - 0.30) < 1e-3
+    assert np.abs(kin.forward(q, CAMERA)[:3, :3] - R0).max() < 1e-3
+
+
+def test_feature_dofs_and_desired_depth_are_validated(kin: ArmKinematics) -> None:
+    with pytest.raises(ValueError, match="feature_dofs"):
+        IBVSParams(feature_dofs=(0, 0))
+    with pytest.raises(ValueError, match="feature_dofs"):
+        IBVSParams(feature_dofs=(6,))
+    controller = IBVSController(kin, K_D435)
+    with pytest.raises(ValueError, match="desired_depth"):
+        controller.step(Q_GOAL, np.array([[320.0, 240.0]]), np.array([0.4]), np.array([[320.0, 240.0]]), DT,
+                        desired_depth=float("nan"))
+
+
+def test_realise_gives_the_requested_camera_twist(kin: ArmKinematics) -> None:
+    """``realise`` (Eq. 13 without an image feature): J_cam q_dot equals the twist on the task dofs."""
+    controller = IBVSController(kin, K_D435, IBVSParams(max_joint_speed_fraction=1.0))
+    twist = np.array([0.02, -0.01, 0.03, 0.05, -0.02, 0.01])
+    q_dot, condition, omega = controller.realise(Q_GOAL, twist, DT)
+    J_cam = jacobian_in_camera(kin.jacobian(Q_GOAL, CAMERA), kin.forward(Q_GOAL, CAMERA))
+    assert q_dot is not None and condition < 1e3 and omega > 0
+    np.testing.assert_allclose(J_cam @ q_dot, twist, atol=1e-5)

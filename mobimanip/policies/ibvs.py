@@ -52,9 +52,8 @@ class GraspParams:
         align_steps: consecutive aligned steps needed to start the approach (and, within ``plunge_px``
             at the approach depth, the final plunge).
         plunge_px: image error under which the final, partly blind, plunge starts [px].
-        hold_time_constant: the plain law holds its lateral command low-passed with this time constant
-            through the blind part (in steady tracking the command equals the target's velocity) [s].
-        min_servo_depth: below this depth the lateral servo stops and the held velocity carries on [m].
+        hold_time_constant: the plain law holds its lateral command averaged over this long through the blind
+            part (in steady tracking the command equals the target's velocity) [s].
         grasp_below_top: how far below the seen top surface the TCP (between the fingertips) goes [m].
         close_time: time the fingers get to close before the lift [s].
         min_grip_gap: a finger gap below this after closing means the grasp missed [m].
@@ -67,16 +66,15 @@ class GraspParams:
         max_coast: seconds the predictive policy follows the prediction without a detection [s].
     """
 
-    gain: float = 4.0
+    gain: float = 8.0
     nullspace_gain: float = 0.5
     orientation_gain: float = 2.0
     track_depth: float = 0.30
     approach_depth: float = 0.20
     approach_speed: float = 0.15
-    align_px: float = 8.0
-    align_steps: int = 3
-    plunge_px: float = 3.0
-    min_servo_depth: float = 0.14
+    align_px: float = 10.0
+    align_steps: int = 5
+    plunge_px: float = 8.0
     hold_time_constant: float = 0.5
     grasp_below_top: float = 0.04
     close_time: float = 0.6
@@ -113,6 +111,7 @@ class GraspState:
     last_depth: float = 0.30
     travel: float = 0.0  # distance still to go along the optical axis in plunge / lift / retreat [m]
     hold_velocity: np.ndarray = field(default_factory=lambda: np.zeros(3))  # base_link [m/s]
+    recent_lateral: list[np.ndarray] = field(default_factory=list)  # the plain law's recent commands [m/s]
     R_down: np.ndarray | None = None  # the camera orientation to hold (base_link), set at the first step
     tracker: ConstantVelocityKalman | None = None
     lost_time: float = 0.0
@@ -181,11 +180,14 @@ class IBVSGraspPolicy(Policy):
             IBVSParams(gain=self.params.gain, nullspace_gain=self.params.nullspace_gain, damping=1e-2,
                        max_joint_speed_fraction=0.5, task_dofs=(0, 1, 2, 3, 4), feature_dofs=(0, 1, 2)),
             camera_frame=self.camera.frame_id)
-        #: The lateral servo of the final approach: the point feature by camera translation in its image plane.
+        #: The lateral servo of the final approach and the blind moves (plunge, close, lift): the point feature
+        #: by camera translation in its image plane, with the roll held. The TCP sits 7 cm off the optical
+        #: axis, so a roll left to the null space would swing it round while the camera cannot see the target
+        #: (3.4 cm of drift in one plunge, measured); only the tracking phase leaves the roll free.
         self.lateral = IBVSController(
             self.kinematics, self.camera.K,
-            IBVSParams(gain=self.params.gain, nullspace_gain=self.params.nullspace_gain, damping=1e-2,
-                       max_joint_speed_fraction=0.5, task_dofs=(0, 1, 2, 3, 4), feature_dofs=(0, 1)),
+            IBVSParams(gain=self.params.gain, nullspace_gain=0.0, damping=1e-2, max_joint_speed_fraction=0.5,
+                       task_dofs=(0, 1, 2, 3, 4, 5), feature_dofs=(0, 1)),
             camera_frame=self.camera.frame_id)
         T_ct = np.linalg.inv(self.kinematics.forward(np.zeros(6), self.camera.frame_id)) @ \
             self.kinematics.forward(np.zeros(6), "tcp")
@@ -242,13 +244,16 @@ class IBVSGraspPolicy(Policy):
 
     def _joint_velocities(self, q: np.ndarray, twist_cam: np.ndarray) -> np.ndarray:
         """Joint velocities realising a camera twist (Eq. 13 with manipulability ascent, no image feature)."""
-        q_dot, _, _ = self.controller.realise(q, twist_cam, self.dt)
+        q_dot, _, _ = self.lateral.realise(q, twist_cam, self.dt)
         return np.zeros(6) if q_dot is None else q_dot
 
     def _action(self, q: np.ndarray, q_dot: np.ndarray, gripper: float) -> np.ndarray:
+        """The env action: joint velocities or the TCP twist they give, scaled as a whole into the action box
+        (clipping component by component would bend the motion), then the gripper command."""
         command = self.kinematics.jacobian(q, "tcp") @ q_dot if self.control == "ee_twist" else q_dot
-        action = np.r_[command, gripper]
-        return np.clip(action, self.action_space.low, self.action_space.high)
+        high = self.action_space.high[:6].astype(float)
+        command = command / max(1.0, float(np.max(np.abs(command) / high)))
+        return np.r_[command, gripper].astype(self.action_space.dtype)
 
     def _target_in_base(self, T_bc: np.ndarray, pixel: np.ndarray, depth: float) -> np.ndarray:
         K = self.camera.K
@@ -312,7 +317,10 @@ class IBVSGraspPolicy(Policy):
             feed_forward = self._camera_twist_for(T_bc, target_velocity, state)
             command = self.controller.step(q, pixel[None], np.array([depth]), desired[None], self.dt,
                                            velocity_ff_cam=feed_forward, desired_depth=state.desired_depth)
-            self._remember_lateral(state, T_bc, command.camera_twist, target_velocity)
+            if error < p.align_px:  # remember how the law moves while it keeps up with the target
+                self._remember_lateral(state, T_bc, command.camera_twist, target_velocity)
+            else:
+                state.recent_lateral.clear()
             state.history["error_px"].append(error)
             state.history["manipulability"].append(command.manipulability)
             return self._action(q, command.q_dot, OPEN)
@@ -329,7 +337,7 @@ class IBVSGraspPolicy(Policy):
                 state.travel = p.retreat_distance if missed else p.lift_distance
                 state.attempts += int(missed)
                 self._set_phase(state, "retreat" if missed else "lift")
-            q_dot = self._follow(q, T_bc, detection, state, target_velocity, axis * descent)
+            q_dot = self._follow(q, T_bc, state, target_velocity, axis * descent)
             return self._action(q, q_dot, OPEN if state.phase == "plunge" else CLOSE)
         if state.phase == "lift":
             step = min(state.travel, p.lift_speed * self.dt)
@@ -364,26 +372,28 @@ class IBVSGraspPolicy(Policy):
 
     def _remember_lateral(self, state: GraspState, T_bc: np.ndarray, camera_twist: np.ndarray,
                           target_velocity: np.ndarray) -> None:
-        """The lateral velocity to hold when the target goes out of sight: the plain law's last horizontal
-        command (a zero-order hold), or the tracker's estimate."""
+        """The lateral velocity to hold through the blind part of the grasp (base_link, m/s).
+
+        Ours holds the tracker's velocity estimate. The paper's law has no model of the target, so it holds
+        its own horizontal command averaged over the last ``hold_time_constant`` seconds of steady tracking
+        (while the image error is small the proportional command equals the target's velocity).
+        """
         if self.params.predictive:
             state.hold_velocity = target_velocity.copy()
-        else:
-            v_base = T_bc[:3, :3] @ camera_twist[:3]
-            alpha = min(1.0, self.dt / self.params.hold_time_constant)
-            state.hold_velocity = (1 - alpha) * state.hold_velocity + alpha * np.array([v_base[0], v_base[1], 0.0])
+            return
+        v_base = T_bc[:3, :3] @ camera_twist[:3]
+        state.recent_lateral.append(np.array([v_base[0], v_base[1], 0.0]))
+        keep = max(1, round(self.params.hold_time_constant / self.dt))
+        del state.recent_lateral[:-keep]
+        state.hold_velocity = np.mean(state.recent_lateral, axis=0)
 
-    def _follow(self, q: np.ndarray, T_bc: np.ndarray, detection: tuple[np.ndarray, float] | None,
-                state: GraspState, target_velocity: np.ndarray, extra_velocity: np.ndarray) -> np.ndarray:
-        """Move along ``extra_velocity`` (base_link, m/s) while keeping the target centred under the TCP: the
-        lateral image servo while the target is seen far enough away, else the held lateral velocity."""
-        if detection is not None and detection[1] >= self.params.min_servo_depth:
-            pixel, depth = detection
-            feed_forward = self._camera_twist_for(T_bc, target_velocity + extra_velocity, state)
-            command = self.lateral.step(q, pixel[None], np.array([depth]), self._desired_point(depth)[None],
-                                        self.dt, velocity_ff_cam=feed_forward)
-            self._remember_lateral(state, T_bc, command.camera_twist - feed_forward, target_velocity)
-            return command.q_dot
+    def _follow(self, q: np.ndarray, T_bc: np.ndarray, state: GraspState, target_velocity: np.ndarray,
+                extra_velocity: np.ndarray) -> np.ndarray:
+        """Move along ``extra_velocity`` (base_link, m/s) plus the held lateral velocity, the roll held.
+
+        No image feedback here: at the grasp depth the target's top leaves the bottom of the view (the camera
+        sits 7 cm beside the TCP) and its clipped box misplaces the grasp point by more than a centimetre.
+        """
         lateral = target_velocity if self.params.predictive else state.hold_velocity
         twist = self._camera_twist_for(T_bc, lateral + extra_velocity, state)
         return self._joint_velocities(q, twist)

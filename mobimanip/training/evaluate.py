@@ -79,12 +79,19 @@ def evaluate(env_id: str, policy_name: str, episodes: int = 10, seed: int = 0,
              env_kwargs: dict[str, Any] | None = None, policy_kwargs: dict[str, Any] | None = None,
              out: str | Path | None = None, progress: bool = True) -> dict[str, Any]:
     """Evaluate ``policy_name`` (registered name or SB3 ``.zip``) on ``episodes`` episodes seeded
-    ``seed, seed + 1, ...``; writes the results JSON to ``out`` when given and returns the document."""
+    ``seed, seed + 1, ...``; writes the results JSON to ``out`` when given and returns the document.
+
+    A model zip from ``mobimanip train`` is evaluated on the env kwargs it was trained with (its
+    ``train.json``) unless ``env_kwargs`` are given."""
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
     if env_id not in gym.registry:
         raise KeyError(f"unknown env id {env_id!r}; registered: {', '.join(mobimanip.ENV_IDS)}")
     env_kwargs, policy_kwargs = dict(env_kwargs or {}), dict(policy_kwargs or {})
+    if not env_kwargs and Path(policy_name).suffix == ".zip" and Path(policy_name).is_file():
+        from mobimanip.policies.sb3 import read_training_record
+
+        env_kwargs = dict(read_training_record(Path(policy_name)).get("env_kwargs") or {})  # as it was trained
     env = gym.make(env_id, **env_kwargs)
     try:
         policy = policies.make(policy_name, env, **policy_kwargs)

@@ -1,0 +1,106 @@
+"""The ``ibvs`` and ``ibvs-predictive`` reference policies on TrackGrasp-v0 (paper Sec. 3.2.2)."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import mobimanip  # noqa: F401
+from mobimanip import policies
+from mobimanip.policies.ibvs import pointing_down
+
+
+@pytest.fixture(scope="module")
+def env():
+    env = gym.make("mobimanip/TrackGrasp-v0", obs_mode="detection", control="joint_velocity", object_speed=0.0,
+                   target="cube")
+    yield env
+    env.close()
+
+
+def test_needs_the_detection_observation() -> None:
+    env = gym.make("mobimanip/TrackGrasp-v0", obs_mode="state")
+    try:
+        with pytest.raises(ValueError, match="detection"):
+            policies.make("ibvs", env)
+    finally:
+        env.close()
+
+
+def test_nan_in_a_detection_raises_a_clear_error(env) -> None:
+    policy = policies.make("ibvs", env)
+    obs, _ = env.reset(seed=0)
+    obs["detection"] = obs["detection"].copy()
+    obs["detection"][4] = np.nan
+    with pytest.raises(ValueError, match="NaN or inf at index 4"):
+        policy.predict(obs)
+
+
+def test_top_centre_moves_the_box_centre_to_the_far_end_of_a_tall_box(env) -> None:
+    policy = policies.make("ibvs", env)
+    cx, cy = policy.camera.K[0, 2], policy.camera.K[1, 2]
+    # A box 20 px wide and 40 px high below the principal point: the top face is its lowest 20 px.
+    np.testing.assert_allclose(policy.top_centre(np.array([cx, cy + 30, 20, 40])), [cx, cy + 40])
+    np.testing.assert_allclose(policy.top_centre(np.array([cx, cy - 30, 20, 40])), [cx, cy - 40])
+    # Right of the centre and wide: shifted right. A square box is left alone.
+    np.testing.assert_allclose(policy.top_centre(np.array([cx + 30, cy, 40, 20])), [cx + 40, cy])
+    np.testing.assert_allclose(policy.top_centre(np.array([cx + 5, cy + 30, 20, 20])), [cx + 5, cy + 30])
+
+
+def test_the_paper_policy_stops_and_waits_while_the_target_is_lost(env) -> None:
+    policy = policies.make("ibvs", env)
+    obs, _ = env.reset(seed=0)
+    obs["detection"] = np.zeros(6, np.float32)
+    action, _ = policy.predict(obs, episode_start=np.array([True]))
+    np.testing.assert_array_equal(action[:6], 0.0)
+    assert action[6] == 1.0  # gripper open
+
+
+def test_pointing_down_turns_the_optical_axis_vertical_and_keeps_the_heading() -> None:
+    tilt = 0.25
+    R = np.array([[0.0, -np.cos(tilt), np.sin(tilt)], [-1.0, 0.0, 0.0], [0.0, -np.sin(tilt), -np.cos(tilt)]])
+    R = R[:, [1, 0, 2]] * np.array([1, 1, 1])  # any rotation matrix with a tilted z column
+    R[:, 1] = np.cross(R[:, 2], R[:, 0])
+    down = pointing_down(R)
+    np.testing.assert_allclose(down[:, 2], [0.0, 0.0, -1.0], atol=1e-12)
+    np.testing.assert_allclose(down @ down.T, np.eye(3), atol=1e-12)
+    assert np.degrees(np.arccos(np.clip(np.dot(down[:, 0], R[:, 0]), -1, 1))) < 15.0
+
+
+@pytest.mark.parametrize("name", ["ibvs", "ibvs-predictive"])
+def test_grasps_and_lifts_a_standing_cube(env, name: str) -> None:
+    """End to end from the desk view: tracked, approached, closed on and lifted 5 cm for 1 s."""
+    policy = policies.make(name, env)
+    obs, info = env.reset(seed=1)
+    start = np.array([True])
+    for _ in range(400):
+        action, _ = policy.predict(obs, episode_start=start)
+        start = np.array([False])
+        obs, _, terminated, truncated, info = env.step(action)
+        if terminated or truncated:
+            break
+    assert info["is_success"], f"{name}: phases {sorted(set(policy._states[0].history['phase']))}"
+    assert info["lift_height"] >= 0.05
+
+
+def test_ee_twist_control_outputs_the_tcp_twist_of_its_joint_velocities() -> None:
+    """Both control modes command the same motion: the TCP twist is ``J q_dot`` up to a uniform scale."""
+    env = gym.make("mobimanip/TrackGrasp-v0", obs_mode="detection", control="ee_twist", object_speed=0.0,
+                   target="cube")
+    joint_env = gym.make("mobimanip/TrackGrasp-v0", obs_mode="detection", control="joint_velocity",
+                         object_speed=0.0, target="cube")
+    try:
+        twist_policy, joint_policy = policies.make("ibvs", env), policies.make("ibvs", joint_env)
+        obs, _ = env.reset(seed=3)
+        twist, _ = twist_policy.predict(obs, episode_start=np.array([True]))
+        q_dot, _ = joint_policy.predict(obs, episode_start=np.array([True]))
+        J = twist_policy.kinematics.jacobian(obs["joint_pos"].astype(float), "tcp")
+        expected = J @ q_dot[:6]
+        # The same motion, each scaled as a whole into its own action box (the direction is kept).
+        cosine = twist[:6] @ expected / (np.linalg.norm(twist[:6]) * np.linalg.norm(expected))
+        assert cosine > 1 - 1e-5
+        assert env.action_space.contains(twist) and joint_env.action_space.contains(q_dot)
+    finally:
+        env.close()
+        joint_env.close()

@@ -1,0 +1,84 @@
+"""``mobimanip train``: configs, a short real SAC run, and the saved model behind the Policy interface."""
+
+from __future__ import annotations
+
+import json
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import yaml
+
+import mobimanip  # noqa: F401
+from mobimanip import policies
+from mobimanip.envs.wrappers import ScaledObservation, scale_box
+from mobimanip.training.train import load_train_config, train
+
+
+def test_the_shipped_sac_config_has_both_track_grasp_variants() -> None:
+    for variant in ("state", "detection"):
+        entry = load_train_config("configs/sac.yml", "mobimanip/TrackGrasp-v0", variant)
+        assert entry["env_kwargs"]["obs_mode"] == variant and entry["policy"] == "MultiInputPolicy"
+
+
+def test_config_errors_name_what_is_missing(tmp_path) -> None:
+    with pytest.raises(FileNotFoundError, match="nope.yml"):
+        load_train_config(tmp_path / "nope.yml", "mobimanip/TrackGrasp-v0", None)
+    with pytest.raises(ValueError, match="variants"):
+        load_train_config("configs/sac.yml", "mobimanip/TrackGrasp-v0", None)
+    with pytest.raises(ValueError, match="no mapping for env id"):
+        load_train_config("configs/sac.yml", "mobimanip/Localization-v0", None)
+
+
+def test_scaled_observation_maps_the_bounds_onto_unit_range() -> None:
+    space = gym.spaces.Box(np.array([0.0, -2.0], np.float32), np.array([4.0, 2.0], np.float32))
+    np.testing.assert_allclose(scale_box(np.array([0.0, 2.0]), space), [-1.0, 1.0])
+    np.testing.assert_allclose(scale_box(np.array([2.0, 0.0]), space), [0.0, 0.0])
+    np.testing.assert_allclose(scale_box(np.array([9.0, -9.0]), space), [1.0, -1.0])  # clipped
+    env = ScaledObservation(gym.make("mobimanip/TrackGrasp-v0"))
+    try:
+        obs, _ = env.reset(seed=0)
+        assert all(np.all(np.abs(v) <= 1.0) for v in obs.values())
+        assert env.observation_space.contains(obs)
+    finally:
+        env.close()
+
+
+def test_a_short_sac_run_saves_a_model_that_evaluates_through_the_policy_interface(tmp_path) -> None:
+    config = yaml.safe_load(open("configs/sac.yml"))
+    entry = config["mobimanip/TrackGrasp-v0"]["state"]
+    entry.update(learning_starts=50, buffer_size=2000, batch_size=32, policy_kwargs={"net_arch": [32, 32]})
+    (tmp_path / "sac.yml").write_text(yaml.safe_dump(config))
+    out = tmp_path / "run"
+    record = train("sac", "mobimanip/TrackGrasp-v0", tmp_path / "sac.yml", out, "state", seed=1,
+                   n_timesteps=450, checkpoint_every=200, progress=False)
+    assert record["timesteps"] == 450 and record["steps_per_s"] > 0
+    for name in ("model.zip", "train.json", "monitor.csv", "learning_curve.png"):
+        assert (out / name).is_file(), name
+    saved = json.loads((out / "train.json").read_text())
+    assert saved["observation_wrapper"] == "ScaledObservation" and saved["env_kwargs"]["obs_mode"] == "state"
+    env = gym.make("mobimanip/TrackGrasp-v0", **saved["env_kwargs"])
+    try:
+        policy = policies.make(str(out / "model.zip"), env)
+        obs, _ = env.reset(seed=0)
+        action, _ = policy.predict(obs)
+        assert env.action_space.contains(action)
+        # The adapter feeds the model the scaled observation it was trained on.
+        scaled = ScaledObservation(env).observation(obs)
+        expected, _ = policy.model.predict(scaled, deterministic=True)
+        np.testing.assert_allclose(action, expected)
+    finally:
+        env.close()
+
+
+def test_eval_runs_a_trained_model_on_the_env_kwargs_it_was_trained_with(tmp_path) -> None:
+    from mobimanip.training.evaluate import evaluate
+
+    config = yaml.safe_load(open("configs/sac.yml"))
+    entry = config["mobimanip/TrackGrasp-v0"]["detection"]
+    entry.update(learning_starts=20, buffer_size=500, batch_size=16, policy_kwargs={"net_arch": [16]})
+    (tmp_path / "sac.yml").write_text(yaml.safe_dump(config))
+    train("sac", "mobimanip/TrackGrasp-v0", tmp_path / "sac.yml", tmp_path / "run", "detection", n_timesteps=60,
+          progress=False)
+    doc = evaluate("mobimanip/TrackGrasp-v0", str(tmp_path / "run" / "model.zip"), episodes=1, progress=False)
+    assert doc["env_kwargs"]["obs_mode"] == "detection" and len(doc["episodes"]) == 1
