@@ -26,7 +26,7 @@ def test_malformed_files_are_named(tmp_path, text: str, match: str) -> None:
     path.write_text(text)
     with pytest.raises(ValueError, match=match):
         read_camera_info(path)
-    with pytest.raises(FileNotFoundError, match="missing.yaml"):
+    with pytest.raises(FileNotFoundError, match=r"missing\.yaml"):
         read_camera_info(tmp_path / "missing.yaml")
 
 

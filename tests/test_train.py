@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -22,7 +23,7 @@ def test_the_shipped_sac_config_has_both_track_grasp_variants() -> None:
 
 
 def test_config_errors_name_what_is_missing(tmp_path) -> None:
-    with pytest.raises(FileNotFoundError, match="nope.yml"):
+    with pytest.raises(FileNotFoundError, match=r"nope\.yml"):
         load_train_config(tmp_path / "nope.yml", "mobimanip/TrackGrasp-v0", None)
     with pytest.raises(ValueError, match="variants"):
         load_train_config("configs/sac.yml", "mobimanip/TrackGrasp-v0", None)
@@ -45,7 +46,7 @@ def test_scaled_observation_maps_the_bounds_onto_unit_range() -> None:
 
 
 def test_a_short_sac_run_saves_a_model_that_evaluates_through_the_policy_interface(tmp_path) -> None:
-    config = yaml.safe_load(open("configs/sac.yml"))
+    config = yaml.safe_load(Path("configs/sac.yml").read_text())
     entry = config["mobimanip/TrackGrasp-v0"]["state"]
     entry.update(learning_starts=50, buffer_size=2000, batch_size=32, policy_kwargs={"net_arch": [32, 32]})
     (tmp_path / "sac.yml").write_text(yaml.safe_dump(config))
@@ -74,7 +75,7 @@ def test_a_short_sac_run_saves_a_model_that_evaluates_through_the_policy_interfa
 def test_eval_runs_a_trained_model_on_the_env_kwargs_it_was_trained_with(tmp_path) -> None:
     from mobimanip.training.evaluate import evaluate
 
-    config = yaml.safe_load(open("configs/sac.yml"))
+    config = yaml.safe_load(Path("configs/sac.yml").read_text())
     entry = config["mobimanip/TrackGrasp-v0"]["detection"]
     entry.update(learning_starts=20, buffer_size=500, batch_size=16, policy_kwargs={"net_arch": [16]})
     (tmp_path / "sac.yml").write_text(yaml.safe_dump(config))
