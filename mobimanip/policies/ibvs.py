@@ -112,6 +112,7 @@ class GraspState:
     travel: float = 0.0  # distance still to go along the optical axis in plunge / lift / retreat [m]
     hold_velocity: np.ndarray = field(default_factory=lambda: np.zeros(3))  # base_link [m/s]
     recent_lateral: list[np.ndarray] = field(default_factory=list)  # the plain law's recent commands [m/s]
+    grasp_offset: np.ndarray = field(default_factory=lambda: np.zeros(3))  # tracker estimate - TCP at plunge [m]
     R_down: np.ndarray | None = None  # the camera orientation to hold (base_link), set at the first step
     tracker: ConstantVelocityKalman | None = None
     lost_time: float = 0.0
@@ -284,7 +285,10 @@ class IBVSGraspPolicy(Policy):
             state.R_down = pointing_down(T_bc[:3, :3])
         target_velocity = np.zeros(3)  # base_link, m/s: the feed-forward (ours) or nothing (the paper)
         if state.tracker is not None:
-            z = self._target_in_base(T_bc, *detection) if detection is not None else None
+            # Measure only while the target is seen from the standoff: closer in, the seen surface point slides
+            # down and towards the camera (a 4 cm bias at the grasp depth, measured), so the tracker predicts.
+            seen = detection is not None and state.phase in ("track", "approach")
+            z = self._target_in_base(T_bc, *detection) if seen else None
             state.tracker.step(self.dt, z)
             if state.tracker.initialized and not state.tracker.lost:
                 target_velocity = state.tracker.velocity.copy()
@@ -313,6 +317,9 @@ class IBVSGraspPolicy(Policy):
                 state.aligned_steps = state.aligned_steps + 1 if at_depth and error < p.plunge_px else 0
                 if state.aligned_steps >= p.align_steps:  # settled over the target: the final approach
                     state.travel = depth + p.grasp_below_top - self.tcp_in_camera[2]
+                    if state.tracker is not None and state.tracker.initialized:
+                        # The image says the TCP is over the target now: keep that offset to the estimate.
+                        state.grasp_offset = state.tracker.position - self.kinematics.forward(q, "tcp")[:3, 3]
                     self._set_phase(state, "plunge")
             feed_forward = self._camera_twist_for(T_bc, target_velocity, state)
             command = self.controller.step(q, pixel[None], np.array([depth]), desired[None], self.dt,
@@ -391,10 +398,19 @@ class IBVSGraspPolicy(Policy):
                 extra_velocity: np.ndarray) -> np.ndarray:
         """Move along ``extra_velocity`` (base_link, m/s) plus the held lateral velocity, the roll held.
 
-        No image feedback here: at the grasp depth the target's top leaves the bottom of the view (the camera
+        No image servo here: at the grasp depth the target's top leaves the bottom of the view (the camera
         sits 7 cm beside the TCP) and its clipped box misplaces the grasp point by more than a centimetre.
+        The paper's law holds its velocity; ours steers onto the Kalman estimate of the target's position.
         """
-        lateral = target_velocity if self.params.predictive else state.hold_velocity
+        if self.params.predictive and state.tracker is not None and state.tracker.initialized \
+                and not state.tracker.lost:
+            # Ours: steer the TCP along the tracker's prediction of the target, keeping the offset the image
+            # alignment left at the start of the plunge (arm tracking errors are corrected on the way).
+            tcp = self.kinematics.forward(q, "tcp")[:3, 3]
+            offset = state.tracker.position - state.grasp_offset - tcp
+            lateral = target_velocity + self.params.gain * np.array([offset[0], offset[1], 0.0])
+        else:
+            lateral = target_velocity if self.params.predictive else state.hold_velocity
         twist = self._camera_twist_for(T_bc, lateral + extra_velocity, state)
         return self._joint_velocities(q, twist)
 
