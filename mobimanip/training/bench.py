@@ -14,6 +14,17 @@ from tqdm.auto import tqdm
 
 import mobimanip
 
+#: Further settings of an env benched under their own name (``ENV_ID obs_mode=...``): the image modes.
+ENV_VARIANTS: dict[str, list[dict[str, Any]]] = {
+    "mobimanip/TrackGrasp-v0": [{"obs_mode": "detection"}, {"obs_mode": "rgbd", "camera_size": (128, 128)}],
+}
+
+
+def variant_name(env_id: str, env_kwargs: dict[str, Any]) -> str:
+    """``"mobimanip/TrackGrasp-v0 obs_mode=rgbd"``: the env id and the non-default kwargs of a bench row."""
+    shown = [f"{k}={'x'.join(map(str, v)) if k == 'camera_size' else v}" for k, v in env_kwargs.items()]
+    return " ".join([env_id, *shown])
+
 
 def _rate(fn: Callable[[], Any], seconds: float, min_calls: int = 5) -> float:
     """Calls per second of ``fn``, timed for about ``seconds``."""
@@ -25,14 +36,16 @@ def _rate(fn: Callable[[], Any], seconds: float, min_calls: int = 5) -> float:
     return calls / (time.perf_counter() - start)
 
 
-def bench_env(env_id: str, seconds: float = 3.0, seed: int = 0, rounds: int = 10) -> dict[str, float]:
+def bench_env(env_id: str, seconds: float = 3.0, seed: int = 0, rounds: int = 10,
+              env_kwargs: dict[str, Any] | None = None) -> dict[str, float]:
     """Steps/s of ``env_id`` at default settings under seeded random actions, beside its simulator limit.
 
     The limit is the rate of the simulator calls alone that one step makes (``env.raw_step_calls()``).
     Env steps and raw calls alternate in ``rounds`` slices so that a change in the machine's load hits
-    both alike; resets are timed apart (``reset_ms``, resets after the first).
+    both alike; resets are timed apart (``reset_ms``, resets after the first). ``env_kwargs`` go to
+    ``gym.make``.
     """
-    env = gym.make(env_id)
+    env = gym.make(env_id, **(env_kwargs or {}))
     try:
         env.reset(seed=seed)
         env.action_space.seed(seed)
@@ -114,8 +127,11 @@ def run_bench(env_ids: list[str] | None = None, seconds: float = 3.0, out: str |
     """Benchmark every registered env and the raw simulator; print a table; write JSON to ``out``."""
     env_ids = list(mobimanip.ENV_IDS) if env_ids is None else env_ids
     report: dict[str, Any] = {"envs": {}, "raw": {}, "version": mobimanip.__version__}
-    for env_id in tqdm(env_ids, desc="bench envs", disable=not progress):
-        report["envs"][env_id] = bench_env(env_id, seconds)
+    rows = [(env_id, {}) for env_id in env_ids]
+    rows += [(env_id, kwargs) for env_id in env_ids for kwargs in ENV_VARIANTS.get(env_id, [])]
+    for env_id, kwargs in tqdm(rows, desc="bench envs", disable=not progress):
+        report["envs"][variant_name(env_id, kwargs)] = {**bench_env(env_id, seconds, env_kwargs=kwargs),
+                                                        "env_id": env_id, "env_kwargs": kwargs}
     report["raw"] = bench_raw(seconds)
     report["localizers"] = bench_localizers()
     print(format_table(report))
@@ -150,9 +166,9 @@ def plot_localizers(curves: dict[str, dict[str, list[float]]], path: Path) -> Pa
 
 
 def format_table(report: dict[str, Any]) -> str:
-    lines = [f"{'env':32s} {'steps/s':>9s} {'limit/s':>9s} {'of limit':>9s} {'reset ms':>9s}"]
+    lines = [f"{'env':44s} {'steps/s':>9s} {'limit/s':>9s} {'of limit':>9s} {'reset ms':>9s}"]
     for env_id, r in report["envs"].items():
-        lines.append(f"{env_id:32s} {r['steps_per_s']:9.1f} {r['limit_steps_per_s']:9.1f} "
+        lines.append(f"{env_id:44s} {r['steps_per_s']:9.1f} {r['limit_steps_per_s']:9.1f} "
                      f"{100 * r['fraction_of_limit']:8.1f}% {r['reset_ms']:9.2f}")
     raw = report["raw"]
     lines += ["", "raw simulator (paper lobby):",
