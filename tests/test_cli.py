@@ -32,6 +32,20 @@ def test_demo_writes_map_picture_camera_frame_and_results(tmp_path) -> None:
     assert len(doc["episodes"]) == 1 and "position_error" in doc["summary"]
 
 
+def test_grasp_demo_writes_its_picture_and_results(tmp_path) -> None:
+    out = _run("demo", "--env", "mobimanip/TrackGrasp-v0", "--out", str(tmp_path / "grasp"))
+    assert out.returncode == 0, out.stderr
+    assert (tmp_path / "grasp" / "grasp.png").is_file()
+    doc = json.loads((tmp_path / "grasp" / "results.json").read_text())
+    assert doc["policy"] == "ibvs-predictive" and doc["env_kwargs"]["obs_mode"] == "detection"
+    assert "tracking_error_m" in doc["episodes"][0]
+
+
+def test_reproduce_tracking_rejects_bad_trials(tmp_path) -> None:
+    out = _run("reproduce", "tracking", "--trials", "0", "--out", str(tmp_path / "t"))
+    assert out.returncode == 2 and "trials must be >= 1" in out.stderr
+
+
 def test_eval_writes_results_and_bad_input_exits_2(tmp_path) -> None:
     kwargs = tmp_path / "kwargs.yaml"
     kwargs.write_text("initial_pose_std: [0, 0, 0]\nodometry_alphas: [0, 0, 0, 0]\nslip_std: [0, 0]\n")

@@ -19,7 +19,9 @@ from mobimanip.maps import OCCUPIED, UNKNOWN, load_landmarks, load_occupancy_map
 from mobimanip.training.evaluate import run_episode
 from mobimanip.training.results import results_document, write_results
 
-DEFAULT_POLICY = {"mobimanip/Localization-v0": "reflector-amcl"}
+DEFAULT_POLICY = {"mobimanip/Localization-v0": "reflector-amcl", "mobimanip/TrackGrasp-v0": "ibvs-predictive"}
+#: The TrackGrasp demo's settings: the reference policies need the detection observation.
+GRASP_DEMO_KWARGS = {"obs_mode": "detection", "control": "joint_velocity"}
 
 
 def plot_top_down(map_yaml: Path, landmarks_yaml: Path, true_path: np.ndarray, estimated_path: np.ndarray,
@@ -98,6 +100,8 @@ def run_demo(env_id: str = "mobimanip/Localization-v0", policy_name: str | None 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     env_kwargs = dict(env_kwargs or {})
+    if env_id == "mobimanip/TrackGrasp-v0":
+        return run_grasp_demo(policy_name, seed, out, {**GRASP_DEMO_KWARGS, **env_kwargs})
     env = gym.make(env_id, render_mode="rgb_array", **env_kwargs)
     try:
         policy = policies.make(policy_name, env)
@@ -132,4 +136,57 @@ def run_demo(env_id: str = "mobimanip/Localization-v0", policy_name: str | None 
     return files
 
 
-__all__ = ["mobimanip", "plot_top_down", "run_demo", "save_camera_frame"]
+def run_grasp_demo(policy_name: str, seed: int, out: Path, env_kwargs: dict[str, Any]) -> dict[str, Path]:
+    """One TrackGrasp-v0 episode: ``grasp.png`` (third-person views at four moments, tracking error and lift
+    height against time, the grasp phases) and ``results.json``."""
+    env_id = "mobimanip/TrackGrasp-v0"
+    env = gym.make(env_id, render_mode="rgb_array", **env_kwargs)
+    try:
+        policy = policies.make(policy_name, env)
+        errors, lifts, views = [], [], []
+        bar = tqdm(total=env.spec.max_episode_steps, desc=f"demo {policy_name}", unit="step", mininterval=0.5)
+
+        def on_step(obs: dict[str, np.ndarray], info: dict[str, Any]) -> None:
+            errors.append(info["tracking_error_px"])
+            lifts.append(100 * info["lift_height"])
+            if len(errors) % 20 == 1:
+                views.append((info["time"], env.render()))
+            bar.update(1)
+
+        record = run_episode(env, policy, seed, on_step)
+        bar.close()
+        views.append((record["length"] * env.unwrapped.control_dt, env.render()))
+        phases = policy._states[0].history["phase"] if getattr(policy, "_states", None) else []
+        target, dt, lift_height = env.unwrapped.target_name, env.unwrapped.control_dt, env.unwrapped.lift_height
+    finally:
+        env.close()
+    time_s = np.arange(len(errors)) * dt
+    picks = [views[int(i)] for i in np.linspace(0, len(views) - 1, 4).round()]
+    fig = plt.figure(figsize=(14, 6.5))
+    for i, (t, image) in enumerate(picks):
+        ax = fig.add_subplot(2, 4, i + 1)
+        ax.imshow(image)
+        ax.set_title(f"t = {t:.1f} s")
+        ax.axis("off")
+    ax = fig.add_subplot(2, 2, 3)
+    ax.plot(time_s, errors, color="tab:blue")
+    ax.set(xlabel="time (s)", ylabel="target to image centre (px)")
+    ax2 = fig.add_subplot(2, 2, 4)
+    ax2.plot(time_s, lifts, color="tab:green")
+    ax2.axhline(100 * lift_height, color="grey", ls=":", lw=1)
+    ax2.set(xlabel="time (s)", ylabel="lift of the target (cm)")
+    for name in ("plunge", "close", "lift"):
+        starts = [k for k in range(1, len(phases)) if phases[k] == name and phases[k - 1] != name]
+        for k in starts:
+            ax2.axvline(k * dt, color="k", lw=0.6, alpha=0.4)
+            ax2.text(k * dt, ax2.get_ylim()[1] * 0.9, name, fontsize=7, rotation=90)
+    fig.suptitle(f"{policy_name} on {env_id} ({target}, {env_kwargs.get('object_speed', 0.05)} m/s), seed {seed}: "
+                 f"{'success' if record['is_success'] else 'failure'} after {record['length']} steps")
+    fig.tight_layout()
+    fig.savefig(out / "grasp.png", dpi=100)
+    plt.close(fig)
+    document = results_document(env_id, env_kwargs, policy_name, {}, [seed], [record])
+    return {"grasp": out / "grasp.png", "results": write_results(document, out / "results.json")}
+
+
+__all__ = ["mobimanip", "plot_top_down", "run_demo", "run_grasp_demo", "save_camera_frame"]
