@@ -1,0 +1,37 @@
+"""``mobimanip reproduce tracking``: one trial through the same code path, and the table layouts."""
+
+from __future__ import annotations
+
+import pytest
+
+from mobimanip.training.reproduce_tracking import (
+    PAPER_TABLE3,
+    plot_sweep,
+    reproduce_tracking,
+    sweep_markdown,
+    table3_markdown,
+    velocity_sweep,
+)
+
+
+def test_one_trial_of_the_sweep_writes_tables_and_plot(tmp_path) -> None:
+    rows = velocity_sweep(1, 1, speeds=(0.0,), names=("ibvs",), progress=False)
+    assert len(rows) == 1 and rows[0]["trials"] == 1 and 0.0 <= rows[0]["success_rate"] <= 1.0
+    assert rows[0]["mean_tracking_error_m"] > 0.0  # the TCP starts 0.4-0.6 m above the target
+    text = sweep_markdown(rows)
+    assert "| ibvs | 0.00 |" in text
+    assert plot_sweep(rows, tmp_path / "s.png").is_file()
+
+
+def test_table3_markdown_puts_the_paper_beside_ours() -> None:
+    rows = [{"env_kwargs": {"target": "cube", "lighting": light}, "success_rate": rate}
+            for light, rate in (("high", 1.0), ("normal", 0.5), ("dark", 0.25))]
+    text = table3_markdown(rows)
+    assert "| cube | 1.00 | 0.50 | 0.25 | 0.85 / 0.90 / 0.75 |" in text
+    assert set(PAPER_TABLE3) == {"yida_bottle", "yellow_glue", "tennis_ball", "cube", "water_bottle", "stick",
+                                 "paper_cup"}
+
+
+def test_unknown_parts_are_named(tmp_path) -> None:
+    with pytest.raises(ValueError, match="parts"):
+        reproduce_tracking(1, 0, tmp_path, parts=("sweep", "fig12"), progress=False)
