@@ -2,11 +2,11 @@
 
 All seven desk objects of the paper's Fig. 11 survive this open-loop grasp at the default 40 N grip, also when
 the grasp point is 1 cm off in x, y and z and the gripper is turned by 0, 45 or 90 degrees. What makes it
-robust (see ``mobimanip.sim``): rubber-like pads (friction 1.5, rolling and spinning friction for the contact
-patch, soft contact), 22 mm wide pads, the two fingers coupled like the 2F-85's linkage, cylinders that
-collide as SAT prisms (multi-point face contacts instead of one GJK point), a 1 mm contact slop (no
-penetration recovery fighting static friction between the pads and the desk) and the AND collision filter
-(the desk's ray-cast twin no longer carries the objects).
+robust (see ``mobimanip.sim``): a 1 mm contact slop (the desk's penetration recovery no longer fights the
+pads' static friction, which pre-loaded a clamped object against the desk with up to 75 N), 100 solver
+iterations (50 leave a residual that tips the 10 g paper cup in the grasp), a 40 N default grip instead of
+110 N, rubber-like 22 mm pads (friction 1.5, spinning friction, soft contact), the two fingers coupled like
+the 2F-85's linkage, and the AND collision filter (the desk's ray-cast twin no longer carries the objects).
 
 The grasp point is the object's centre, raised for tall objects until the palm (the gripper body,
 ``FINGER_SIZE[2]`` above the fingertips) clears the object's top by 2 cm: with the TCP at the centre of the

@@ -25,6 +25,24 @@ STATIC_GROUP = 0b0100
 OBJECT_GROUP = 0b1000
 ALL_GROUPS = 0xFFFF
 
+#: Contact slop, m: interpenetration below this depth is left alone instead of being pushed apart by a
+#: velocity bias (Baumgarte stabilisation) every step. With pybullet's default (10 um) that bias fights
+#: static friction wherever a loop of contacts closes: an object clamped by the fingers and standing on the
+#: desk is pushed up by the desk's penetration recovery against the pads, which hold it, and the solver
+#: pre-loads it with up to the friction limit (75 N measured at a 40 N grip). That pre-load tips the
+#: object in the grasp and wedges it out. 1 mm (about the compliance of a rubber pad or of a felt or
+#: cardboard base) covers the depth to which the clamp presses an object into the desk; 0.5 mm did not.
+#: The price: every resting contact (objects on the desk, wheels on the floor, pads on an object) sits up
+#: to 1 mm deeper than touching.
+CONTACT_SLOP = 0.001
+
+#: Constraint-solver iterations per step (pybullet's default is 50). A grasp closes a stiff loop (finger
+#: motors, the finger coupling, the two pad contacts, the object, the desk) around an object as light as
+#: 10 g; 50 iterations leave enough residual in it to tip the paper cup over in the grasp at 1 cm grasp
+#: offsets (9 of 24 such grasps held, 24 of 24 with 100). The solver stops early once it has converged,
+#: so a scene without such a loop costs no more.
+SOLVER_ITERATIONS = 100
+
 _HIT_FRACTION = operator.itemgetter(2)
 
 
@@ -61,7 +79,11 @@ class SimClient:
         self._pb.setTimeStep(time_step)
         self._pb.setGravity(0.0, 0.0, -9.81)
         # Contact pairs in a fixed order: a restored state then steps bit for bit like the first time.
-        self._pb.setPhysicsEngineParameter(deterministicOverlappingPairs=1)
+        # collisionFilterMode=0: pairs collide when each body's group meets the other's mask (AND), as the
+        # groups above assume; pybullet's default is OR, under which the desk's ray-cast twin ("collides with
+        # nothing") carried the desk objects on its triangle mesh. See CONTACT_SLOP and SOLVER_ITERATIONS.
+        self._pb.setPhysicsEngineParameter(deterministicOverlappingPairs=1, collisionFilterMode=0,
+                                           contactSlop=CONTACT_SLOP, numSolverIterations=SOLVER_ITERATIONS)
         if gui:
             self._pb.configureDebugVisualizer(pybullet.COV_ENABLE_GUI, 0)
 
@@ -170,6 +192,24 @@ class SimClient:
     def set_friction(self, name: str, link: int, lateral: float, rolling: float = 0.0, spinning: float = 0.0) -> None:
         self.pb.changeDynamics(self.bodies[name], link, lateralFriction=lateral, rollingFriction=rolling,
                                spinningFriction=spinning)
+
+    def couple_joints(self, name: str, joint_a: int, joint_b: int, ratio: float, max_force: float,
+                      erp: float) -> int:
+        """Gear two 1-dof joints of one body so that ``q_a + ratio * q_b`` stays 0 (a linkage); returns the
+        constraint id.
+
+        Args:
+            name: body name.
+            joint_a, joint_b: joint indices (prismatic or revolute).
+            ratio: gear ratio; -1 makes the joints move together.
+            max_force: the most force (N, or N m) the coupling applies.
+            erp: fraction of a coupling error corrected per step.
+        """
+        body = self.bodies[name]
+        constraint = self.pb.createConstraint(body, joint_a, body, joint_b, pybullet.JOINT_GEAR, [0, 0, 1],
+                                              [0, 0, 0], [0, 0, 0])
+        self.pb.changeConstraint(constraint, gearRatio=ratio, maxForce=max_force, erp=erp)
+        return constraint
 
     # -- state --------------------------------------------------------------------------------
     def base_pose(self, name: str) -> tuple[np.ndarray, np.ndarray]:

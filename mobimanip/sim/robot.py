@@ -39,6 +39,19 @@ WHEEL_TORQUE = 60.0
 #: How far (rad) the arm servo's reference may run ahead of the measured joints (a following-error bound).
 MAX_FOLLOWING_ERROR = 0.05
 
+#: Most force (N) of the linkage that keeps the two fingers symmetric. The 2F-85 drives both fingers with
+#: one motor through a linkage, so the pair is centred on the TCP. Two independent finger motors that both
+#: saturate at the grip force leave the pair free to slide together: the object is squeezed but the common
+#: mode has no stiffness, and desk friction or an off-centre contact drags the object and both fingers
+#: sideways (by 2-3 cm in a second, measured). With the coupling the fingers stay within 0.3 mm of symmetric.
+FINGER_COUPLING_FORCE = 500.0
+
+#: Fraction of a finger asymmetry the coupling corrects per physics step.
+FINGER_COUPLING_ERP = 0.8
+
+#: Slowest closing speed ``command_gripper`` accepts, m/s (the 2F-85's 20 mm/s).
+FINGER_MIN_SPEED = 0.02
+
 
 def yaw_quaternion(theta: float) -> tuple[float, float, float, float]:
     """Quaternion ``(x, y, z, w)`` of a rotation by ``theta`` radians about z."""
@@ -96,6 +109,9 @@ class MobileManipulator:
         self.arm_joints = [joints[j] for j in assets.ARM_JOINTS]
         self.finger_joints = [joints[j] for j in assets.FINGER_JOINTS]
         self.wheel_joints = [joints[j] for j in assets.WHEEL_JOINTS]
+        # One actuator and a linkage: the finger openings stay equal (see FINGER_COUPLING_FORCE).
+        sim.couple_joints("robot", *self.finger_joints, ratio=-1.0, max_force=FINGER_COUPLING_FORCE,
+                          erp=FINGER_COUPLING_ERP)
         limits = sim.joint_limits("robot", self.arm_joints)
         self.arm_lower, self.arm_upper = limits[:, 0], limits[:, 1]
         self.arm_max_velocity, self.arm_max_effort = limits[:, 2], limits[:, 3]
@@ -205,7 +221,7 @@ class MobileManipulator:
             raise ValueError(f"gripper opening must lie in [0, {2 * assets.FINGER_STROKE}] m, got {opening}")
         self.sim.reset_joints("robot", self.finger_joints, [opening / 2, opening / 2])
         if self.base_model == "dynamic":
-            force = [assets.GRIPPER_FORCE_LIMIT] * 2
+            force = [assets.GRIPPER_GRASP_FORCE] * 2
             self.sim.position_control("robot", self.finger_joints, [opening / 2, opening / 2], force)
 
     def command_arm_velocities(self, q_dot: Sequence[float]) -> None:
@@ -247,12 +263,30 @@ class MobileManipulator:
         self.sim.servo_control("robot", self.arm_joints, self._arm_reference, self._arm_velocity,
                                self.arm_max_effort)
 
-    def command_gripper(self, opening: float) -> None:
-        """Drive the fingers towards a gap of ``opening`` metres at most with the 2F-85's 110 N and 0.15 m/s."""
+    def command_gripper(self, opening: float, force: float = assets.GRIPPER_GRASP_FORCE,
+                        speed: float = assets.FINGER_VELOCITY_LIMIT) -> None:
+        """Drive the fingers towards a gap of ``opening`` metres, like the 2F-85's position/speed/force request.
+
+        Args:
+            opening: target gap between the pads, m (0 closed, 0.085 open).
+            force: grip force of each finger, N, in ``[20, 110]``; the fingers stop on an object and press
+                it with this force. The default (40 N) suits the desk objects from the 10 g paper cup to the
+                0.52 kg bottle (see :data:`mobimanip.sim.assets.GRIPPER_GRASP_FORCE`).
+            speed: finger speed limit, m/s, in ``[0.02, 0.15]`` (each finger moves at most this fast).
+
+        Raises:
+            ValueError: for an opening, force or speed out of range.
+        """
         if not 0.0 <= opening <= 2 * assets.FINGER_STROKE + 1e-9:
             raise ValueError(f"gripper opening must lie in [0, {2 * assets.FINGER_STROKE}] m, got {opening}")
-        self.sim.position_control("robot", self.finger_joints, [opening / 2, opening / 2],
-                                  [assets.GRIPPER_FORCE_LIMIT] * 2, max_velocity=assets.FINGER_VELOCITY_LIMIT)
+        if not assets.GRIPPER_MIN_FORCE <= force <= assets.GRIPPER_FORCE_LIMIT:
+            raise ValueError(f"gripper force must lie in [{assets.GRIPPER_MIN_FORCE}, {assets.GRIPPER_FORCE_LIMIT}]"
+                             f" N, got {force}")
+        if not FINGER_MIN_SPEED <= speed <= assets.FINGER_VELOCITY_LIMIT:
+            raise ValueError(f"gripper speed must lie in [{FINGER_MIN_SPEED}, {assets.FINGER_VELOCITY_LIMIT}] m/s,"
+                             f" got {speed}")
+        self.sim.position_control("robot", self.finger_joints, [opening / 2, opening / 2], [float(force)] * 2,
+                                  max_velocity=float(speed))
 
     def tcp_jacobian(self) -> np.ndarray:
         """``(6, 6)`` Jacobian of the TCP for the arm joints: linear rows first, base_link axes, at the TCP."""

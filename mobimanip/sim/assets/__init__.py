@@ -41,6 +41,10 @@ __all__ = [
     "CHASSIS_SIZE",
     "FINGER_JOINTS",
     "FINGER_LINKS",
+    "FINGER_PAD_DAMPING",
+    "FINGER_PAD_FRICTION",
+    "FINGER_PAD_SPINNING_FRICTION",
+    "FINGER_PAD_STIFFNESS",
     "FINGER_SIZE",
     "FINGER_STROKE",
     "FINGER_VELOCITY_LIMIT",
@@ -49,6 +53,8 @@ __all__ = [
     "GRIPPER_BASE_LINK",
     "GRIPPER_BASE_RADIUS",
     "GRIPPER_FORCE_LIMIT",
+    "GRIPPER_GRASP_FORCE",
+    "GRIPPER_MIN_FORCE",
     "LIDAR_LINK",
     "LIDAR_XYZ",
     "ROBOT_NAME",
@@ -162,14 +168,43 @@ GRIPPER_BASE_RADIUS: float = 0.0375
 """Radius of the gripper body cylinder [m] (0.075 m diameter)."""
 GRIPPER_BASE_LENGTH: float = 0.10
 """Length of the gripper body along the flange z axis [m]; the fingers start there."""
-FINGER_SIZE: tuple[float, float, float] = (0.02, 0.01, 0.05)
-"""Finger box size along flange x, y, z [m]."""
+FINGER_SIZE: tuple[float, float, float] = (0.022, 0.01, 0.05)
+"""Finger box size along flange x, y, z [m]: the pad is 22 mm wide (the 2F-85's pad width) and 50 mm long.
+
+The width matters for thin objects grasped off-centre: a 22 mm stick or glue stick held 10 mm beside the
+pad's centre line still touches the pad face, not its edge, which would wedge it out sideways."""
 FINGER_STROKE: float = 0.0425
 """Stroke of each finger [m] (85 mm total opening)."""
 FINGER_VELOCITY_LIMIT: float = 0.15
-"""Finger joint velocity limit [m/s]."""
+"""Finger joint velocity limit [m/s] (the 2F-85's top closing speed, 150 mm/s)."""
 GRIPPER_FORCE_LIMIT: float = 110.0
-"""Finger joint force limit [N]."""
+"""Finger joint force limit [N]: the URDF effort limit and the most ``command_gripper`` accepts."""
+GRIPPER_GRASP_FORCE: float = 40.0
+"""Default grip force per finger [N] of ``command_gripper``.
+
+A real 2F-85's force is set between 20 and 235 N; 40 N with the pads' friction holds the heaviest desk
+object (the 0.52 kg water bottle needs 2 x 1.2 x F > 5.1 N, i.e. F > 2.1 N: a 19x margin, enough for the
+torque of an off-centre grasp) while it does not crush the 10 g paper cup. Rigid bodies cannot crush: a
+high force shows up as interpenetration and as solver impulses that squeeze light objects out."""
+GRIPPER_MIN_FORCE: float = 20.0
+"""Smallest grip force ``command_gripper`` accepts [N] (the 2F-85's minimum)."""
+FINGER_PAD_FRICTION: float = 1.5
+"""Lateral friction coefficient of the finger pads (rubber); pybullet multiplies the two bodies'
+coefficients, so against the desk objects' 0.8 the pads grip with mu = 1.2."""
+FINGER_PAD_SPINNING_FRICTION: float = 0.01
+"""Spinning (torsional) friction of the pads [m]: the most torque about the contact normal per newton of
+normal force, about mu times the radius of a pad's contact patch (~1 cm); pybullet combines it with the
+other body's friction (``s_a mu_b + s_b mu_a``, 0.011 m against a desk object). It keeps an object
+gripped off its centre of mass from swinging about the grasp axis. No rolling friction: its torque would
+also hold a tilt in the grasp that the squeeze should undo."""
+FINGER_PAD_STIFFNESS: float = 3.0e4
+"""Contact stiffness of a pad contact point [N/m], rubber pads 3-4 mm thick: at a 40 N grip a point sinks
+about 0.3-1.3 mm (beyond the 1 mm contact slop, see ``mobimanip.sim.client.CONTACT_SLOP``), depending on
+how many points share the force. Soft contacts damp the impact of closing on a light object instead of
+the impulses of rigid contacts."""
+FINGER_PAD_DAMPING: float = 100.0
+"""Contact damping of a pad contact point [N s/m]: about critical for the heavier objects (2 sqrt(k m) is
+110 N s/m for 0.1 kg), overdamped for the lightest, so a grasp does not bounce."""
 TCP_OFFSET: tuple[float, float, float] = (0.0, 0.0, 0.15)
 """TCP origin in the flange frame [m] (identity rotation), between the fingertips."""
 

@@ -47,6 +47,10 @@ from mobimanip.sim.assets import (
     CHASSIS_SIZE,
     FINGER_JOINTS,
     FINGER_LINKS,
+    FINGER_PAD_DAMPING,
+    FINGER_PAD_FRICTION,
+    FINGER_PAD_SPINNING_FRICTION,
+    FINGER_PAD_STIFFNESS,
     FINGER_SIZE,
     FINGER_STROKE,
     FINGER_VELOCITY_LIMIT,
@@ -106,7 +110,6 @@ _WHEEL_VELOCITY = 25.0  # [rad/s], about 2 m/s at the rim
 # Contact parameters (pybullet extension, ignored by other parsers).
 _WHEEL_FRICTION = 1.0
 _CASTER_FRICTION = 0.0  # frictionless passive caster
-_FINGER_FRICTION = 1.5
 
 # Geometry of the arm links: radius of the link tube and of the joint housings [m].
 _ARM_RADII = (0.06, 0.054, 0.04, 0.045, 0.045, 0.04)
@@ -270,6 +273,9 @@ class _Link:
         inertia: Principal moments (ixx, iyy, izz) about the COM in link axes [kg m^2].
         shapes: Visual/collision solids.
         friction: Optional pybullet lateral friction coefficient written as ``<contact>``.
+        contact: Optional further pybullet contact parameters written into that ``<contact>``:
+            ``(rolling friction [m], spinning friction [m], contact stiffness [N/m], contact damping
+            [N s/m])``; without it rolling and spinning friction are 0 and the contact is rigid.
     """
 
     name: str
@@ -278,6 +284,7 @@ class _Link:
     inertia: Vec3
     shapes: tuple[_Shape, ...] = ()
     friction: float | None = None
+    contact: tuple[float, float, float, float] | None = None
 
     def xml(self) -> list[str]:
         """Returns the lines of the ``<link>`` element."""
@@ -307,19 +314,30 @@ class _Link:
                     "    </collision>",
                 ]
         if self.friction is not None:
+            rolling, spinning, stiffness, damping = self.contact or (0.0, 0.0, None, None)
             lines += [
                 "    <contact>",
                 f'      <lateral_friction value="{_fmt(self.friction)}"/>',
-                '      <rolling_friction value="0"/>',
-                '      <spinning_friction value="0"/>',
-                "    </contact>",
+                f'      <rolling_friction value="{_fmt(rolling)}"/>',
+                f'      <spinning_friction value="{_fmt(spinning)}"/>',
             ]
+            if stiffness is not None and damping is not None:
+                lines += [
+                    f'      <stiffness value="{_fmt(stiffness)}"/>',
+                    f'      <damping value="{_fmt(damping)}"/>',
+                ]
+            lines.append("    </contact>")
         lines.append("  </link>")
         return lines
 
 
 def _solid_link(
-    name: str, mass: float, shape: _Shape, extra: Sequence[_Shape] = (), friction: float | None = None
+    name: str,
+    mass: float,
+    shape: _Shape,
+    extra: Sequence[_Shape] = (),
+    friction: float | None = None,
+    contact: tuple[float, float, float, float] | None = None,
 ) -> _Link:
     """Link whose inertia is that of ``shape`` (other solids are massless decoration).
 
@@ -329,11 +347,12 @@ def _solid_link(
         shape: Solid that carries the mass; the COM is its centre.
         extra: Further visual/collision solids.
         friction: Optional pybullet lateral friction coefficient.
+        contact: Optional rolling/spinning friction and contact stiffness/damping (see :class:`_Link`).
 
     Returns:
         The link.
     """
-    return _Link(name, mass, shape.xyz, shape.inertia(mass), (shape, *extra), friction)
+    return _Link(name, mass, shape.xyz, shape.inertia(mass), (shape, *extra), friction, contact)
 
 
 def _point_link(name: str, mass: float, radius: float = 0.01) -> _Link:
@@ -556,6 +575,9 @@ def _tool_parts() -> list[tuple[_Joint | None, _Link]]:
         )
     ]
     sx, sy, sz = FINGER_SIZE
+    # Rubber pads: high friction, spinning friction for the contact patch, soft contact (see the FINGER_PAD_*
+    # constants of mobimanip.sim.assets for the physics).
+    pad = (0.0, FINGER_PAD_SPINNING_FRICTION, FINGER_PAD_STIFFNESS, FINGER_PAD_DAMPING)
     for joint_name, link_name, side in zip(FINGER_JOINTS, FINGER_LINKS, (1.0, -1.0), strict=True):
         # Inner face at y = 0 when closed; the finger extends from the gripper body to the fingertip.
         finger = _Shape("box", (sx, sy, sz), (0.0, side * 0.5 * sy, 0.5 * sz), material="finger_steel")
@@ -570,7 +592,7 @@ def _tool_parts() -> list[tuple[_Joint | None, _Link]]:
                     axis=(0.0, side, 0.0),
                     limit=(0.0, FINGER_STROKE, GRIPPER_FORCE_LIMIT, FINGER_VELOCITY_LIMIT),
                 ),
-                _solid_link(link_name, _FINGER_MASS, finger, friction=_FINGER_FRICTION),
+                _solid_link(link_name, _FINGER_MASS, finger, friction=FINGER_PAD_FRICTION, contact=pad),
             )
         )
     parts.append(

@@ -386,21 +386,23 @@
     <inertial>
       <origin xyz="0 0.005 0.025" rpy="0 0 0"/>
       <mass value="0.1"/>
-      <inertia ixx="2.16666666667e-05" ixy="0" ixz="0" iyy="2.41666666667e-05" iyz="0" izz="4.16666666667e-06"/>
+      <inertia ixx="2.16666666667e-05" ixy="0" ixz="0" iyy="2.48666666667e-05" iyz="0" izz="4.86666666667e-06"/>
     </inertial>
     <visual>
       <origin xyz="0 0.005 0.025" rpy="0 0 0"/>
-      <geometry><box size="0.02 0.01 0.05"/></geometry>
+      <geometry><box size="0.022 0.01 0.05"/></geometry>
       <material name="finger_steel"/>
     </visual>
     <collision>
       <origin xyz="0 0.005 0.025" rpy="0 0 0"/>
-      <geometry><box size="0.02 0.01 0.05"/></geometry>
+      <geometry><box size="0.022 0.01 0.05"/></geometry>
     </collision>
     <contact>
       <lateral_friction value="1.5"/>
       <rolling_friction value="0"/>
-      <spinning_friction value="0"/>
+      <spinning_friction value="0.01"/>
+      <stiffness value="30000"/>
+      <damping value="100"/>
     </contact>
   </link>
   <joint name="right_finger_joint" type="prismatic">
@@ -414,21 +416,23 @@
     <inertial>
       <origin xyz="0 -0.005 0.025" rpy="0 0 0"/>
       <mass value="0.1"/>
-      <inertia ixx="2.16666666667e-05" ixy="0" ixz="0" iyy="2.41666666667e-05" iyz="0" izz="4.16666666667e-06"/>
+      <inertia ixx="2.16666666667e-05" ixy="0" ixz="0" iyy="2.48666666667e-05" iyz="0" izz="4.86666666667e-06"/>
     </inertial>
     <visual>
       <origin xyz="0 -0.005 0.025" rpy="0 0 0"/>
-      <geometry><box size="0.02 0.01 0.05"/></geometry>
+      <geometry><box size="0.022 0.01 0.05"/></geometry>
       <material name="finger_steel"/>
     </visual>
     <collision>
       <origin xyz="0 -0.005 0.025" rpy="0 0 0"/>
-      <geometry><box size="0.02 0.01 0.05"/></geometry>
+      <geometry><box size="0.022 0.01 0.05"/></geometry>
     </collision>
     <contact>
       <lateral_friction value="1.5"/>
       <rolling_friction value="0"/>
-      <spinning_friction value="0"/>
+      <spinning_friction value="0.01"/>
+      <stiffness value="30000"/>
+      <damping value="100"/>
     </contact>
   </link>
   <joint name="tcp_joint" type="fixed">
