@@ -35,7 +35,8 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     print(f"{args.policy} on {args.env}: success rate {summary['success_rate']:.2f} over {args.episodes} episodes")
     for key, stats in summary.items():
         if isinstance(stats, dict):
-            print(f"  {key:20s} mean {stats['mean']:.6g}  std {stats['std']:.6g}")
+            mean, std = (f"{v:.6g}" if isinstance(v, int | float) else "n/a" for v in (stats["mean"], stats["std"]))
+            print(f"  {key:20s} mean {mean}  std {std}")  # n/a: undefined in some episode (e.g. out of view)
     if args.out:
         print(f"wrote {args.out}")
     return 0
