@@ -76,6 +76,16 @@ def wheel_odometry(wheel_rates: Sequence[float], radius: float = assets.WHEEL_RA
     return np.array([radius * (left + right) / 2.0, radius * (right - left) / separation])
 
 
+#: Clearance (m) the safety stop keeps between the chassis outline and obstacles; the collision grid's cells
+#: alone let the bumper come to rest touching the desk.
+BASE_SAFETY_MARGIN = 0.02
+
+
+def _inflated(outline_xy: np.ndarray, pose: np.ndarray) -> np.ndarray:
+    """The chassis outline points ``(n, 2)`` pushed ``BASE_SAFETY_MARGIN`` outwards from the base centre."""
+    offsets = outline_xy - np.asarray(pose[:2])
+    return outline_xy + BASE_SAFETY_MARGIN * offsets / np.linalg.norm(offsets, axis=1, keepdims=True)
+
 class MobileTrackGraspEnv(TrackGraspEnv):
     """TrackGrasp-v0 with a base that drives: :meth:`set_base_command` sets the twist the next steps execute.
 
@@ -130,7 +140,7 @@ class MobileTrackGraspEnv(TrackGraspEnv):
             if not candidate.any():
                 continue
             candidate_pose = unicycle_step(robot.pose, candidate, dt)
-            if not self.world.footprint_collides(robot.footprint(candidate_pose)):
+            if not self.world.footprint_collides(_inflated(robot.footprint(candidate_pose), candidate_pose)):
                 executed, pose = candidate, candidate_pose
                 break
             self.base_blocked = True
