@@ -25,7 +25,7 @@ import gymnasium as gym
 import numpy as np
 
 from mobimanip.camera_info import read_camera_info
-from mobimanip.classical.ibvs import IBVSController, IBVSParams, twist_to_base
+from mobimanip.classical.ibvs import IBVSController, IBVSParams
 from mobimanip.classical.kinematics import ArmKinematics
 from mobimanip.classical.prediction import ConstantVelocityKalman
 from mobimanip.policies.base import Policy
@@ -115,8 +115,7 @@ class GraspState:
     grasp_offset: np.ndarray = field(default_factory=lambda: np.zeros(3))  # tracker estimate - TCP at plunge [m]
     R_down: np.ndarray | None = None  # the camera orientation to hold (base_link), set at the first step
     tracker: ConstantVelocityKalman | None = None
-    lost_time: float = 0.0
-    attempts: int = 0
+    attempts: int = 0  # grasps that missed or dropped the target (for diagnostics)
     history: dict[str, list] = field(default_factory=lambda: {"phase": [], "error_px": [], "manipulability": []})
 
 
@@ -295,7 +294,6 @@ class IBVSGraspPolicy(Policy):
                 target_velocity[2] = 0.0  # the target moves on the desk
                 if detection is None:  # ours: servo on where the prediction puts it while it is missing
                     detection = self._predicted_detection(T_bc, state.tracker.position)
-        state.lost_time = 0.0 if detection is not None else state.lost_time + self.dt
         state.phase_time += self.dt
         state.history["phase"].append(state.phase)
         axis = T_bc[:3, :3][:, 2]  # the optical axis in base_link (pointing down)
@@ -434,4 +432,4 @@ def make_ibvs_predictive(env: gym.Env, **kwargs: Any) -> IBVSGraspPolicy:
 
 
 __all__ = ["PHASES", "GraspParams", "GraspState", "IBVSGraspPolicy", "make_ibvs", "make_ibvs_predictive",
-           "pointing_down", "twist_to_base"]
+           "pointing_down"]

@@ -50,35 +50,31 @@ def load_train_config(path: str | Path, env_id: str, variant: str | None) -> dic
     return dict(entry)
 
 
-class _Budget:
-    """SB3 callback factory: a tqdm bar, a wall-clock budget and periodic checkpoints."""
+def _budget_callback(total: int, max_seconds: float, save: Any, checkpoint_every: int, progress: bool) -> Any:
+    """An SB3 callback: a tqdm bar, a wall-clock budget and a checkpoint every ``checkpoint_every`` steps."""
+    from stable_baselines3.common.callbacks import BaseCallback
 
-    @staticmethod
-    def make(total: int, max_seconds: float, save: Any, checkpoint_every: int, progress: bool) -> Any:
-        from stable_baselines3.common.callbacks import BaseCallback
+    class Budget(BaseCallback):
+        def _on_training_start(self) -> None:
+            self.start = time.perf_counter()
+            self.bar = tqdm(total=total, unit="step", desc="train", disable=not progress, mininterval=2.0)
+            self.successes: list[float] = []
 
-        class Callback(BaseCallback):
-            def _on_training_start(self) -> None:
-                self.start = time.perf_counter()
-                self.bar = tqdm(total=total, unit="step", desc="train", disable=not progress, mininterval=2.0)
-                self.successes: list[float] = []
+        def _on_step(self) -> bool:
+            self.bar.update(1)
+            for info in self.locals.get("infos", []):
+                if "episode" in info:
+                    self.successes.append(float(info.get("is_success", False)))
+                    self.bar.set_postfix(ep_return=f"{info['episode']['r']:.1f}",
+                                         success20=f"{np.mean(self.successes[-20:]):.2f}", refresh=False)
+            if self.num_timesteps % checkpoint_every == 0:
+                save()
+            return time.perf_counter() - self.start < max_seconds
 
-            def _on_step(self) -> bool:
-                self.bar.update(1)
-                for info in self.locals.get("infos", []):
-                    if "episode" in info:
-                        self.successes.append(float(info.get("is_success", False)))
-                        recent = self.successes[-20:]
-                        self.bar.set_postfix(ep_return=f"{info['episode']['r']:.1f}",
-                                             success20=f"{np.mean(recent):.2f}", refresh=False)
-                if self.num_timesteps % checkpoint_every == 0:
-                    save()
-                return time.perf_counter() - self.start < max_seconds
+        def _on_training_end(self) -> None:
+            self.bar.close()
 
-            def _on_training_end(self) -> None:
-                self.bar.close()
-
-        return Callback()
+    return Budget()
 
 
 def plot_learning_curve(monitor_csv: Path, out: Path, title: str) -> Path | None:
@@ -156,7 +152,7 @@ def train(algo: str, env_id: str, config: str | Path, out: str | Path, variant: 
                       steps_per_s=round(model.num_timesteps / max(elapsed, 1e-9), 1))
         (out / "train.json").write_text(json.dumps(record, indent=2) + "\n")
 
-    callback = _Budget.make(total, minutes * 60.0, save, checkpoint_every, progress)
+    callback = _budget_callback(total, minutes * 60.0, save, checkpoint_every, progress)
     try:
         model.learn(total_timesteps=total, callback=callback)
     finally:
