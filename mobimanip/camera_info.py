@@ -11,6 +11,8 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from mobimanip.yaml_files import read_yaml_mapping
+
 
 @dataclass(frozen=True)
 class CameraInfo:
@@ -50,11 +52,7 @@ def write_camera_info(info: CameraInfo, path: str | Path, name: str = "wrist_cam
 def read_camera_info(path: str | Path) -> CameraInfo:
     """Read a ROS camera_info YAML; errors name the file and the field that is missing or malformed."""
     path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"camera info file not found: {path}")
-    doc = yaml.safe_load(path.read_text())
-    if not isinstance(doc, dict):
-        raise ValueError(f"{path}: expected a camera_info mapping, got {type(doc).__name__}")
+    doc = read_yaml_mapping(path, "camera info", expected="a camera_info mapping")
     try:
         width, height = int(doc["image_width"]), int(doc["image_height"])
         K = np.array(doc["camera_matrix"]["data"], float).reshape(3, 3)

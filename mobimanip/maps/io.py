@@ -8,6 +8,8 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from mobimanip.yaml_files import read_yaml_mapping
+
 #: Cell values of :attr:`OccupancyMap.grid` (ROS ``nav_msgs/OccupancyGrid`` convention).
 FREE, OCCUPIED, UNKNOWN = 0, 100, -1
 
@@ -131,11 +133,7 @@ def load_occupancy_map(yaml_path: str | Path) -> OccupancyMap:
         ValueError: naming the key that is missing or malformed.
     """
     yaml_path = Path(yaml_path)
-    if not yaml_path.is_file():
-        raise FileNotFoundError(f"map file not found: {yaml_path}")
-    meta = yaml.safe_load(yaml_path.read_text())
-    if not isinstance(meta, dict):
-        raise ValueError(f"{yaml_path}: expected a mapping with image, resolution, origin")
+    meta = read_yaml_mapping(yaml_path, "map", expected="a mapping with image, resolution, origin")
     for key in ("image", "resolution", "origin"):
         if key not in meta:
             raise ValueError(f"{yaml_path}: missing key {key!r}")
@@ -183,10 +181,8 @@ def load_landmarks(path: str | Path) -> Landmarks:
             and triangle matching need at least three).
     """
     path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"landmark file not found: {path}")
-    doc = yaml.safe_load(path.read_text())
-    if not isinstance(doc, dict) or not isinstance(doc.get("reflectors"), list):
+    doc = read_yaml_mapping(path, "landmark", expected="a mapping with a 'reflectors' list")
+    if not isinstance(doc.get("reflectors"), list):
         raise ValueError(f"{path}: expected a mapping with a 'reflectors' list")
     ids, positions = [], []
     for k, entry in enumerate(doc["reflectors"]):

@@ -8,12 +8,12 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
-import yaml
 from tqdm.auto import tqdm
 
 import mobimanip
 from mobimanip import policies
 from mobimanip.training.results import results_document, write_results
+from mobimanip.yaml_files import read_yaml_mapping
 
 #: ``info`` keys copied into each episode's record when present (the stage's ground-truth metrics).
 METRIC_KEYS = ("position_error", "heading_error", "collision", "reflectors_visible", "time",
@@ -22,12 +22,7 @@ METRIC_KEYS = ("position_error", "heading_error", "collision", "reflectors_visib
 
 def _load_mapping(path: Path, what: str) -> dict[str, Any]:
     """A YAML file that holds one mapping; errors name the file and what it was meant to hold."""
-    if not path.is_file():
-        raise FileNotFoundError(f"{what} file not found: {path}")
-    doc = yaml.safe_load(path.read_text()) or {}
-    if not isinstance(doc, dict):
-        raise ValueError(f"{path}: expected a mapping of {what}, got {type(doc).__name__}")
-    return doc
+    return read_yaml_mapping(path, what, empty_ok=True)
 
 
 def load_env_kwargs(path: str | Path | None) -> dict[str, Any]:

@@ -15,12 +15,12 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
-import yaml
 from tqdm.auto import tqdm
 
 import mobimanip
 from mobimanip.envs.wrappers import ScaledObservation
 from mobimanip.training.results import git_commit
+from mobimanip.yaml_files import read_yaml_mapping
 
 #: The SB3 algorithms ``train`` knows (the off-policy ones suit these continuous-control stages).
 ALGORITHMS = ("sac", "td3", "ppo")
@@ -32,12 +32,9 @@ _RUN_KEYS = ("env_kwargs", "n_timesteps", "max_minutes", "policy")
 def load_train_config(path: str | Path, env_id: str, variant: str | None) -> dict[str, Any]:
     """The config entry for ``env_id`` (and ``variant`` when the entry has several); errors name what is missing."""
     path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"training config not found: {path}")
-    doc = yaml.safe_load(path.read_text()) or {}
-    if not isinstance(doc, dict) or env_id not in doc or not isinstance(doc[env_id], dict):
-        keys = list(doc) if isinstance(doc, dict) else []
-        raise ValueError(f"{path}: no mapping for env id {env_id!r} (has {keys})")
+    doc = read_yaml_mapping(path, "training config", empty_ok=True)
+    if env_id not in doc or not isinstance(doc[env_id], dict):
+        raise ValueError(f"{path}: no mapping for env id {env_id!r} (has {list(doc)})")
     entry = doc[env_id]
     if "policy" not in entry:  # keyed by variant
         if variant is None or variant not in entry:

@@ -1,0 +1,33 @@
+"""Reading the YAML files the suite loads (maps, landmarks, camera info, configs), with errors that name them."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+
+def read_yaml_mapping(path: str | Path, what: str, expected: str | None = None,
+                      empty_ok: bool = False) -> dict[str, Any]:
+    """The mapping a YAML file holds.
+
+    Args:
+        path: the file.
+        what: what the file is, for the errors (``"map"``, ``"camera info"``, ``"env kwargs"``).
+        expected: how the error describes the mapping it wanted (default ``"a mapping of <what>"``).
+        empty_ok: an empty file reads as ``{}`` instead of raising.
+
+    Raises:
+        FileNotFoundError: ``"<what> file not found: <path>"``.
+        ValueError: when the file holds something other than a mapping, naming the file and what it held.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{what} file not found: {path}")
+    doc = yaml.safe_load(path.read_text())
+    if doc is None and empty_ok:
+        return {}
+    if not isinstance(doc, dict):
+        raise ValueError(f"{path}: expected {expected or f'a mapping of {what}'}, got {type(doc).__name__}")
+    return doc
