@@ -104,3 +104,64 @@ def test_ee_twist_control_outputs_the_tcp_twist_of_its_joint_velocities() -> Non
     finally:
         env.close()
         joint_env.close()
+
+
+def test_the_approach_stops_above_the_depth_where_a_large_box_would_reach_the_border(env) -> None:
+    """A box cut by the image border has a biased centre (2 cm at the grasp, measured), so the approach keeps
+    large objects whole in the view and small ones go down to ``approach_depth``."""
+    policy = policies.make("ibvs", env)
+    p, K, H = policy.params, policy.camera.K, policy.camera.height
+    desired = np.array([K[0, 2], K[1, 2] + 30.0])  # the TCP offset puts the target 30 px below the centre
+    small = policy._lowest_depth(np.array([64, 94, 10, 10, 0.3, 1.0]), desired, 0.3)
+    assert small == pytest.approx(p.approach_depth)
+    row = np.array([64, 94, 40, 40, 0.3, 1.0])  # 40 px high: its lower edge is 114 px of 128 now
+    floor = policy._lowest_depth(row, desired, 0.3)
+    assert floor > p.approach_depth
+    # At the floor, the box scaled by 0.3 / floor ends exactly border_px inside the image.
+    scale = 0.3 / floor
+    assert K[1, 2] + (30.0 + 20.0) * scale == pytest.approx(H - p.border_px)
+
+
+def test_the_paper_policy_holds_the_seen_velocity_not_its_own_converging_command(env) -> None:
+    """Through the blind plunge the plain law holds the target's velocity fitted to where it saw it, which is
+    zero for a target standing still however hard the servo is still correcting (its command is not)."""
+    policy = policies.make("ibvs", env)
+    state = policy.new_state()
+    T_bc = np.eye(4)
+    T_bc[:3, :3] = np.diag([1.0, -1.0, -1.0])  # optical axis straight down
+    T_bc[:3, 3] = [0.5, 0.0, 1.0]
+    K = policy.camera.K
+    for _ in range(25):
+        state.clock += policy.dt
+        # The camera moves 5 cm/s in x while the target stands still at (0.52, 0.01, 0.7) in base_link.
+        T_bc[0, 3] = 0.5 + 0.05 * state.clock
+        in_cam = T_bc[:3, :3].T @ (np.array([0.52, 0.01, 0.7]) - T_bc[:3, 3])
+        pixel = K[:2, :2] @ (in_cam[:2] / in_cam[2]) + K[:2, 2]
+        policy._remember_motion(state, T_bc, pixel, float(in_cam[2]), np.zeros(3))
+    np.testing.assert_allclose(state.hold_velocity, 0.0, atol=1e-9)
+    # A target moving at (0.1, -0.05) m/s is fitted exactly.
+    state = policy.new_state()
+    for _ in range(25):
+        state.clock += policy.dt
+        target = np.array([0.52 + 0.1 * state.clock, 0.01 - 0.05 * state.clock, 0.7])
+        in_cam = T_bc[:3, :3].T @ (target - T_bc[:3, 3])
+        pixel = K[:2, :2] @ (in_cam[:2] / in_cam[2]) + K[:2, 2]
+        policy._remember_motion(state, T_bc, pixel, float(in_cam[2]), np.zeros(3))
+    np.testing.assert_allclose(state.hold_velocity, [0.1, -0.05, 0.0], atol=1e-9)
+
+
+def test_the_desired_point_lies_straight_below_the_tcp(env) -> None:
+    """The desired point back-projects to the point under the TCP at the seen point's height, also with the
+    optical axis still tilted (the desk view, about 14 deg)."""
+    policy = policies.make("ibvs", env)
+    obs, _ = env.reset(seed=0)
+    q = obs["joint_pos"].astype(float)
+    T_bc = policy.kinematics.forward(q, policy.camera.frame_id)
+    depth = 0.25
+    desired = policy._desired_point(q, T_bc, np.array([70.0, 90.0]), depth)
+    seen = policy._target_in_base(T_bc, np.array([70.0, 90.0]), depth)
+    K = policy.camera.K
+    ray = np.array([(desired[0] - K[0, 2]) / K[0, 0], (desired[1] - K[1, 2]) / K[1, 1], 1.0])
+    direction = T_bc[:3, :3] @ ray
+    point = T_bc[:3, 3] + direction * (seen[2] - T_bc[2, 3]) / direction[2]  # the ray at the seen height
+    np.testing.assert_allclose(point[:2], policy.kinematics.forward(q, "tcp")[:2, 3], atol=1e-9)

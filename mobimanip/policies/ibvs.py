@@ -33,6 +33,12 @@ from mobimanip.policies.base import Policy
 #: Phases of one grasp attempt, in order (``retreat`` leads back to ``track`` after a missed grasp).
 PHASES = ("track", "approach", "plunge", "close", "lift", "hold", "retreat")
 
+#: The plunge ends when the TCP is this close above its grasp height [m].
+PLUNGE_TOLERANCE = 0.005
+
+#: The plunge also ends when the TCP descends slower than this [m/s] (blocked by the object or the desk).
+PLUNGE_STALL = 0.03
+
 #: Gripper commands of the env's action (``-1`` closes, ``1`` opens).
 OPEN, CLOSE = 1.0, -1.0
 
@@ -42,18 +48,26 @@ class GraspParams:
     """Settings of the grasp sequence around the servo law.
 
     Attributes:
-        gain: ``lambda`` of Eq. 11 [1/s].
+        gain: ``lambda`` of Eq. 11 [1/s]; None picks 12 for the paper's law and 8 with the feed-forward. The
+            plain law trails a moving target by ``v / lambda``, so it needs the higher gain (at 0.1 m/s: 45 %
+            success with 8, 68 % with 12, 40 seeded episodes each); with the feed-forward the lower gain
+            passes less box jitter on (at 0.2 m/s: 68 % with 8, 55 % with 12).
         nullspace_gain: ``k0`` of Eq. 13 (manipulability ascent in the free roll).
         orientation_gain: gain of the feed-forward that keeps the optical axis vertical [1/s].
         track_depth: camera-to-target depth kept while tracking [m].
         approach_depth: depth down to which the approach is still servoed (the target still in view) [m].
-        approach_speed: speed of the descent along the optical axis [m/s].
+        approach_speed: speed of the servoed descent along the optical axis [m/s].
+        plunge_speed: speed of the final, partly blind, descent to the grasp [m/s] (the faster, the less the
+            target moves while the camera cannot see it).
         align_px: image error under which the approach starts (and above which it pauses) [px].
         align_steps: consecutive aligned steps needed to start the approach (and, within ``plunge_px``
             at the approach depth, the final plunge).
         plunge_px: image error under which the final, partly blind, plunge starts [px].
-        hold_time_constant: the plain law holds its lateral command averaged over this long through the blind
-            part (in steady tracking the command equals the target's velocity) [s].
+        border_px: the approach stops descending where the target's box would come closer than this to the
+            image border (a box cut by the border has a biased centre; large objects reach it above
+            ``approach_depth``) [px].
+        hold_time_constant: the plain law holds, through the blind part, the target's velocity fitted to where
+            it saw the target over this long while aligned [s].
         grasp_below_top: how far below the seen top surface the TCP (between the fingertips) goes [m].
         close_time: time the fingers get to close before the lift [s].
         min_grip_gap: a finger gap below this after closing means the grasp missed [m].
@@ -66,16 +80,18 @@ class GraspParams:
         max_coast: seconds the predictive policy follows the prediction without a detection [s].
     """
 
-    gain: float = 8.0
+    gain: float | None = None
     nullspace_gain: float = 0.5
     orientation_gain: float = 2.0
     track_depth: float = 0.30
     approach_depth: float = 0.20
     approach_speed: float = 0.15
+    plunge_speed: float = 0.30
     align_px: float = 10.0
     align_steps: int = 5
     plunge_px: float = 8.0
-    hold_time_constant: float = 0.5
+    border_px: float = 4.0
+    hold_time_constant: float = 1.0
     grasp_below_top: float = 0.04
     close_time: float = 0.6
     min_grip_gap: float = 0.004
@@ -88,7 +104,10 @@ class GraspParams:
     max_coast: float = 1.0
 
     def __post_init__(self) -> None:
-        for name in ("gain", "orientation_gain", "track_depth", "approach_depth", "approach_speed", "align_px",
+        if self.gain is None:
+            self.gain = 8.0 if self.predictive else 12.0
+        for name in ("gain", "orientation_gain", "track_depth", "approach_depth", "approach_speed", "plunge_speed",
+                     "align_px",
                      "close_time", "lift_speed", "lift_distance", "measurement_std"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
@@ -109,10 +128,14 @@ class GraspState:
     aligned_steps: int = 0
     desired_depth: float = 0.30
     last_depth: float = 0.30
-    travel: float = 0.0  # distance still to go along the optical axis in plunge / lift / retreat [m]
+    travel: float = 0.0  # distance still to go in plunge / lift / retreat [m]
+    grasp_height: float = 0.0  # the TCP height (base_link z) the plunge goes down to [m]
     hold_velocity: np.ndarray = field(default_factory=lambda: np.zeros(3))  # base_link [m/s]
-    recent_lateral: list[np.ndarray] = field(default_factory=list)  # the plain law's recent commands [m/s]
-    grasp_offset: np.ndarray = field(default_factory=lambda: np.zeros(3))  # tracker estimate - TCP at plunge [m]
+    clock: float = 0.0  # time since the episode began [s]
+    sightings: list[tuple[float, np.ndarray]] = field(default_factory=list)  # (time, target xy) while aligned
+    grasp_offset: np.ndarray = field(default_factory=lambda: np.zeros(3))  # target estimate - grasp point [m]
+    blind_start: np.ndarray = field(default_factory=lambda: np.zeros(3))  # the target seen at the plunge [m]
+    blind_clock: float = 0.0  # when the plunge began [s]
     R_down: np.ndarray | None = None  # the camera orientation to hold (base_link), set at the first step
     tracker: ConstantVelocityKalman | None = None
     attempts: int = 0  # grasps that missed or dropped the target (for diagnostics)
@@ -231,10 +254,21 @@ class IBVSGraspPolicy(Policy):
             u += math.copysign(max(w - h, 0.0) / 2.0, u - cx)
         return np.array([u, v])
 
-    def _desired_point(self, depth: float) -> np.ndarray:
-        """Where the target's top centre appears when the TCP is straight below the camera's line of sight [px]."""
-        K, t = self.camera.K, self.tcp_in_camera
-        return np.array([K[0, 0] * t[0] / depth + K[0, 2], K[1, 1] * t[1] / depth + K[1, 2]])
+    def _desired_point(self, q: np.ndarray, T_bc: np.ndarray, pixel: np.ndarray, depth: float) -> np.ndarray:
+        """Where the seen target point would appear if it lay straight below the TCP, at its height [px].
+
+        The point seen at ``pixel`` and ``depth`` fixes the height of the target's top (base_link z); the
+        desired image point is the projection of the point at that height under the TCP. With the optical
+        axis vertical this is ``K t / depth`` (``t`` the TCP in the camera frame); the projection also holds
+        while the axis is still tilted (0.6 deg of tilt is 2 mm at the grasp, measured).
+        """
+        K = self.camera.K
+        seen = self._target_in_base(T_bc, pixel, depth)
+        below_tcp = self.kinematics.forward(q, "tcp")[:3, 3].copy()
+        below_tcp[2] = seen[2]
+        in_cam = T_bc[:3, :3].T @ (below_tcp - T_bc[:3, 3])
+        z = max(float(in_cam[2]), 1e-3)
+        return np.array([K[0, 0] * in_cam[0] / z + K[0, 2], K[1, 1] * in_cam[1] / z + K[1, 2]])
 
     def _camera_twist_for(self, T_bc: np.ndarray, velocity_base: np.ndarray, state: GraspState) -> np.ndarray:
         """Camera twist (camera axes) translating at ``velocity_base`` and turning the optical axis down."""
@@ -295,6 +329,7 @@ class IBVSGraspPolicy(Policy):
                 if detection is None:  # ours: servo on where the prediction puts it while it is missing
                     detection = self._predicted_detection(T_bc, state.tracker.position)
         state.phase_time += self.dt
+        state.clock += self.dt
         state.history["phase"].append(state.phase)
         axis = T_bc[:3, :3][:, 2]  # the optical axis in base_link (pointing down)
 
@@ -303,29 +338,30 @@ class IBVSGraspPolicy(Policy):
                 state.aligned_steps = 0
                 return self._action(q, np.zeros(6), OPEN)
             pixel, depth = detection
-            desired = self._desired_point(depth)
+            desired = self._desired_point(q, T_bc, pixel, depth)
             error = float(np.linalg.norm(pixel - desired))
             if state.phase == "track":
                 state.aligned_steps = state.aligned_steps + 1 if error < p.align_px else 0
                 if state.aligned_steps >= p.align_steps:
                     self._set_phase(state, "approach")
             elif error < 2.0 * p.align_px:  # descend while aligned, pause otherwise
-                state.desired_depth = max(p.approach_depth, state.desired_depth - p.approach_speed * self.dt)
-                at_depth = state.desired_depth <= p.approach_depth and depth < p.approach_depth + 0.02
+                floor = self._lowest_depth(np.asarray(observation["detection"], float), desired, depth)
+                state.desired_depth = max(floor, state.desired_depth - p.approach_speed * self.dt)
+                at_depth = state.desired_depth <= floor + 1e-9 and depth < floor + 0.02
                 state.aligned_steps = state.aligned_steps + 1 if at_depth and error < p.plunge_px else 0
                 if state.aligned_steps >= p.align_steps:  # settled over the target: the final approach
-                    state.travel = depth + p.grasp_below_top - self.tcp_in_camera[2]
-                    if state.tracker is not None and state.tracker.initialized:
-                        # The image says the TCP is over the target now: keep that offset to the estimate.
-                        state.grasp_offset = state.tracker.position - self.kinematics.forward(q, "tcp")[:3, 3]
+                    travel = depth + p.grasp_below_top - self.tcp_in_camera[2]
+                    state.grasp_height = self.kinematics.forward(q, "tcp")[2, 3] - travel
+                    state.travel = travel
+                    self._start_blind(state, q, T_bc, pixel, desired, depth)
                     self._set_phase(state, "plunge")
             feed_forward = self._camera_twist_for(T_bc, target_velocity, state)
             command = self.controller.step(q, pixel[None], np.array([depth]), desired[None], self.dt,
                                            velocity_ff_cam=feed_forward, desired_depth=state.desired_depth)
-            if error < p.align_px:  # remember how the law moves while it keeps up with the target
-                self._remember_lateral(state, T_bc, command.camera_twist, target_velocity)
+            if error < p.align_px:  # remember how the target moves while the law keeps up with it
+                self._remember_motion(state, T_bc, pixel, depth, target_velocity)
             else:
-                state.recent_lateral.clear()
+                state.sightings.clear()
             state.history["error_px"].append(error)
             state.history["manipulability"].append(command.manipulability)
             return self._action(q, command.q_dot, OPEN)
@@ -333,23 +369,29 @@ class IBVSGraspPolicy(Policy):
         if state.phase in ("plunge", "close"):
             descent = 0.0
             if state.phase == "plunge":
-                descent = min(state.travel, p.approach_speed * self.dt) / self.dt
-                state.travel -= descent * self.dt
-                if state.travel <= 1e-6:
+                # Steer by the measured TCP height: an arm that lags its command must not stop short.
+                # It also ends where the hand stalls (a finger on the object or the desk: pushing on would
+                # topple the object).
+                remaining = self.kinematics.forward(q, "tcp")[2, 3] - state.grasp_height
+                descent = float(np.clip(remaining / (2.0 * self.dt), 0.0, p.plunge_speed))
+                stalled = state.phase_time > 2 * self.dt and state.travel - remaining < PLUNGE_STALL * self.dt
+                state.travel = remaining
+                if remaining < PLUNGE_TOLERANCE or stalled:
                     self._set_phase(state, "close")
             elif state.phase_time >= p.close_time:
                 missed = gap < p.min_grip_gap
                 state.travel = p.retreat_distance if missed else p.lift_distance
                 state.attempts += int(missed)
+                state.grasp_height = self.kinematics.forward(q, "tcp")[2, 3]  # the lift is measured from here
                 self._set_phase(state, "retreat" if missed else "lift")
-            q_dot = self._follow(q, T_bc, state, target_velocity, axis * descent)
+            q_dot = self._follow(q, T_bc, state, axis * descent)
             return self._action(q, q_dot, OPEN if state.phase == "plunge" else CLOSE)
-        if state.phase == "lift":
-            step = min(state.travel, p.lift_speed * self.dt)
-            state.travel -= step
-            if state.travel <= 1e-6:
+        if state.phase == "lift":  # by the measured TCP height, like the plunge (a loaded arm lags more)
+            state.travel = state.grasp_height + p.lift_distance - self.kinematics.forward(q, "tcp")[2, 3]
+            rise = float(np.clip(state.travel / (2.0 * self.dt), 0.0, p.lift_speed))
+            if state.travel < PLUNGE_TOLERANCE:
                 self._set_phase(state, "hold")
-            twist = self._camera_twist_for(T_bc, np.array([0.0, 0.0, step / self.dt]), state)
+            twist = self._camera_twist_for(T_bc, np.array([0.0, 0.0, rise]), state)
             return self._action(q, self._joint_velocities(q, twist), CLOSE)
         if state.phase == "hold":
             if gap < p.min_grip_gap:  # dropped it: back off and try again
@@ -366,6 +408,22 @@ class IBVSGraspPolicy(Policy):
         twist = self._camera_twist_for(T_bc, -axis * step / self.dt, state)
         return self._action(q, self._joint_velocities(q, twist), OPEN)
 
+    def _lowest_depth(self, row: np.ndarray, desired: np.ndarray, depth: float) -> float:
+        """The depth the approach may descend to [m]: ``approach_depth``, or higher where the target's box,
+        centred on the desired point, would reach within ``border_px`` of the image border.
+
+        Both the desired point's offset from the principal point and the box size scale as ``1 / depth``, so
+        the box seen now at ``depth`` fixes the depth at which its outer edge meets the border.
+        """
+        K, margin = self.camera.K, self.params.border_px
+        if row[5] < 0.5:  # predicted, not seen: no box to measure
+            return self.params.approach_depth
+        extent_u = abs(desired[0] - K[0, 2]) + row[2] / 2.0
+        extent_v = abs(desired[1] - K[1, 2]) + row[3] / 2.0
+        room_u = min(K[0, 2], self.camera.width - K[0, 2]) - margin
+        room_v = min(K[1, 2], self.camera.height - K[1, 2]) - margin
+        return max(self.params.approach_depth, depth * max(extent_u / room_u, extent_v / room_v))
+
     def _predicted_detection(self, T_bc: np.ndarray, position: np.ndarray) -> tuple[np.ndarray, float] | None:
         """The image point and depth where the tracker's predicted position lies, if it is in front of the camera."""
         in_cam = T_bc[:3, :3].T @ (position - T_bc[:3, 3])
@@ -375,40 +433,66 @@ class IBVSGraspPolicy(Policy):
         pixel = np.array([K[0, 0] * in_cam[0] / in_cam[2] + K[0, 2], K[1, 1] * in_cam[1] / in_cam[2] + K[1, 2]])
         return pixel, float(in_cam[2])
 
-    def _remember_lateral(self, state: GraspState, T_bc: np.ndarray, camera_twist: np.ndarray,
-                          target_velocity: np.ndarray) -> None:
+    def _remember_motion(self, state: GraspState, T_bc: np.ndarray, pixel: np.ndarray, depth: float,
+                         target_velocity: np.ndarray) -> None:
         """The lateral velocity to hold through the blind part of the grasp (base_link, m/s).
 
-        Ours holds the tracker's velocity estimate. The paper's law has no model of the target, so it holds
-        its own horizontal command averaged over the last ``hold_time_constant`` seconds of steady tracking
-        (while the image error is small the proportional command equals the target's velocity).
+        Ours holds the tracker's velocity estimate. The paper's law has no model of the target; it holds the
+        target's horizontal velocity fitted (least squares) to where it saw it over the last
+        ``hold_time_constant`` seconds of aligned tracking. (Its own averaged command is no substitute: while
+        the error still converges, the proportional command includes the correction, 2 cm/s for a target
+        standing still, which the blind plunge would carry 2 cm sideways; measured.)
         """
         if self.params.predictive:
             state.hold_velocity = target_velocity.copy()
             return
-        v_base = T_bc[:3, :3] @ camera_twist[:3]
-        state.recent_lateral.append(np.array([v_base[0], v_base[1], 0.0]))
-        keep = max(1, round(self.params.hold_time_constant / self.dt))
-        del state.recent_lateral[:-keep]
-        state.hold_velocity = np.mean(state.recent_lateral, axis=0)
+        state.sightings.append((state.clock, self._target_in_base(T_bc, pixel, depth)[:2]))
+        state.sightings = [(t, xy) for t, xy in state.sightings if t > state.clock - self.params.hold_time_constant]
+        times = np.array([t for t, _ in state.sightings])
+        if len(times) < 3 or times[-1] - times[0] < 0.2:
+            state.hold_velocity = np.zeros(3)
+            return
+        xy = np.array([xy for _, xy in state.sightings])
+        dt = times - times.mean()
+        slope = dt @ (xy - xy.mean(axis=0)) / float(dt @ dt)
+        state.hold_velocity = np.array([slope[0], slope[1], 0.0])
 
-    def _follow(self, q: np.ndarray, T_bc: np.ndarray, state: GraspState, target_velocity: np.ndarray,
-                extra_velocity: np.ndarray) -> np.ndarray:
-        """Move along ``extra_velocity`` (base_link, m/s) plus the held lateral velocity, the roll held.
+    def _start_blind(self, state: GraspState, q: np.ndarray, T_bc: np.ndarray, pixel: np.ndarray,
+                     desired: np.ndarray, depth: float) -> None:
+        """Fix, at the start of the plunge, where the grasp point lies relative to the target estimate.
+
+        The grasp point is where the image says the target is now: the TCP plus the residual image error
+        (the lag of the proportional law, back-projected at ``depth``). The estimate that the blind part
+        steers along is the tracker's (ours) or the target seen now, moving at the held velocity (the paper's
+        law); keeping their offset fixed brings the TCP over the target on the way down.
+        """
+        seen = self._target_in_base(T_bc, pixel, depth)
+        residual = seen - self._target_in_base(T_bc, desired, depth)
+        grasp_point = self.kinematics.forward(q, "tcp")[:3, 3] + residual
+        state.blind_start, state.blind_clock = seen, state.clock
+        state.grasp_offset = self._target_estimate(state)[0] - grasp_point
+
+    def _target_estimate(self, state: GraspState) -> tuple[np.ndarray, np.ndarray]:
+        """Position and velocity (base_link, m and m/s) of the target that the blind part steers along."""
+        tracker = state.tracker
+        if self.params.predictive and tracker is not None and tracker.initialized and not tracker.lost:
+            velocity = tracker.velocity.copy()
+            velocity[2] = 0.0
+            return tracker.position.copy(), velocity
+        return state.blind_start + state.hold_velocity * (state.clock - state.blind_clock), state.hold_velocity
+
+    def _follow(self, q: np.ndarray, T_bc: np.ndarray, state: GraspState, extra_velocity: np.ndarray
+                ) -> np.ndarray:
+        """Move along ``extra_velocity`` (base_link, m/s) while steering the TCP over the target, the roll held.
 
         No image servo here: at the grasp depth the target's top leaves the bottom of the view (the camera
         sits 7 cm beside the TCP) and its clipped box misplaces the grasp point by more than a centimetre.
-        The paper's law holds its velocity; ours steers onto the Kalman estimate of the target's position.
+        The TCP follows the target estimate (:meth:`_target_estimate`) with the offset fixed at the plunge.
         """
-        if self.params.predictive and state.tracker is not None and state.tracker.initialized \
-                and not state.tracker.lost:
-            # Ours: steer the TCP along the tracker's prediction of the target, keeping the offset the image
-            # alignment left at the start of the plunge (arm tracking errors are corrected on the way).
-            tcp = self.kinematics.forward(q, "tcp")[:3, 3]
-            offset = state.tracker.position - state.grasp_offset - tcp
-            lateral = target_velocity + self.params.gain * np.array([offset[0], offset[1], 0.0])
-        else:
-            lateral = target_velocity if self.params.predictive else state.hold_velocity
+        estimate, velocity = self._target_estimate(state)
+        tcp = self.kinematics.forward(q, "tcp")[:3, 3]
+        offset = estimate - state.grasp_offset - tcp
+        lateral = velocity + self.params.gain * np.array([offset[0], offset[1], 0.0])
         twist = self._camera_twist_for(T_bc, lateral + extra_velocity, state)
         return self._joint_velocities(q, twist)
 
