@@ -311,8 +311,10 @@ class IBVSGraspPolicy(Policy):
         q = np.asarray(observation["joint_pos"], float)
         gap = float(np.asarray(observation["gripper"]).reshape(-1)[0])
         detection = self._detection(observation)
-        if not self._usable(detection, np.asarray(observation["detection"], float).reshape(-1)):
-            detection = None
+        measured = detection  # what the camera sees now, whole or cut by the border
+        # A box cut by the image border still shows where the target went, but its centre is biased: it may
+        # steer the tracking, not start the approach or the plunge, nor feed the tracker.
+        trusted = self._usable(detection, np.asarray(observation["detection"], float).reshape(-1))
         T_bc = self.kinematics.forward(q, self.camera.frame_id)
         if state.R_down is None:
             state.R_down = pointing_down(T_bc[:3, :3])
@@ -320,14 +322,16 @@ class IBVSGraspPolicy(Policy):
         if state.tracker is not None:
             # Measure only while the target is seen from the standoff: closer in, the seen surface point slides
             # down and towards the camera (a 4 cm bias at the grasp depth, measured), so the tracker predicts.
-            seen = detection is not None and state.phase in ("track", "approach")
+            seen = trusted and state.phase in ("track", "approach")
             z = self._target_in_base(T_bc, *detection) if seen else None
             state.tracker.step(self.dt, z)
             if state.tracker.initialized and not state.tracker.lost:
                 target_velocity = state.tracker.velocity.copy()
                 target_velocity[2] = 0.0  # the target moves on the desk
-                if detection is None:  # ours: servo on where the prediction puts it while it is missing
-                    detection = self._predicted_detection(T_bc, state.tracker.position)
+                if not trusted:  # ours: servo on where the prediction puts it while it is missing or cut
+                    predicted = self._predicted_detection(T_bc, state.tracker.position)
+                    if predicted is not None:
+                        detection, trusted = predicted, True
         state.phase_time += self.dt
         state.clock += self.dt
         state.history["phase"].append(state.phase)
@@ -341,9 +345,11 @@ class IBVSGraspPolicy(Policy):
             desired = self._desired_point(q, T_bc, pixel, depth)
             error = float(np.linalg.norm(pixel - desired))
             if state.phase == "track":
-                state.aligned_steps = state.aligned_steps + 1 if error < p.align_px else 0
+                state.aligned_steps = state.aligned_steps + 1 if trusted and error < p.align_px else 0
                 if state.aligned_steps >= p.align_steps:
                     self._set_phase(state, "approach")
+            elif not trusted:  # cut by the border: follow it, but neither descend nor count as aligned
+                state.aligned_steps = 0
             elif error < 2.0 * p.align_px:  # descend while aligned, pause otherwise
                 floor = self._lowest_depth(np.asarray(observation["detection"], float), desired, depth)
                 state.desired_depth = max(floor, state.desired_depth - p.approach_speed * self.dt)
@@ -358,7 +364,7 @@ class IBVSGraspPolicy(Policy):
             feed_forward = self._camera_twist_for(T_bc, target_velocity, state)
             command = self.controller.step(q, pixel[None], np.array([depth]), desired[None], self.dt,
                                            velocity_ff_cam=feed_forward, desired_depth=state.desired_depth)
-            if error < p.align_px:  # remember how the target moves while the law keeps up with it
+            if trusted and error < p.align_px:  # remember how the target moves while the law keeps up with it
                 self._remember_motion(state, T_bc, pixel, depth, target_velocity)
             else:
                 state.sightings.clear()
@@ -399,10 +405,11 @@ class IBVSGraspPolicy(Policy):
                 state.attempts += 1
                 self._set_phase(state, "retreat")
             return self._action(q, np.zeros(6), CLOSE)
-        # retreat: open, back off along the optical axis, then track again
+        # retreat: open, back off along the optical axis, then track again (as soon as the target is seen from
+        # half-way up: it may be leaving the view)
         step = min(state.travel, p.approach_speed * self.dt)
         state.travel -= step
-        if state.travel <= 1e-6:
+        if state.travel <= 1e-6 or (measured is not None and state.travel <= p.retreat_distance / 2):
             state.desired_depth = p.track_depth
             self._set_phase(state, "track")
         twist = self._camera_twist_for(T_bc, -axis * step / self.dt, state)
