@@ -25,19 +25,26 @@ import gymnasium as gym
 import numpy as np
 
 from mobimanip.camera_info import read_camera_info
-from mobimanip.classical.ibvs import IBVSController, IBVSParams
+from mobimanip.classical.ibvs import IBVSController, IBVSParams, scale_to_velocity_limit
 from mobimanip.classical.kinematics import ArmKinematics
 from mobimanip.classical.prediction import ConstantVelocityKalman
 from mobimanip.policies.base import Policy
 
-#: Phases of one grasp attempt, in order (``retreat`` leads back to ``track`` after a missed grasp).
-PHASES = ("track", "approach", "plunge", "close", "lift", "hold", "retreat")
+#: Phases of one grasp attempt, in order (after a missed grasp ``retreat`` leads back to ``track``, through
+#: ``search`` when the target is out of view by then).
+PHASES = ("track", "approach", "plunge", "close", "lift", "hold", "retreat", "search")
 
 #: The plunge ends when the TCP is this close above its grasp height [m].
 PLUNGE_TOLERANCE = 0.005
 
 #: The plunge also ends when the TCP descends slower than this [m/s] (blocked by the object or the desk).
 PLUNGE_STALL = 0.03
+
+#: ``search`` moves the joints back to the first view with this gain [1/s] ...
+SEARCH_GAIN = 2.0
+
+#: ... until they are this close to it [rad].
+SEARCH_TOLERANCE = 0.02
 
 #: Gripper commands of the env's action (``-1`` closes, ``1`` opens).
 OPEN, CLOSE = 1.0, -1.0
@@ -137,6 +144,7 @@ class GraspState:
     blind_start: np.ndarray = field(default_factory=lambda: np.zeros(3))  # the target seen at the plunge [m]
     blind_clock: float = 0.0  # when the plunge began [s]
     R_down: np.ndarray | None = None  # the camera orientation to hold (base_link), set at the first step
+    q_home: np.ndarray | None = None  # the arm joints at the first step: the view ``search`` returns to [rad]
     tracker: ConstantVelocityKalman | None = None
     attempts: int = 0  # grasps that missed or dropped the target (for diagnostics)
     history: dict[str, list] = field(default_factory=lambda: {"phase": [], "error_px": [], "manipulability": []})
@@ -318,6 +326,7 @@ class IBVSGraspPolicy(Policy):
         T_bc = self.kinematics.forward(q, self.camera.frame_id)
         if state.R_down is None:
             state.R_down = pointing_down(T_bc[:3, :3])
+            state.q_home = q.copy()
         target_velocity = np.zeros(3)  # base_link, m/s: the feed-forward (ours) or nothing (the paper)
         if state.tracker is not None:
             # Measure only while the target is seen from the standoff: closer in, the seen surface point slides
@@ -405,13 +414,22 @@ class IBVSGraspPolicy(Policy):
                 state.attempts += 1
                 self._set_phase(state, "retreat")
             return self._action(q, np.zeros(6), CLOSE)
+        if state.phase == "search":  # back to the first view, wide over the desk, until the target is seen
+            to_home = state.q_home - q
+            if measured is not None or np.max(np.abs(to_home)) < SEARCH_TOLERANCE:
+                state.desired_depth = p.track_depth
+                self._set_phase(state, "track")
+            q_dot = scale_to_velocity_limit(SEARCH_GAIN * to_home, 0.5 * self.kinematics.v_max)
+            return self._action(q, q_dot, OPEN)
         # retreat: open, back off along the optical axis, then track again (as soon as the target is seen from
-        # half-way up: it may be leaving the view)
+        # half-way up: it may be leaving the view), or search for it
         step = min(state.travel, p.approach_speed * self.dt)
         state.travel -= step
-        if state.travel <= 1e-6 or (measured is not None and state.travel <= p.retreat_distance / 2):
+        if measured is not None and state.travel <= p.retreat_distance / 2:
             state.desired_depth = p.track_depth
             self._set_phase(state, "track")
+        elif state.travel <= 1e-6:
+            self._set_phase(state, "search")
         twist = self._camera_twist_for(T_bc, -axis * step / self.dt, state)
         return self._action(q, self._joint_velocities(q, twist), OPEN)
 
