@@ -165,3 +165,45 @@ def test_the_desired_point_lies_straight_below_the_tcp(env) -> None:
     direction = T_bc[:3, :3] @ ray
     point = T_bc[:3, 3] + direction * (seen[2] - T_bc[2, 3]) / direction[2]  # the ray at the seen height
     np.testing.assert_allclose(point[:2], policy.kinematics.forward(q, "tcp")[:2, 3], atol=1e-9)
+
+
+def test_after_a_miss_out_of_sight_the_policy_searches_from_the_first_view(env) -> None:
+    """The retreat ends in ``search`` when the target is not in view; search moves the joints back to the first
+    view and tracks again once it is seen or there."""
+    policy = policies.make("ibvs", env)
+    obs, _ = env.reset(seed=0)
+    state = policy.new_state()
+    policy.act(obs, state)  # the first step fixes the first view
+    home = state.q_home.copy()
+    lost = {**obs, "detection": np.zeros(6, np.float32)}
+    moved = {**lost, "joint_pos": (home + np.array([0.2, -0.1, 0.0, 0.0, 0.1, 0.0])).astype(np.float32)}
+    state.phase, state.travel = "retreat", 0.0
+    policy.act(moved, state)
+    assert state.phase == "search"
+    action = policy.act(moved, state)
+    assert state.phase == "search"
+    direction = action[:6] / np.linalg.norm(action[:6])
+    np.testing.assert_allclose(direction, -np.array([0.2, -0.1, 0, 0, 0.1, 0]) / np.linalg.norm([0.2, 0.1, 0.1]),
+                               atol=1e-6)
+    assert action[6] == 1.0  # open
+    policy.act(lost, state)  # at the first view: track (and wait) again
+    assert state.phase == "track"
+    state.phase = "search"
+    policy.act({**moved, "detection": obs["detection"]}, state)  # seen on the way: track at once
+    assert state.phase == "track"
+
+
+def test_a_hold_that_does_not_end_the_episode_is_retried(env) -> None:
+    """TrackGrasp-v0 ends the episode after the target was held up for 1 s; holding on past ``hold_timeout``
+    means the fingers hold something else, so the policy lets go and tries again."""
+    policy = policies.make("ibvs", env)
+    obs, _ = env.reset(seed=0)
+    state = policy.new_state()
+    policy.act(obs, state)
+    held = {**obs, "gripper": np.array([0.03], np.float32)}
+    state.phase, state.phase_time = "hold", policy.params.hold_timeout - 2 * policy.dt
+    policy.act(held, state)
+    assert state.phase == "hold"
+    policy.act(held, state)
+    policy.act(held, state)
+    assert state.phase == "retreat" and state.attempts == 1

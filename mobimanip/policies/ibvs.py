@@ -81,6 +81,9 @@ class GraspParams:
         lift_speed: speed of the lift, straight up [m/s].
         lift_distance: how far to lift [m].
         retreat_distance: how far to back off along the optical axis after a missed grasp [m].
+        hold_timeout: a grasp still held after this long is taken as failed and tried again [s]. TrackGrasp-v0
+            ends the episode once the target has been held up for its ``hold_time`` (1 s); a hold that lasts
+            longer holds something else, or the target too low (a fallen stick caught by its end, seen).
         predictive: feed the Kalman velocity forward (``ibvs-predictive``); False is the paper's law.
         accel_std: the Kalman filter's process noise [m/s^2] (the target bounces off the desk edges).
         measurement_std: its measurement noise [m] (box jitter and depth noise at about 0.3 m).
@@ -105,6 +108,7 @@ class GraspParams:
     lift_speed: float = 0.10
     lift_distance: float = 0.12
     retreat_distance: float = 0.15
+    hold_timeout: float = 2.5
     predictive: bool = False
     accel_std: float = 1.0
     measurement_std: float = 0.006
@@ -409,7 +413,7 @@ class IBVSGraspPolicy(Policy):
             twist = self._camera_twist_for(T_bc, np.array([0.0, 0.0, rise]), state)
             return self._action(q, self._joint_velocities(q, twist), CLOSE)
         if state.phase == "hold":
-            if gap < p.min_grip_gap:  # dropped it: back off and try again
+            if gap < p.min_grip_gap or state.phase_time > p.hold_timeout:  # dropped it: back off, try again
                 state.travel = p.retreat_distance
                 state.attempts += 1
                 self._set_phase(state, "retreat")
