@@ -4,7 +4,13 @@
 approach along the optical axis, close, lift; when the target is lost the arm stops and waits for it.
 ``ibvs-predictive`` (ours): the same, plus a constant-velocity Kalman filter on the target's position in the
 (parked) base frame whose velocity is fed forward into the servo law, so that the lag of the proportional law
-(``v / lambda``) vanishes and the blind part of the approach follows the predicted motion.
+(``v / lambda``) vanishes, and which stands in for the detection while the target is missing.
+
+What both add around the paper's law, for our camera mount (7 cm beside the tool axis, so the last 0.1 m of
+the approach cannot see the target's top): the *plunge* to the grasp is blind and steers onto a target
+estimate (the Kalman filter's, or for ``ibvs`` the velocity fitted to the last second of sightings), by the
+measured TCP height; a missed or dropped grasp backs off and, if the target is out of sight by then,
+*searches* for it from the first view before tracking again.
 
 The servo law is :class:`~mobimanip.classical.ibvs.IBVSController` (Eq. 10-14): the point feature and its
 log-depth drive the camera's translation, the feed-forward holds the camera pointing straight down (the
