@@ -40,8 +40,8 @@ from mobimanip.policies.base import Policy
 #: ``search`` when the target is out of view by then).
 PHASES = ("track", "approach", "plunge", "close", "lift", "hold", "retreat", "search")
 
-#: The plunge ends when the TCP is this close above its grasp height [m].
-PLUNGE_TOLERANCE = 0.005
+#: The plunge (lift) ends when the TCP is this close above (below) the height it goes to [m].
+HEIGHT_TOLERANCE = 0.005
 
 #: The plunge also ends when the TCP descends slower than this [m/s] (blocked by the object or the desk).
 PLUNGE_STALL = 0.03
@@ -62,9 +62,9 @@ class GraspParams:
 
     Attributes:
         gain: ``lambda`` of Eq. 11 [1/s]; None picks 12 for the paper's law and 8 with the feed-forward. The
-            plain law trails a moving target by ``v / lambda``, so it needs the higher gain (at 0.1 m/s: 45 %
-            success with 8, 68 % with 12, 40 seeded episodes each); with the feed-forward the lower gain
-            passes less box jitter on (at 0.2 m/s: 68 % with 8, 55 % with 12).
+            plain law trails a moving target by ``v / lambda``, so it needs the higher gain; with the
+            feed-forward the lower gain passes less box jitter on (each chosen on 40 seeded episodes at 0.1
+            and 0.2 m/s, seeds 0-39; the reproduction runs other seeds).
         nullspace_gain: ``k0`` of Eq. 13 (manipulability ascent in the free roll).
         orientation_gain: gain of the feed-forward that keeps the optical axis vertical [1/s].
         track_depth: camera-to-target depth kept while tracking [m].
@@ -124,8 +124,7 @@ class GraspParams:
         if self.gain is None:
             self.gain = 8.0 if self.predictive else 12.0
         for name in ("gain", "orientation_gain", "track_depth", "approach_depth", "approach_speed", "plunge_speed",
-                     "align_px",
-                     "close_time", "lift_speed", "lift_distance", "measurement_std"):
+                     "align_px", "close_time", "lift_speed", "lift_distance", "measurement_std"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"{name} must be a positive number, got {value!r}")
@@ -401,7 +400,7 @@ class IBVSGraspPolicy(Policy):
                 descent = float(np.clip(remaining / (2.0 * self.dt), 0.0, p.plunge_speed))
                 stalled = state.phase_time > 2 * self.dt and state.travel - remaining < PLUNGE_STALL * self.dt
                 state.travel = remaining
-                if remaining < PLUNGE_TOLERANCE or stalled:
+                if remaining < HEIGHT_TOLERANCE or stalled:
                     self._set_phase(state, "close")
             elif state.phase_time >= p.close_time:
                 missed = gap < p.min_grip_gap
@@ -414,7 +413,7 @@ class IBVSGraspPolicy(Policy):
         if state.phase == "lift":  # by the measured TCP height, like the plunge (a loaded arm lags more)
             state.travel = state.grasp_height + p.lift_distance - self.kinematics.forward(q, "tcp")[2, 3]
             rise = float(np.clip(state.travel / (2.0 * self.dt), 0.0, p.lift_speed))
-            if state.travel < PLUNGE_TOLERANCE:
+            if state.travel < HEIGHT_TOLERANCE:
                 self._set_phase(state, "hold")
             twist = self._camera_twist_for(T_bc, np.array([0.0, 0.0, rise]), state)
             return self._action(q, self._joint_velocities(q, twist), CLOSE)
