@@ -11,6 +11,7 @@ from mobimanip.training.reproduce_tracking import (
     sweep_markdown,
     table3_markdown,
     velocity_sweep,
+    wilson_interval,
 )
 
 
@@ -35,3 +36,12 @@ def test_table3_markdown_puts_the_paper_beside_ours() -> None:
 def test_unknown_parts_are_named(tmp_path) -> None:
     with pytest.raises(ValueError, match="parts"):
         reproduce_tracking(1, 0, tmp_path, parts=("sweep", "fig12"), progress=False)
+
+
+def test_wilson_interval_matches_the_closed_form_and_stays_in_0_1() -> None:
+    low, high = wilson_interval(38, 40)  # 0.95: the textbook interval is [0.835, 0.986]
+    assert low == pytest.approx(0.8350, abs=5e-4) and high == pytest.approx(0.9862, abs=5e-4)
+    assert wilson_interval(0, 40)[0] == 0.0 and wilson_interval(40, 40)[1] == 1.0
+    assert wilson_interval(40, 40)[0] == pytest.approx(0.9124, abs=5e-4)
+    with pytest.raises(ValueError, match="41 of 40"):
+        wilson_interval(41, 40)

@@ -97,6 +97,16 @@ def table3(trials: int, seed: int, objects=OBJECTS, lights=LIGHTS, policy_name: 
     return rows
 
 
+def wilson_interval(successes: int, trials: int, z: float = 1.96) -> tuple[float, float]:
+    """The Wilson score interval of a success rate (95 % for ``z = 1.96``); sound at 0 and 1 successes too."""
+    if trials < 1 or not 0 <= successes <= trials:
+        raise ValueError(f"need 0 <= successes <= trials and trials >= 1, got {successes} of {trials}")
+    p, n = successes / trials, trials
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    return float(max(0.0, centre - half)), float(min(1.0, centre + half))
+
+
 def sweep_markdown(rows: list[dict[str, Any]]) -> str:
     lines = ["| Policy | speed (m/s) | success | tracking error (px) | tracking error (cm) | time (s) |",
              "|---|---|---|---|---|---|"]
@@ -123,11 +133,14 @@ def plot_sweep(rows: list[dict[str, Any]], path: Path) -> Path:
     for name in dict.fromkeys(r["policy"] for r in rows):
         mine = [r for r in rows if r["policy"] == name]
         speeds = [r["env_kwargs"]["object_speed"] for r in mine]
-        a.plot(speeds, [r["success_rate"] for r in mine], "o-", label=name)
+        rates = np.array([r["success_rate"] for r in mine])
+        bounds = np.array([wilson_interval(round(r["success_rate"] * r["trials"]), r["trials"]) for r in mine])
+        a.errorbar(speeds, rates, yerr=[rates - bounds[:, 0], bounds[:, 1] - rates], fmt="o-", capsize=3,
+                   label=name)
         b.plot(speeds, [r["mean_tracking_error_px"] for r in mine], "o-", label=name)
     a.axvline(0.1, color="grey", ls=":", lw=1)
     a.text(0.102, 0.05, "paper: reliable below 0.1 m/s", color="grey", fontsize=8)
-    a.set(xlabel="target speed (m/s)", ylabel="grasp success rate", ylim=(-0.02, 1.02))
+    a.set(xlabel="target speed (m/s)", ylabel="grasp success rate (95 % Wilson interval)", ylim=(-0.02, 1.02))
     b.set(xlabel="target speed (m/s)", ylabel="mean tracking error (px from image centre)")
     a.legend()
     fig.suptitle(f"TrackGrasp-v0 velocity sweep ({rows[0]['trials']} trials per point)")
