@@ -143,7 +143,6 @@ class GraspState:
     phase_time: float = 0.0
     aligned_steps: int = 0
     desired_depth: float = 0.30
-    last_depth: float = 0.30
     travel: float = 0.0  # distance still to go in plunge / lift / retreat [m]
     grasp_height: float = 0.0  # the TCP height (base_link z) the plunge goes down to [m]
     hold_velocity: np.ndarray = field(default_factory=lambda: np.zeros(3))  # base_link [m/s]
@@ -239,7 +238,7 @@ class IBVSGraspPolicy(Policy):
         p = self.params
         tracker = ConstantVelocityKalman(dim=3, accel_std=p.accel_std, measurement_std=p.measurement_std,
                                          max_coast=p.max_coast) if p.predictive else None
-        return GraspState(desired_depth=p.track_depth, last_depth=p.track_depth, tracker=tracker)
+        return GraspState(desired_depth=p.track_depth, tracker=tracker)
 
     # -- helpers ---------------------------------------------------------------------------------
     def _detection(self, observation: dict[str, np.ndarray]) -> tuple[np.ndarray, float] | None:
