@@ -342,11 +342,11 @@ class IBVSGraspPolicy(Policy):
             seen = trusted and state.phase in ("track", "approach")
             z = self._target_in_base(T_bc, *detection) if seen else None
             state.tracker.step(self.dt, z)
-            if state.tracker.initialized and not state.tracker.lost:
-                target_velocity = state.tracker.velocity.copy()
-                target_velocity[2] = 0.0  # the target moves on the desk
+            tracked = self._tracked(state.tracker)
+            if tracked is not None:
+                target_velocity = tracked[1]
                 if not trusted:  # ours: servo on where the prediction puts it while it is missing or cut
-                    predicted = self._predicted_detection(T_bc, state.tracker.position)
+                    predicted = self._predicted_detection(T_bc, tracked[0])
                     if predicted is not None:
                         detection, trusted = predicted, True
         state.phase_time += self.dt
@@ -505,13 +505,21 @@ class IBVSGraspPolicy(Policy):
         state.blind_start, state.blind_clock = seen, state.clock
         state.grasp_offset = self._target_estimate(state)[0] - grasp_point
 
+    @staticmethod
+    def _tracked(tracker: ConstantVelocityKalman | None) -> tuple[np.ndarray, np.ndarray] | None:
+        """The Kalman estimate: position and horizontal velocity (base_link, m and m/s; the target moves on the
+        desk), or None without a tracker, before its first fix or once it has coasted too long."""
+        if tracker is None or not tracker.initialized or tracker.lost:
+            return None
+        velocity = tracker.velocity.copy()
+        velocity[2] = 0.0
+        return tracker.position.copy(), velocity
+
     def _target_estimate(self, state: GraspState) -> tuple[np.ndarray, np.ndarray]:
         """Position and velocity (base_link, m and m/s) of the target that the blind part steers along."""
-        tracker = state.tracker
-        if self.params.predictive and tracker is not None and tracker.initialized and not tracker.lost:
-            velocity = tracker.velocity.copy()
-            velocity[2] = 0.0
-            return tracker.position.copy(), velocity
+        tracked = self._tracked(state.tracker)  # ours; the paper's law has no tracker
+        if tracked is not None:
+            return tracked
         return state.blind_start + state.hold_velocity * (state.clock - state.blind_clock), state.hold_velocity
 
     def _follow(self, q: np.ndarray, T_bc: np.ndarray, state: GraspState, extra_velocity: np.ndarray
