@@ -13,6 +13,7 @@ from mobimanip.classical.amcl import (
     AMCL,
     AMCLParams,
     benchmark_update,
+    cluster_bins,
     kld_bin_keys,
     kld_limit,
 )
@@ -239,15 +240,74 @@ def test_vectorised_scan_weights_equal_a_slow_reference(lobby: OccupancyMap) -> 
 
 
 # -- KLD sampling ----------------------------------------------------------------------------------
-def test_kld_limit_matches_the_closed_form() -> None:
+def test_kld_limit_is_the_exact_chi_squared_bound() -> None:
+    """n = ceil(chi2_{k-1, pf_z} / (2 pf_err)), checked where the quantile has a closed form (1 and 2 degrees of
+    freedom) and against the Wilson-Hilferty approximation (Probabilistic Robotics Table 8.4) elsewhere."""
+    # chi2 with 1 dof is a squared standard normal: its 0.99 quantile is z_{0.995}^2 = 2.5758^2 = 6.635.
+    assert kld_limit(2, 0.05, 0.99, 1, 10**9) == math.ceil(NormalDist().inv_cdf(0.995) ** 2 / 0.1) == 67
+    assert kld_limit(2, 0.01, 0.99, 1, 10**9) == 332  # the approximation gives 330 (0.74 % low at k = 2)
+    # chi2 with 2 dof is exponential with mean 2: its p quantile is -2 ln(1 - p).
+    for pf_err, pf_z in ((0.05, 0.99), (0.01, 0.99), (0.02, 0.9)):
+        assert kld_limit(3, pf_err, pf_z, 1, 10**9) == math.ceil(-2 * math.log(1 - pf_z) / (2 * pf_err))
     z = NormalDist().inv_cdf(0.99)
-    for k in (2, 5, 50, 120, 400):
+    for k in (5, 50, 120, 400):
         b = 2 / (9 * (k - 1))
-        closed = math.ceil((k - 1) / (2 * 0.05) * (1 - b + math.sqrt(b) * z) ** 3)
-        assert kld_limit(k, 0.05, z, 1, 10**9) == closed
-        assert kld_limit(k, 0.05, z, 500, 2000) == min(max(closed, 500), 2000)
-    assert kld_limit(1, 0.05, z, 500, 2000) == 500
-    assert kld_limit(2, 0.05, z, 1, 10**9) == 66  # (1/0.1) * 1.8742^3 = 65.8
+        approx = (k - 1) / (2 * 0.01) * (1 - b + math.sqrt(b) * z) ** 3
+        assert abs(kld_limit(k, 0.01, 0.99, 1, 10**9) - approx) <= 0.0025 * approx + 1
+    np.testing.assert_array_equal(kld_limit(np.array([1, 2, 3]), 0.05, 0.99, 80, 95), [80, 80, 93])
+    assert kld_limit(400, 0.05, 0.99, 500, 2000) == 2000
+    assert kld_limit(1, 0.05, 0.99, 500, 2000) == 500
+
+
+@pytest.mark.parametrize(("pf_err", "pf_z", "name"), [(0.05, 2.33, "pf_z"), (0.05, 0.0, "pf_z"), (1.0, 0.99, "pf_err")])
+def test_kld_limit_rejects_a_probability_out_of_range(pf_err: float, pf_z: float, name: str) -> None:
+    with pytest.raises(ValueError, match=rf"{name} must be in \(0, 1\), got {pf_z if name == 'pf_z' else pf_err}"):
+        kld_limit(5, pf_err, pf_z, 1, 100)
+
+
+def _components_by_search(keys: np.ndarray, n_theta: int) -> np.ndarray:
+    """Reference labels: breadth-first search over bins that differ by at most one in x, y and (cyclic) heading,
+    clusters numbered in the order of their first bin."""
+    labels = np.full(len(keys), -1)
+    for start in range(len(keys)):
+        if labels[start] >= 0:
+            continue
+        labels[start] = labels.max() + 1
+        queue = [start]
+        while queue:
+            b = keys[queue.pop()]
+            dt = np.abs(keys[:, 2] - b[2]) % n_theta
+            near = (np.abs(keys[:, :2] - b[:2]).max(axis=1) <= 1) & (np.minimum(dt, n_theta - dt) <= 1)
+            new = np.flatnonzero(near & (labels < 0))
+            labels[new] = labels[start]
+            queue.extend(new.tolist())
+    return labels
+
+
+@pytest.mark.parametrize(("bin_theta", "n_theta"), [(math.radians(10), 36), (math.radians(120), 3), (math.pi, 2),
+                                                    (2 * math.pi, 1)])
+def test_cluster_bins_are_the_connected_components_of_the_26_neighbourhood(bin_theta: float, n_theta: int) -> None:
+    rng = np.random.default_rng(7)
+    sizes = []
+    for trial in range(40):
+        m = int(rng.integers(1, 300))
+        centres = rng.uniform(-4, 4, (int(rng.integers(1, 6)), 2))
+        spread = rng.uniform(0.1, 1.5)
+        poses = np.c_[centres[rng.integers(0, len(centres), m)] + rng.normal(0, spread, (m, 2)),
+                      rng.normal(np.pi, rng.uniform(0.1, 3.0), m)]  # headings straddle +-pi
+        keys = np.unique(kld_bin_keys(poses, 0.5, bin_theta), axis=0)
+        keys = keys[rng.permutation(len(keys))]
+        labels = cluster_bins(keys, n_theta)
+        assert labels.dtype == np.int64
+        np.testing.assert_array_equal(labels, _components_by_search(keys, n_theta), err_msg=f"trial {trial}")
+        sizes.append(labels.max() + 1)
+    assert min(sizes) == 1 and max(sizes) > 10  # single clusters and fragmented clouds were both tried
+    assert len(cluster_bins(np.zeros((0, 3), np.int64), n_theta)) == 0
+
+
+def test_clusters_join_across_the_heading_wrap() -> None:
+    keys = np.array([[0, 0, 0], [0, 0, 35], [5, 5, 0], [5, 5, 2], [6, 6, 3]])  # 10 degree bins: 36 headings
+    np.testing.assert_array_equal(cluster_bins(keys, 36), [0, 0, 1, 2, 2])
 
 
 def test_a_cloud_in_one_bin_resamples_to_min_particles(lobby: OccupancyMap) -> None:

@@ -8,9 +8,12 @@ defaults are those of nav2's ``amcl`` node so that the values of a nav2 YAML car
 
 Where this module knowingly differs from nav2 (``nav2_amcl/src/pf/pf.c``, ``amcl_node.cpp``):
 
-* KLD ``z`` is the upper ``pf_z`` quantile of the standard normal, ``NormalDist().inv_cdf(pf_z)`` (2.33 for
-  0.99), as in Fox 2003. nav2 plugs ``pf_z`` into the formula as ``z`` itself (``pf_->pop_z = pf_z_``), so with
-  the same YAML this filter keeps more particles. :func:`kld_limit` takes ``z`` explicitly.
+* The KLD bound is Fox 2003's ``chi2_{k-1, pf_z} / (2 pf_err)`` with the exact chi-squared quantile
+  (``scipy.stats.chi2``), not the Wilson-Hilferty approximation of it (Fox 2003 eq. 9, Probabilistic Robotics
+  Table 8.4 line 16) that nav2 evaluates; the approximation is 0.74 % low at ``k = 2`` bins and within 0.22 %
+  beyond (at ``pf_err = 0.01``, ``pf_z = 0.99``: at most 2 particles apart for ``k <= 50``). nav2 also
+  plugs ``pf_z`` into that approximation as the normal quantile ``z`` itself (``pf_->pop_z = pf_z_``) where
+  Fox 2003 means ``z_{pf_z}`` (2.33 for 0.99), so with the same YAML this filter keeps more particles.
 * A cloud in a single KLD bin resamples to ``min_particles`` (the closed form gives 0); nav2 returns
   ``max_samples`` for ``k <= 1``. Sampling stops at the first count ``>= limit`` (nav2: ``> limit``).
 * Resampling is systematic (low-variance) over ``max_particles`` draws, randomly permuted before the KLD
@@ -30,10 +33,12 @@ import math
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, fields
-from statistics import NormalDist
 from typing import Any
 
 import numpy as np
+from scipy.sparse import coo_array
+from scipy.sparse.csgraph import connected_components
+from scipy.stats import chi2
 
 from mobimanip.classical.geometry import wrap_angle
 from mobimanip.classical.likelihood_field import LikelihoodField
@@ -185,26 +190,33 @@ class AMCLParams:
         return cls(**kwargs)
 
 
-def kld_limit(k: np.ndarray | int, pf_err: float, z: float, min_particles: int, max_particles: int) -> np.ndarray:
-    """KLD-sampling bound on the sample count for ``k`` occupied bins (Fox 2003 eq. 9; Table 8.4 line 16).
+def kld_limit(k: np.ndarray | int, pf_err: float, pf_z: float, min_particles: int,
+              max_particles: int) -> np.ndarray:
+    """KLD-sampling bound on the sample count for ``k`` occupied bins (Fox 2003; Probabilistic Robotics Table 8.4).
 
-    ``n = ceil((k - 1) / (2 pf_err) * (1 - 2 / (9 (k - 1)) + sqrt(2 / (9 (k - 1))) z)^3)``, 0 for ``k <= 1``,
-    clipped to ``[min_particles, max_particles]``.
+    ``n = ceil(chi2_{k-1, pf_z} / (2 pf_err))``, the upper ``pf_z`` quantile of the chi-squared distribution with
+    ``k - 1`` degrees of freedom (``scipy.stats.chi2.ppf``), 0 for ``k <= 1``, clipped to
+    ``[min_particles, max_particles]``. With ``n`` samples the KL divergence between the sample-based maximum
+    likelihood estimate and the true distribution stays below ``pf_err`` with probability ``pf_z``.
 
     Args:
         k: number(s) of histogram bins holding at least one sample.
-        pf_err: error bound ``epsilon``.
-        z: upper ``1 - delta`` quantile of the standard normal.
+        pf_err: error bound ``epsilon`` in (0, 1).
+        pf_z: probability ``1 - delta`` in (0, 1).
         min_particles, max_particles: bounds.
 
     Returns:
         Integer array of the shape of ``k``.
+
+    Raises:
+        ValueError: if ``pf_err`` or ``pf_z`` lies outside (0, 1).
     """
+    for name, value in (("pf_err", pf_err), ("pf_z", pf_z)):
+        if not 0.0 < value < 1.0:
+            raise ValueError(f"kld_limit: {name} must be in (0, 1), got {value!r}")
     k = np.asarray(k, dtype=np.float64)
-    km1 = np.maximum(k - 1.0, 1.0)
-    b = 2.0 / (9.0 * km1)
-    x = 1.0 - b + np.sqrt(b) * z
-    n = np.where(k > 1, np.ceil((k - 1.0) / (2.0 * pf_err) * x ** 3), 0.0)
+    quantile = chi2.ppf(pf_z, np.maximum(k - 1.0, 1.0))
+    n = np.where(k > 1, np.ceil(quantile / (2.0 * pf_err)), 0.0)
     return np.clip(n, min_particles, max_particles).astype(np.int64)
 
 
@@ -237,14 +249,21 @@ def _bin_codes(keys: np.ndarray, n_theta: int) -> np.ndarray:
     return _encode(keys, lo, int(keys[:, 1].max() - lo[1]) + 3, n_theta)
 
 
+#: The 13 bin offsets ``(dx, dy, dtheta)`` after ``(0, 0, 0)`` in lexicographic order: with their negatives they
+#: make the 26-neighbourhood, and an undirected graph needs each edge once.
+_FORWARD_NEIGHBOURS = np.array([(dx, dy, dt) for dx in (-1, 0, 1) for dy in (-1, 0, 1) for dt in (-1, 0, 1)
+                                if (dx, dy, dt) > (0, 0, 0)], dtype=np.int64)
+
+
 def cluster_bins(keys: np.ndarray, n_theta: int) -> np.ndarray:
     """Connected components of occupied bins ``keys (K, 3)`` (unique rows), 26-connected, heading cyclic.
 
     nav2 clusters the leaves of its KLD kd-tree the same way (``pf_kdtree_cluster``: neighbours differ by at
-    most one bin in every dimension).
+    most one bin in every dimension). Neighbour pairs are found by looking up each bin's 13 forward neighbours
+    in the sorted bin codes; ``scipy.sparse.csgraph.connected_components`` labels the graph.
 
     Returns:
-        ``(K,)`` int64 cluster labels ``0..C-1``.
+        ``(K,)`` int64 cluster labels ``0..C-1``, numbered in the order of each cluster's first bin in ``keys``.
     """
     keys = np.asarray(keys, dtype=np.int64)
     k = len(keys)
@@ -255,27 +274,15 @@ def cluster_bins(keys: np.ndarray, n_theta: int) -> np.ndarray:
     codes = _encode(keys, lo, ny, n_theta)
     order = np.argsort(codes)
     sorted_codes = codes[order]
-    src, dst = [], []
-    for dx, dy, dt in ((dx, dy, dt) for dx in (-1, 0, 1) for dy in (-1, 0, 1) for dt in (-1, 0, 1)):
-        if (dx, dy, dt) <= (0, 0, 0):
-            continue  # the other half of the neighbourhood gives the same edges reversed
-        nb = keys + np.array([dx, dy, 0])
-        nb[:, 2] = (keys[:, 2] + dt) % n_theta
-        nb_codes = _encode(nb, lo, ny, n_theta)
-        pos = np.minimum(np.searchsorted(sorted_codes, nb_codes), k - 1)
-        hit = sorted_codes[pos] == nb_codes
-        src.append(np.flatnonzero(hit))
-        dst.append(order[pos[hit]])
-    i, j = np.concatenate(src), np.concatenate(dst)
-    label = np.arange(k)
-    while True:  # min-label propagation with pointer jumping
-        before = label.copy()
-        np.minimum.at(label, i, label[j])
-        np.minimum.at(label, j, label[i])
-        label = label[label]
-        if np.array_equal(label, before):
-            break
-    return np.unique(label, return_inverse=True)[1].astype(np.int64)
+    nb = keys[None, :, :] + _FORWARD_NEIGHBOURS[:, None, :]  # (13, K, 3)
+    nb[..., 2] %= n_theta
+    nb_codes = _encode(nb.reshape(-1, 3), lo, ny, n_theta)
+    pos = np.minimum(np.searchsorted(sorted_codes, nb_codes), k - 1)
+    hit = sorted_codes[pos] == nb_codes
+    i, j = np.flatnonzero(hit) % k, order[pos[hit]]  # bin i has occupied neighbour j
+    graph = coo_array((np.ones(len(i), np.int8), (i, j)), shape=(k, k))
+    # Undirected components are numbered by a search from node 0, then from the lowest unlabelled node, ...
+    return connected_components(graph, directed=False)[1].astype(np.int64)
 
 
 def systematic_resample(weights: np.ndarray, n: int, rng: np.random.Generator) -> np.ndarray:
@@ -366,8 +373,7 @@ class AMCL:
         self.free_cells = np.stack([xs[free], ys[free]], axis=1)
         if len(self.free_cells) == 0:
             raise ValueError("the occupancy map has no FREE cell to put particles in")
-        self.kld_z = NormalDist().inv_cdf(p.pf_z)
-        self._limits = kld_limit(np.arange(1, p.max_particles + 1), p.pf_err, self.kld_z, p.min_particles,
+        self._limits = kld_limit(np.arange(1, p.max_particles + 1), p.pf_err, p.pf_z, p.min_particles,
                                  p.max_particles)
         self._n_theta = _num_theta_bins(p.kld_bin_theta)
         self.w_slow = 0.0
