@@ -1,7 +1,9 @@
 # The paper's scene (Figs. 1 and 8): a corridor opening into a lobby; the work area in the lobby is
 # surrounded by nine laser reflectors; a 350 mm desk carries the seven objects of Fig. 11.
 # Copy this file to describe another building. Units: metres, radians, kilograms; frame: map
-# (x east, y north, z up). Colours are RGBA in [0, 1].
+# (x east, y north, z up). Colours are RGBA in [0, 1]. Names are letters, digits, '_' and '-'.
+# The loader (mobimanip/sim/scenario.py) checks that the regions, desk, posts and furniture stand inside
+# the walls' bounding box, and that sizes are plausible for the robot (its MAX_* bounds say why).
 name: paper_lobby
 
 walls:
