@@ -14,7 +14,8 @@ setup(
     python_requires=">=3.10",
     packages=find_packages(include=["mobimanip", "mobimanip.*"]),
     package_data={
-        "mobimanip": ["scenarios/*.yaml", "maps/*/*.yaml", "maps/*/*.pgm", "sim/assets/*.urdf"],
+        "mobimanip": ["scenarios/*.yaml", "maps/*/*.yaml", "maps/*/*.pgm", "sim/assets/*.urdf", "configs/*.yml",
+                      "configs/*/*.yml"],
     },
     install_requires=[
         "numpy>=1.24",

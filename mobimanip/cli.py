@@ -45,11 +45,11 @@ def _cmd_eval(args: argparse.Namespace) -> int:
 def _cmd_train(args: argparse.Namespace) -> int:
     from mobimanip.training.train import train
 
-    config = args.config or f"configs/{args.algo}.yml"
-    record = train(args.algo, args.env, config, args.out, args.variant, args.seed, args.timesteps,
+    record = train(args.algo, args.env, args.config, args.out, args.variant, args.seed, args.timesteps,
                    args.max_minutes, progress=not args.quiet)
-    print(f"trained {record['algo']} on {record['env_id']} ({record['variant']}): {record['timesteps']} steps in "
-          f"{record['wall_seconds']:.0f} s ({record['steps_per_s']:.1f} steps/s); model {args.out}/model.zip")
+    print(f"trained {record['algo']} on {record['env_id']} ({record['variant'] or 'default'}): "
+          f"{record['timesteps']} steps in {record['wall_seconds']:.0f} s ({record['steps_per_s']:.1f} steps/s); "
+          f"model {args.out}/model.zip")
     return 0
 
 

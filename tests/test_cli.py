@@ -76,11 +76,9 @@ def test_bench_writes_the_documented_json(tmp_path, seconds: str) -> None:
 
 
 def test_eval_takes_policy_kwargs_from_a_configs_file(tmp_path) -> None:
-    import pathlib
-
-    config = pathlib.Path(__file__).resolve().parent.parent / "configs" / "reflector-amcl.yml"
+    # a shipped config by name (mobimanip/configs/reflector-amcl.yml); a path works as well
     out = _run("eval", "--env", "mobimanip/Localization-v0", "--policy", "reflector-amcl", "--episodes", "1",
-               "--policy-kwargs", str(config), "--out", str(tmp_path / "r.json"), "--quiet")
+               "--policy-kwargs", "reflector-amcl", "--out", str(tmp_path / "r.json"), "--quiet")
     assert out.returncode == 0, out.stderr
     doc = json.loads((tmp_path / "r.json").read_text())
     assert doc["policy_kwargs"]["reflector"]["alpha"] == 154.0

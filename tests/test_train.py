@@ -1,8 +1,10 @@
-"""``mobimanip train``: configs, a short real SAC run, and the saved model behind the Policy interface."""
+"""``mobimanip train``: packaged configs, short real runs, the progress bar, the learning curve, and the saved
+model behind the Policy interface (which refuses an env it was not trained on)."""
 
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 
 import gymnasium as gym
@@ -12,13 +14,14 @@ import yaml
 
 import mobimanip  # noqa: F401
 from mobimanip import policies
+from mobimanip.configs import config_text
 from mobimanip.envs.wrappers import ScaledObservation, scale_box
-from mobimanip.training.train import load_train_config, train
+from mobimanip.training.train import RUN_KEYS, load_train_config, train
 
 
 def test_the_shipped_sac_config_has_both_track_grasp_variants() -> None:
     for variant in ("state", "detection"):
-        entry = load_train_config("configs/sac.yml", "mobimanip/TrackGrasp-v0", variant)
+        entry = load_train_config("sac", "mobimanip/TrackGrasp-v0", variant)
         assert entry["env_kwargs"]["obs_mode"] == variant and entry["policy"] == "MultiInputPolicy"
 
 
@@ -26,9 +29,10 @@ def test_config_errors_name_what_is_missing(tmp_path) -> None:
     with pytest.raises(FileNotFoundError, match=r"nope\.yml"):
         load_train_config(tmp_path / "nope.yml", "mobimanip/TrackGrasp-v0", None)
     with pytest.raises(ValueError, match="variants"):
-        load_train_config("configs/sac.yml", "mobimanip/TrackGrasp-v0", None)
+        load_train_config("sac", "mobimanip/TrackGrasp-v0", None)
+    (tmp_path / "other.yml").write_text("mobimanip/TrackGrasp-v0: {policy: MultiInputPolicy}\n")
     with pytest.raises(ValueError, match="no mapping for env id"):
-        load_train_config("configs/sac.yml", "mobimanip/Localization-v0", None)
+        load_train_config(tmp_path / "other.yml", "mobimanip/Localization-v0", None)
 
 
 def test_scaled_observation_maps_the_bounds_onto_unit_range() -> None:
@@ -46,7 +50,7 @@ def test_scaled_observation_maps_the_bounds_onto_unit_range() -> None:
 
 
 def test_a_short_sac_run_saves_a_model_that_evaluates_through_the_policy_interface(tmp_path) -> None:
-    config = yaml.safe_load(Path("configs/sac.yml").read_text())
+    config = yaml.safe_load(config_text("sac"))
     entry = config["mobimanip/TrackGrasp-v0"]["state"]
     entry.update(learning_starts=50, buffer_size=2000, batch_size=32, policy_kwargs={"net_arch": [32, 32]})
     (tmp_path / "sac.yml").write_text(yaml.safe_dump(config))
@@ -75,7 +79,7 @@ def test_a_short_sac_run_saves_a_model_that_evaluates_through_the_policy_interfa
 def test_eval_runs_a_trained_model_on_the_env_kwargs_it_was_trained_with(tmp_path) -> None:
     from mobimanip.training.evaluate import evaluate
 
-    config = yaml.safe_load(Path("configs/sac.yml").read_text())
+    config = yaml.safe_load(config_text("sac"))
     entry = config["mobimanip/TrackGrasp-v0"]["detection"]
     entry.update(learning_starts=20, buffer_size=500, batch_size=16, policy_kwargs={"net_arch": [16]})
     (tmp_path / "sac.yml").write_text(yaml.safe_dump(config))
@@ -83,3 +87,23 @@ def test_eval_runs_a_trained_model_on_the_env_kwargs_it_was_trained_with(tmp_pat
           progress=False)
     doc = evaluate("mobimanip/TrackGrasp-v0", str(tmp_path / "run" / "model.zip"), episodes=1, progress=False)
     assert doc["env_kwargs"]["obs_mode"] == "detection" and len(doc["episodes"]) == 1
+
+
+def test_train_works_from_any_directory_with_the_packaged_configs(tmp_path, monkeypatch) -> None:
+    import subprocess
+    import sys
+
+    repo = Path(__file__).resolve().parent.parent
+    env = {**os.environ, "PYTHONPATH": f"{repo}{os.pathsep}{os.environ.get('PYTHONPATH', '')}"}
+    out = subprocess.run([sys.executable, "-m", "mobimanip.cli", "train", "--algo", "ppo", "--env",
+                          "mobimanip/Localization-v0", "--timesteps", "40", "--out", str(tmp_path / "ppo"), "--quiet"],
+                         capture_output=True, text=True, timeout=600, cwd=tmp_path, env=env)
+    assert out.returncode == 0, out.stderr
+    monkeypatch.chdir(tmp_path)
+    train("td3", "mobimanip/Localization-v0", None, tmp_path / "td3", n_timesteps=40, progress=False)
+    for algo in ("ppo", "td3"):
+        record = json.loads((tmp_path / algo / "train.json").read_text())
+        assert record["algo"] == algo and record["config"] == f"{algo}.yml" and record["timesteps"] == 40
+        assert record["hyperparameters"] == {k: v for k, v in load_train_config(algo, record["env_id"], None).items()
+                                             if k not in RUN_KEYS}
+        assert (tmp_path / algo / "model.zip").is_file()

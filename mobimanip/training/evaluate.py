@@ -12,6 +12,7 @@ from tqdm.auto import tqdm
 
 import mobimanip
 from mobimanip import policies
+from mobimanip.configs import resolve_config
 from mobimanip.training.results import results_document, write_results
 from mobimanip.yaml_files import read_yaml_mapping
 
@@ -31,10 +32,11 @@ def load_env_kwargs(path: str | Path | None) -> dict[str, Any]:
 
 
 def load_policy_kwargs(path: str | Path | None, env_id: str) -> dict[str, Any]:
-    """Policy kwargs for ``env_id`` from a configs/ YAML keyed by env id (rl-baselines3-zoo style)."""
+    """Policy kwargs for ``env_id`` from a YAML keyed by env id: a path or a shipped name (``"amcl"``)."""
     if path is None:
         return {}
-    doc = _load_mapping(Path(path), "policy kwargs")
+    path = resolve_config(path)  # a file, or the name of a shipped config such as "amcl"
+    doc = _load_mapping(path, "policy kwargs")
     entry = doc.get(env_id)
     if env_id not in doc or not isinstance(entry or {}, dict):
         raise ValueError(f"{path}: expected a mapping keyed by env id with a mapping for {env_id!r}")

@@ -1,0 +1,34 @@
+# SAC hyper-parameters, keyed by env id (and, for TrackGrasp-v0, by variant), rl-baselines3-zoo key names.
+# Only what differs from stable_baselines3.SAC's defaults is named (tests/test_configs.py checks it), plus
+# n_timesteps, policy, env_kwargs and mobimanip's max_minutes (a wall-clock budget; training ends at
+# whichever limit comes first). The values follow the zoo's SAC settings for continuous-control PyBullet
+# tasks (gamma 0.98, tau 0.02, a warm-up of random steps), written from memory of the zoo's hyperparams/
+# sac.yml, not tuned on these envs. Observations are scaled to [-1, 1] by the env's own bounds
+# (mobimanip.envs.wrappers.ScaledObservation, which stands in for the zoo's `normalize`); the SB3 adapter
+# re-applies it at eval time.
+# Use: mobimanip train --algo sac --env mobimanip/TrackGrasp-v0 --variant state --out runs/sac-state
+mobimanip/Localization-v0:
+  n_timesteps: 1000000
+  max_minutes: 85
+  policy: MultiInputPolicy
+  buffer_size: 100000       # a transition holds two 1440-beam scans: 12 kB, 1.2 GB when full
+                            # (SB3's default gamma 0.99 at 8 Hz: a horizon of about 12 s)
+  tau: 0.02
+  learning_starts: 5000
+mobimanip/TrackGrasp-v0:
+  state:
+    env_kwargs: {obs_mode: state, control: ee_twist}
+    n_timesteps: 1000000      # the time budget below usually ends training first on 2 cores
+    max_minutes: 85
+    policy: MultiInputPolicy
+    gamma: 0.98               # 20 Hz control: a horizon of about 2.5 s
+    tau: 0.02
+    learning_starts: 5000
+  detection:
+    env_kwargs: {obs_mode: detection, control: ee_twist}
+    n_timesteps: 1000000
+    max_minutes: 85
+    policy: MultiInputPolicy
+    gamma: 0.98
+    tau: 0.02
+    learning_starts: 5000
