@@ -83,7 +83,7 @@ def test_sb3_model_runs_behind_the_same_interface(tmp_path) -> None:
     import torch
     from stable_baselines3 import PPO
 
-    from mobimanip.policies.sb3 import SB3Policy, detect_algorithm
+    from mobimanip.policies.sb3 import SB3Policy
 
     torch.set_num_threads(1)
     env = gym.make("mobimanip/Localization-v0")
@@ -92,21 +92,23 @@ def test_sb3_model_runs_behind_the_same_interface(tmp_path) -> None:
     path = tmp_path / "ppo_localization.zip"
     model.save(path)
     env.close()
-    assert detect_algorithm(path) == "ppo"
     env = gym.make("mobimanip/Localization-v0")
-    policy = policies.make(str(path), env)
+    with pytest.raises(ValueError, match=r"no train\.json beside it names the SB3 algorithm"):
+        policies.make(str(path), env)  # a zip from elsewhere: the algorithm is not guessed from its keys
+    policy = policies.make(str(path), env, algo="ppo")
     assert isinstance(policy, SB3Policy)
     obs, _ = env.reset(seed=0)
     action, _ = policy.predict(obs)
     assert env.action_space.contains(action.astype(np.float32))
     np.testing.assert_array_equal(action, model.predict(obs, deterministic=True)[0])
     env.close()
-    doc = evaluate("mobimanip/Localization-v0", str(path), episodes=1, seed=0, progress=False)
+    doc = evaluate("mobimanip/Localization-v0", str(path), episodes=1, seed=0, policy_kwargs={"algo": "ppo"},
+                   progress=False)
     assert doc["policy"] == str(path) and len(doc["episodes"]) == 1
-    with pytest.raises(ValueError, match="not a Stable-Baselines3 model"):
+    with pytest.raises(ValueError, match="not a Stable-Baselines3 PPO model"):
         bad = tmp_path / "bad.zip"
         bad.write_bytes(b"not a zip")
-        detect_algorithm(bad)
+        SB3Policy(bad, algo="ppo")
 
 
 def test_policy_rejects_non_finite_observations() -> None:

@@ -89,6 +89,54 @@ def test_eval_runs_a_trained_model_on_the_env_kwargs_it_was_trained_with(tmp_pat
     assert doc["env_kwargs"]["obs_mode"] == "detection" and len(doc["episodes"]) == 1
 
 
+def _tiny_sac_config(tmp_path: Path, variant: str) -> Path:
+    """The shipped SAC config with a buffer and networks small enough for a test run."""
+    config = yaml.safe_load(config_text("sac"))
+    config["mobimanip/TrackGrasp-v0"][variant].update(learning_starts=20, buffer_size=500, batch_size=16,
+                                                      policy_kwargs={"net_arch": [16]})
+    path = tmp_path / "sac.yml"
+    path.write_text(yaml.safe_dump(config))
+    return path
+
+
+def test_a_saved_model_refuses_an_env_id_or_observation_mode_it_was_not_trained_on(tmp_path) -> None:
+    from mobimanip.training.evaluate import evaluate
+
+    train("sac", "mobimanip/TrackGrasp-v0", _tiny_sac_config(tmp_path, "detection"), tmp_path / "run", "detection",
+          n_timesteps=30, progress=False)
+    model = str(tmp_path / "run" / "model.zip")
+    saved = json.loads((tmp_path / "run" / "train.json").read_text())
+    assert saved["env_id"] == "mobimanip/TrackGrasp-v0" and saved["obs_mode"] == "detection"
+    with pytest.raises(ValueError, match=r"trained on env id 'mobimanip/TrackGrasp-v0', not 'mobimanip/Locali"):
+        evaluate("mobimanip/Localization-v0", model, episodes=1, progress=False)
+    with pytest.raises(ValueError, match=r"trained on observation mode obs_mode='detection'.*not 'state'"):
+        evaluate("mobimanip/TrackGrasp-v0", model, episodes=1, env_kwargs={"obs_mode": "state"}, progress=False)
+    env = gym.make("mobimanip/Localization-v0")
+    try:
+        with pytest.raises(ValueError, match="trained on env id") as info:
+            policies.make(model, env)
+        assert "\n" not in str(info.value)
+    finally:
+        env.close()
+
+
+def test_the_algorithm_of_a_saved_model_comes_from_its_train_json(tmp_path) -> None:
+    import shutil
+
+    train("sac", "mobimanip/TrackGrasp-v0", _tiny_sac_config(tmp_path, "state"), tmp_path / "run", "state",
+          n_timesteps=30, progress=False)
+    env = gym.make("mobimanip/TrackGrasp-v0")
+    try:
+        assert policies.make(str(tmp_path / "run" / "model.zip"), env).algo == "sac"
+        (tmp_path / "bare").mkdir()
+        shutil.copy(tmp_path / "run" / "model.zip", tmp_path / "bare" / "model.zip")
+        with pytest.raises(ValueError, match=r"no train\.json beside it names the SB3 algorithm"):
+            policies.make(str(tmp_path / "bare" / "model.zip"), env)  # not guessed from the zip's keys
+        assert policies.make(str(tmp_path / "bare" / "model.zip"), env, algo="sac").algo == "sac"
+    finally:
+        env.close()
+
+
 def test_train_works_from_any_directory_with_the_packaged_configs(tmp_path, monkeypatch) -> None:
     import subprocess
     import sys

@@ -44,8 +44,7 @@ def make(name: str, env: gym.Env, **kwargs: Any) -> Any:
     if name.endswith(".zip") or Path(name).suffix == ".zip":
         from mobimanip.policies.sb3 import SB3Policy
 
-        kwargs.setdefault("observation_space", env.observation_space)
-        return SB3Policy(name, **kwargs)
+        return SB3Policy.for_env(name, env, **kwargs)
     if name not in _REGISTRY:
         known = ", ".join(sorted(_REGISTRY))
         raise KeyError(f"unknown policy {name!r}; registered: {known} (or give a path to an SB3 .zip)")

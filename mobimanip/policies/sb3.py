@@ -1,4 +1,9 @@
-"""Adapter that puts a saved Stable-Baselines3 model behind the :class:`~mobimanip.policies.base.Policy` API."""
+"""Adapter that puts a saved Stable-Baselines3 model behind the :class:`~mobimanip.policies.base.Policy` API.
+
+``mobimanip train`` writes a ``train.json`` beside the model zip; the adapter reads from it the algorithm,
+the env id and observation mode the model was trained on (and refuses others), and the observation wrapper
+to re-apply.
+"""
 
 from __future__ import annotations
 
@@ -7,39 +12,21 @@ import zipfile
 from pathlib import Path
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
 
 #: The SB3 algorithms the adapter loads.
 _ALGORITHMS = ("a2c", "ddpg", "dqn", "ppo", "sac", "td3")
 
 
-def detect_algorithm(path: str | Path) -> str:
-    """Tell which SB3 algorithm saved a model zip from the hyper-parameters in its ``data`` member."""
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"model file not found: {path}")
-    try:
-        with zipfile.ZipFile(path) as archive:
-            data = json.loads(archive.read("data"))
-    except (zipfile.BadZipFile, KeyError, json.JSONDecodeError) as err:
-        raise ValueError(f"{path} is not a Stable-Baselines3 model zip: {err}") from err
-    # Keys that only one algorithm saves (PPO/A2C share their policy classes, so the class cannot tell).
-    if "clip_range" in data:
-        return "ppo"
-    if "exploration_fraction" in data:
-        return "dqn"
-    if "target_entropy" in data:
-        return "sac"
-    if "target_policy_noise" in data:
-        return "ddpg" if data.get("policy_delay") == 1 and data.get("target_policy_noise") == 0 else "td3"
-    if "gae_lambda" in data:
-        return "a2c"
-    raise ValueError(f"{path}: cannot tell the SB3 algorithm from its policy class; pass algo=...")
+def observation_mode(env: gym.Env) -> str | None:
+    """The env's observation mode (its ``obs_mode`` kwarg), or None for an env that has only one."""
+    return getattr(env.unwrapped, "obs_mode", None)
 
 
 def read_training_record(path: Path) -> dict[str, Any]:
     """The ``train.json`` that ``mobimanip train`` writes beside a model zip, or ``{}`` when there is none."""
-    record = path.with_name("train.json")
+    record = Path(path).with_name("train.json")
     if not record.is_file():
         return {}
     try:
@@ -49,38 +36,117 @@ def read_training_record(path: Path) -> dict[str, Any]:
     return doc if isinstance(doc, dict) else {}
 
 
+def trained_observation_mode(record: dict[str, Any]) -> str | None:
+    """The observation mode a ``train.json`` records (older records: the ``obs_mode`` of its env kwargs)."""
+    return record.get("obs_mode", (record.get("env_kwargs") or {}).get("obs_mode"))
+
+
+def check_trained_env(path: str | Path, record: dict[str, Any], env_id: str | None,
+                      obs_mode: str | None = None) -> None:
+    """Refuse to run a model on an env id or observation mode that its ``train.json`` does not name.
+
+    A value that either side does not know (no ``train.json``, an env with one observation mode) is not
+    checked.
+
+    Raises:
+        ValueError: one line naming the model, what it was trained on and what it was given.
+    """
+    trained_id, trained_mode = record.get("env_id"), trained_observation_mode(record)
+    if trained_id and env_id and trained_id != env_id:
+        raise ValueError(f"{path} was trained on env id {trained_id!r}, not {env_id!r}; "
+                         f"run it with --env {trained_id}")
+    if trained_mode and obs_mode and trained_mode != obs_mode:
+        raise ValueError(f"{path} was trained on observation mode obs_mode={trained_mode!r} of {trained_id}, "
+                         f"not {obs_mode!r}")
+
+
+def trained_env_kwargs(path: str | Path, env_id: str) -> dict[str, Any]:
+    """The env kwargs a model was trained with, to evaluate it on ``env_id`` (``{}`` without ``train.json``).
+
+    Raises:
+        ValueError: when the model was trained on another env id (:func:`check_trained_env`).
+    """
+    record = read_training_record(Path(path))
+    check_trained_env(path, record, env_id)
+    return dict(record.get("env_kwargs") or {})
+
+
+def _model_shapes(space: Any) -> dict[str, tuple[int, ...]] | tuple[int, ...]:
+    """Observation shapes as an SB3 model sees them: images channel-first, as SB3 transposes them."""
+    from stable_baselines3.common.preprocessing import is_image_space, is_image_space_channels_first
+
+    def shape(sub: Any) -> tuple[int, ...]:
+        if is_image_space(sub, check_channels=False) and not is_image_space_channels_first(sub):
+            return (sub.shape[2], sub.shape[0], sub.shape[1])
+        return tuple(sub.shape)
+
+    if isinstance(space, gym.spaces.Dict):
+        return {key: shape(sub) for key, sub in space.spaces.items()}
+    return shape(space)
+
+
 class SB3Policy:
     """A saved SB3 model (``.zip``) with the same ``predict`` signature as the classical policies.
 
-    When a ``train.json`` from ``mobimanip train`` lies beside the zip and names an observation wrapper,
-    the same wrapper's mapping is applied to the raw env observations first (it needs ``observation_space``,
-    the env's own).
+    When a ``train.json`` from ``mobimanip train`` lies beside the zip, it names the algorithm, the env id
+    and observation mode the model was trained on (others are refused) and the observation wrapper, whose
+    mapping is then applied to the raw env observations first (it needs ``observation_space``, the env's own).
 
     Args:
         path: the model zip.
-        algo: ``"ppo"``, ``"sac"``, ... or None to read it from the zip.
+        algo: ``"ppo"``, ``"sac"``, ... or None to read it from ``train.json``.
         device: torch device for inference.
         observation_space: the unwrapped env's observation space (for the observation wrapper).
+        env_id: the env id it is to run on (checked against ``train.json``; None: not checked).
+        obs_mode: the env's observation mode (checked likewise).
     """
 
     def __init__(self, path: str | Path, algo: str | None = None, device: str = "cpu",
-                 observation_space: Any = None) -> None:
-        import stable_baselines3
-
+                 observation_space: Any = None, env_id: str | None = None, obs_mode: str | None = None) -> None:
         self.path = Path(path)
-        self.training = read_training_record(self.path) if self.path.is_file() else {}
+        if not self.path.is_file():
+            raise FileNotFoundError(f"model file not found: {self.path}")
+        self.training = read_training_record(self.path)
+        check_trained_env(self.path, self.training, env_id, obs_mode)
         self.wrapper = self.training.get("observation_wrapper")
         if self.wrapper not in (None, "ScaledObservation"):
             raise ValueError(f"{self.path}: unknown observation_wrapper {self.wrapper!r} in train.json")
         if self.wrapper and observation_space is None:
             raise ValueError(f"{self.path} was trained on {self.wrapper}; pass the env's observation_space")
         self.observation_space = observation_space
-        self.algo = (algo or detect_algorithm(self.path)).lower()
+        self.algo = (algo or self.training.get("algo") or "").lower()
+        if not self.algo:
+            raise ValueError(f"{self.path}: no train.json beside it names the SB3 algorithm; pass algo= "
+                             f"(one of {', '.join(_ALGORITHMS)}), e.g. in the policy kwargs")
         if self.algo not in _ALGORITHMS:
             raise ValueError(f"unknown SB3 algorithm {self.algo!r}; expected one of {_ALGORITHMS}")
-        cls = getattr(stable_baselines3, self.algo.upper())
-        self.model = cls.load(str(self.path), device=device)
+        self.model = self._load(device)
+        self._check_spaces()
         self.name = f"sb3:{self.algo}:{self.path.name}"
+
+    @classmethod
+    def for_env(cls, path: str | Path, env: gym.Env, **kwargs: Any) -> SB3Policy:
+        """The model at ``path`` for ``env``: its observation space, env id and observation mode filled in."""
+        kwargs.setdefault("observation_space", env.observation_space)
+        kwargs.setdefault("env_id", env.spec.id if env.spec is not None else None)
+        kwargs.setdefault("obs_mode", observation_mode(env))
+        return cls(path, **kwargs)
+
+    def _load(self, device: str) -> Any:
+        import stable_baselines3
+
+        try:
+            return getattr(stable_baselines3, self.algo.upper()).load(str(self.path), device=device)
+        except (zipfile.BadZipFile, KeyError, ValueError) as err:  # SB3 says ValueError for a non-zip
+            raise ValueError(f"{self.path} is not a Stable-Baselines3 {self.algo.upper()} model zip: {err}") from err
+
+    def _check_spaces(self) -> None:
+        """The env's observations must have the keys and shapes the model was built for."""
+        if self.observation_space is None:
+            return
+        expected, given = _model_shapes(self.model.observation_space), _model_shapes(self.observation_space)
+        if expected != given:
+            raise ValueError(f"{self.path} expects observations {expected}, the env gives {given}")
 
     def predict(self, observation: Any, state: Any = None, episode_start: np.ndarray | None = None,
                 deterministic: bool = True) -> tuple[np.ndarray, Any]:

@@ -86,9 +86,9 @@ def evaluate(env_id: str, policy_name: str, episodes: int = 10, seed: int = 0,
         raise KeyError(f"unknown env id {env_id!r}; registered: {', '.join(mobimanip.ENV_IDS)}")
     env_kwargs, policy_kwargs = dict(env_kwargs or {}), dict(policy_kwargs or {})
     if not env_kwargs and Path(policy_name).suffix == ".zip" and Path(policy_name).is_file():
-        from mobimanip.policies.sb3 import read_training_record
+        from mobimanip.policies.sb3 import trained_env_kwargs
 
-        env_kwargs = dict(read_training_record(Path(policy_name)).get("env_kwargs") or {})  # as it was trained
+        env_kwargs = trained_env_kwargs(policy_name, env_id)  # as it was trained; refuses another env id
     env = gym.make(env_id, **env_kwargs)
     try:
         policy = policies.make(policy_name, env, **policy_kwargs)

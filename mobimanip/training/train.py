@@ -2,8 +2,9 @@
 
 The shipped configs are ``mobimanip/configs/<algo>.yml``, keyed by env id; ``config=`` takes another file.
 
-A run directory holds ``model.zip`` (checkpointed while training), ``train.json`` (what was trained, how
-long, how fast, from which commit; the SB3 adapter reads it to re-apply the observation wrapper),
+A run directory holds ``model.zip`` (checkpointed while training), ``train.json`` (what was trained, on which env id
+and observation mode, how long, how fast, from which commit; the SB3 adapter reads it for the algorithm, to
+refuse another env and to re-apply the observation wrapper),
 ``monitor.csv`` (one row per episode) and ``learning_curve.png``.
 """
 
@@ -25,6 +26,7 @@ from tqdm.auto import tqdm
 import mobimanip
 from mobimanip.configs import SUFFIX, config_path, resolve_config
 from mobimanip.envs.wrappers import ScaledObservation
+from mobimanip.policies.sb3 import observation_mode
 from mobimanip.training.results import git_commit
 from mobimanip.yaml_files import read_yaml_mapping
 
@@ -239,7 +241,7 @@ def train(algo: str, env_id: str, config: str | Path | None, out: str | Path, va
     model = algorithm_class(algo)(entry["policy"], env, seed=seed, verbose=0, **copy.deepcopy(hyper),
                                   **({"action_noise": noise} if noise is not None else {}))
     record: dict[str, Any] = {
-        "algo": algo, "env_id": env_id, "variant": variant,
+        "algo": algo, "env_id": env_id, "obs_mode": observation_mode(env), "variant": variant,
         "env_kwargs": env_kwargs, "config": str(config if config is not None else f"{algo}{SUFFIX}"),
         "observation_wrapper": "ScaledObservation", "hyperparameters": copy.deepcopy(hyper), "policy": entry["policy"],
         **{k: entry[k] for k in ("noise_type", "noise_std") if k in entry},
