@@ -29,8 +29,10 @@ setup(
         "pyyaml>=6",
         "tqdm>=4.60",
         "matplotlib>=3.7",
+        "scipy>=1.10",
+        "pandas>=1.5",  # stable_baselines3.common.monitor.load_results reads monitor.csv with it
     ],
-    extras_require={"test": ["pytest>=7", "hypothesis>=6", "ruff>=0.4", "scipy>=1.10"]},
+    extras_require={"test": ["pytest>=7", "hypothesis>=6", "ruff>=0.4"]},
     entry_points={"console_scripts": ["mobimanip=mobimanip.cli:main"]},
     classifiers=[
         "Programming Language :: Python :: 3",

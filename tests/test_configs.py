@@ -159,7 +159,10 @@ def test_configs_are_package_data_found_by_name_from_any_directory(tmp_path, mon
 
 def test_setup_ships_the_configs_as_package_data() -> None:
     import pathlib
+    import re
 
     setup = (pathlib.Path(__file__).resolve().parent.parent / "setup.py").read_text()
     for pattern in ('"configs/*.yml"', '"configs/*/*.yml"'):
         assert pattern in setup
+    requires = re.search(r"install_requires=\[(.*?)\]", setup, re.S).group(1)
+    assert '"scipy' in requires and '"pandas' in requires

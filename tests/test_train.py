@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 from pathlib import Path
 
 import gymnasium as gym
@@ -135,6 +136,47 @@ def test_the_algorithm_of_a_saved_model_comes_from_its_train_json(tmp_path) -> N
         assert policies.make(str(tmp_path / "bare" / "model.zip"), env, algo="sac").algo == "sac"
     finally:
         env.close()
+
+
+def test_the_progress_bar_counts_down_the_wall_clock_budget(tmp_path, capsys) -> None:
+    from mobimanip.training.train import time_left
+
+    assert time_left(100, 1_000_000, 30.0, 60.0) == (30.0, "time budget")
+    assert time_left(500, 1000, 10.0, 3600.0) == (10.0, "steps")
+    assert time_left(0, 1000, 0.0, 60.0) == (60.0, "time budget")
+    budget_s = 4.0
+    train("sac", "mobimanip/TrackGrasp-v0", _tiny_sac_config(tmp_path, "state"), tmp_path / "run", "state",
+          n_timesteps=1_000_000, max_minutes=budget_s / 60, progress=True)
+    err = capsys.readouterr().err
+    left = re.findall(r"left=(\d+):(\d+) \((time budget|steps)\)", err)
+    assert left, err[-500:]
+    seconds = [60 * int(m) + int(s) for m, s, _ in left]
+    assert max(seconds) <= budget_s and {limit for *_, limit in left} == {"time budget"}
+
+
+def _write_monitor(path: Path, header: str, rows: list[str]) -> None:
+    path.write_text('#{"t_start": 1700000000.0, "env_id": "mobimanip/TrackGrasp-v0"}\n' + header + "\n"
+                    + "".join(row + "\n" for row in rows))
+
+
+def test_the_learning_curve_has_a_success_point_from_the_first_episode(tmp_path) -> None:
+    from mobimanip.training.train import learning_curve, plot_learning_curve
+
+    # is_success found by name (SB3's load_results), not by column position
+    _write_monitor(tmp_path / "monitor.csv", "r,l,t,grasped,is_success",
+                   ["-3.0,400,10.0,False,False", "5.0,300,20.0,True,True", "4.0,200,30.0,True,True"])
+    frame = learning_curve(tmp_path)
+    np.testing.assert_array_equal(frame["steps"], [400, 700, 900])
+    np.testing.assert_allclose(frame["is_success"], [0.0, 1.0, 1.0])
+    np.testing.assert_allclose(frame["success_mean"], [0.0, 0.5, 2 / 3])
+    np.testing.assert_allclose(frame["r_mean"], [-3.0, 1.0, 2.0])
+    out = plot_learning_curve(tmp_path, tmp_path / "curve.png", "test", steps_trained=1000)
+    assert out.is_file()
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    _write_monitor(empty / "monitor.csv", "r,l,t,is_success", [])
+    assert learning_curve(empty).empty
+    assert plot_learning_curve(empty, empty / "curve.png", "no episodes").is_file()
 
 
 def test_train_works_from_any_directory_with_the_packaged_configs(tmp_path, monkeypatch) -> None:

@@ -151,6 +151,27 @@ def action_noise(entry: dict[str, Any], action_space: gym.spaces.Box) -> Any:
     return OrnsteinUhlenbeckActionNoise(mean, sigma)
 
 
+def time_left(steps_done: int, total_steps: int, elapsed_s: float, budget_s: float) -> tuple[float, str]:
+    """Seconds until training ends and which limit ends it: ``"steps"`` or ``"time budget"``.
+
+    The step limit is extrapolated at the mean rate so far; the wall-clock budget ends training at
+    ``budget_s`` whatever the rate.
+    """
+    by_budget = max(budget_s - elapsed_s, 0.0)
+    by_steps = math.inf if steps_done <= 0 else max(total_steps - steps_done, 0) * elapsed_s / steps_done
+    return (by_steps, "steps") if by_steps < by_budget else (by_budget, "time budget")
+
+
+def _clock(seconds: float) -> str:
+    """``H:MM:SS`` (or ``MM:SS``) for the progress bar; ``?`` while unknown."""
+    return "?" if not math.isfinite(seconds) else tqdm.format_interval(seconds)
+
+
+#: The training bar: steps done, and the time left by whichever limit ends training first (tqdm's own
+#: estimate extrapolates the step count only, hours for a one-minute budget).
+_BAR_FORMAT = "{desc}: {percentage:3.0f}%|{bar}| {n_fmt}/{total_fmt} steps [{elapsed}, {rate_fmt}{postfix}]"
+
+
 def _budget_callback(total: int, max_seconds: float, save: Any, checkpoint_every: int, progress: bool) -> Any:
     """An SB3 callback: a tqdm bar, a wall-clock budget and a checkpoint every ``checkpoint_every`` steps."""
     from stable_baselines3.common.callbacks import BaseCallback
@@ -158,20 +179,25 @@ def _budget_callback(total: int, max_seconds: float, save: Any, checkpoint_every
     class Budget(BaseCallback):
         def _on_training_start(self) -> None:
             self.start = time.perf_counter()
-            self.bar = tqdm(total=total, unit="step", desc="train", disable=not progress, mininterval=2.0)
+            self.bar = tqdm(total=total, unit="step", desc="train", disable=not progress, mininterval=2.0,
+                            bar_format=_BAR_FORMAT)
             self.successes: list[float] = []
+            self.stats: dict[str, str] = {}
 
         def _on_step(self) -> bool:
-            self.bar.update(1)
+            elapsed = time.perf_counter() - self.start
             for info in self.locals.get("infos", []):
                 if "episode" in info:
                     self.successes.append(float(info.get("is_success", False)))
-                    self.bar.set_postfix(ep_return=f"{info['episode']['r']:.1f}",
-                                         success20=f"{np.mean(self.successes[-20:]):.2f}", refresh=False)
+                    self.stats = {"ep_return": f"{info['episode']['r']:.1f}",
+                                  "success20": f"{np.mean(self.successes[-20:]):.2f}"}
+            if progress:  # a few microseconds a step; tqdm draws it every mininterval
+                seconds, limit = time_left(self.num_timesteps, total, elapsed, max_seconds)
+                self.bar.set_postfix(self.stats, left=f"{_clock(seconds)} ({limit})", refresh=False)
+            self.bar.update(1)
             if self.num_timesteps % checkpoint_every == 0:
                 save()
-            # PPO would otherwise finish its rollout past n_timesteps
-            return time.perf_counter() - self.start < max_seconds and self.num_timesteps < total
+            return elapsed < max_seconds and self.num_timesteps < total  # PPO would finish its rollout
 
         def _on_training_end(self) -> None:
             self.bar.close()
@@ -179,28 +205,57 @@ def _budget_callback(total: int, max_seconds: float, save: Any, checkpoint_every
     return Budget()
 
 
-def plot_learning_curve(monitor_csv: Path, out: Path, title: str) -> Path | None:
-    """Episode return and success rate (rolling over 20 episodes) against environment steps."""
+def learning_curve(run_dir: str | Path, window: int = 20) -> Any:
+    """Episodes of a run's ``monitor.csv`` as a ``pandas.DataFrame``, read by SB3's ``load_results``.
+
+    Columns: ``r`` (return), ``l`` (length, steps), ``t`` (wall seconds), ``is_success`` (0/1; 0 when the
+    log has no such column), ``steps`` (environment steps at the episode's end) and the rolling means
+    ``r_mean`` / ``success_mean`` over the last ``window`` episodes (fewer at the start, so that the first
+    episodes have a value too).
+    """
+    from stable_baselines3.common.monitor import load_results
+
+    frame = load_results(str(run_dir))
+    if frame.empty:
+        return frame
+    frame["is_success"] = (frame["is_success"].astype(str).str.strip() == "True").astype(float) \
+        if "is_success" in frame else 0.0
+    frame["steps"] = frame["l"].cumsum()
+    rolling = frame[["r", "is_success"]].rolling(window, min_periods=1).mean()
+    frame["r_mean"], frame["success_mean"] = rolling["r"], rolling["is_success"]
+    return frame
+
+
+def plot_learning_curve(run_dir: str | Path, out: Path, title: str, window: int = 20,
+                        steps_trained: int | None = None) -> Path:
+    """Episode return and success (each episode, and the mean over the last ``window``) against steps.
+
+    ``steps_trained`` extends the step axis to the end of training (past the last finished episode). With
+    no finished episode yet the figure says so instead of showing empty axes.
+    """
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    rows = [line.split(",") for line in monitor_csv.read_text().splitlines()[2:] if line]
-    if not rows:
-        return None
-    returns = np.array([float(r[0]) for r in rows])
-    lengths = np.array([int(float(r[1])) for r in rows])
-    success = np.array([r[3].strip() == "True" for r in rows], float) if len(rows[0]) > 3 else np.zeros(len(rows))
-    steps = np.cumsum(lengths)
-    window = min(20, len(rows))
-    kernel = np.ones(window) / window
+    frame = learning_curve(run_dir, window)
     fig, (a, b) = plt.subplots(1, 2, figsize=(10, 3.6))
-    a.plot(steps, returns, ".", ms=2, alpha=0.4, color="tab:blue")
-    a.plot(steps[window - 1:], np.convolve(returns, kernel, "valid"), color="tab:blue")
     a.set(xlabel="environment steps", ylabel="episode return", title=title)
-    b.plot(steps[window - 1:], np.convolve(success, kernel, "valid"), color="tab:green")
-    b.set(xlabel="environment steps", ylabel=f"success rate (last {window} episodes)", ylim=(-0.02, 1.02))
+    b.set(xlabel="environment steps", ylabel="success", ylim=(-0.05, 1.05))
+    if frame.empty:
+        for axis in (a, b):
+            axis.text(0.5, 0.5, "no episode finished", ha="center", va="center", transform=axis.transAxes)
+    else:
+        a.plot(frame["steps"], frame["r"], ".", ms=3, alpha=0.5, color="tab:blue", label="episode")
+        a.plot(frame["steps"], frame["r_mean"], "-o", ms=2, color="tab:blue", label=f"mean of last {window}")
+        b.plot(frame["steps"], frame["is_success"], "|", ms=8, color="tab:gray", label="episode (0 / 1)")
+        b.plot(frame["steps"], frame["success_mean"], "-o", ms=2, color="tab:green", label=f"rate, last {window}")
+        b.set_title(f"{int(frame['is_success'].sum())} of {len(frame)} episodes succeeded")
+        for axis in (a, b):
+            axis.legend(loc="best", fontsize=8)
+    if steps_trained:
+        for axis in (a, b):
+            axis.set_xlim(0, steps_trained)
     fig.tight_layout()
     fig.savefig(out, dpi=110)
     plt.close(fig)
@@ -263,6 +318,6 @@ def train(algo: str, env_id: str, config: str | Path | None, out: str | Path, va
     finally:
         save()
         env.close()
-    plot_learning_curve(out / "monitor.csv", out / "learning_curve.png",
-                        f"{algo.upper()} on {env_id} ({variant or 'default'})")
+    plot_learning_curve(out, out / "learning_curve.png", f"{algo.upper()} on {env_id} ({variant or 'default'})",
+                        steps_trained=record["timesteps"])
     return record
