@@ -14,7 +14,8 @@ setup(
     python_requires=">=3.10",
     packages=find_packages(include=["mobimanip", "mobimanip.*"]),
     package_data={
-        "mobimanip": ["scenarios/*.yaml", "maps/*/*.yaml", "maps/*/*.pgm", "sim/assets/*.urdf"],
+        "mobimanip": ["scenarios/*.yaml", "maps/*/*.yaml", "maps/*/*.pgm", "sim/assets/*.urdf", "configs/*.yml",
+                      "configs/*/*.yml"],
     },
     install_requires=[
         "numpy>=1.24",
@@ -29,6 +30,7 @@ setup(
         "tqdm>=4.60",
         "matplotlib>=3.7",
         "scipy>=1.10",
+        "pandas>=1.5",  # stable_baselines3.common.monitor.load_results reads monitor.csv with it
     ],
     extras_require={"test": ["pytest>=7", "hypothesis>=6", "ruff>=0.4"]},
     entry_points={"console_scripts": ["mobimanip=mobimanip.cli:main"]},
