@@ -6,6 +6,7 @@ Everything else asks it by body name; nobody else holds a pybullet handle (panda
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import operator
 import os
 import sys
@@ -46,6 +47,33 @@ SOLVER_ITERATIONS = 100
 _HIT_FRACTION = operator.itemgetter(2)
 
 
+@contextlib.contextmanager
+def _c_stdout_silenced() -> Iterator[None]:
+    """Send file descriptor 1 to ``/dev/null`` for the block, so that prints of C code vanish as well.
+
+    ``contextlib.redirect_stdout`` only swaps ``sys.stdout``; C ``printf`` writes to descriptor 1 through
+    C stdio's buffer, which is flushed before the descriptor is put back.
+    """
+    sys.stdout.flush()
+    _flush_c_stdio()
+    saved = os.dup(1)
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, 1)
+        yield
+    finally:
+        _flush_c_stdio()
+        os.dup2(saved, 1)
+        os.close(saved)
+        os.close(devnull)
+
+
+def _flush_c_stdio() -> None:
+    """``fflush(NULL)``: write out what C code has buffered for every stdio stream (no-op where unavailable)."""
+    with contextlib.suppress(OSError, AttributeError, TypeError):
+        ctypes.CDLL(None).fflush(None)
+
+
 class SimClient:
     """A private PyBullet physics client.
 
@@ -65,7 +93,7 @@ class SimClient:
                                "is not set; use render_mode='rgb_array' on a headless machine (or run under "
                                "xvfb-run)")
         mode = pybullet.GUI if gui else pybullet.DIRECT
-        with contextlib.redirect_stdout(None):
+        with _c_stdout_silenced():  # pybullet's C code prints "argv[0]=" at every connect
             try:
                 self._pb: BulletClient | None = BulletClient(connection_mode=mode)
             except pybullet.error as err:  # pragma: no cover - needs a display to hit the other branch

@@ -10,9 +10,9 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
-from tqdm.auto import tqdm
 
 import mobimanip
+from mobimanip.training.progress import progress_bar
 
 #: Further settings of an env benched under their own name (``ENV_ID obs_mode=...``): the image modes.
 ENV_VARIANTS: dict[str, list[dict[str, Any]]] = {
@@ -129,7 +129,7 @@ def run_bench(env_ids: list[str] | None = None, seconds: float = 3.0, out: str |
     report: dict[str, Any] = {"envs": {}, "raw": {}, "version": mobimanip.__version__}
     rows = [(env_id, {}) for env_id in env_ids]
     rows += [(env_id, kwargs) for env_id in env_ids for kwargs in ENV_VARIANTS.get(env_id, [])]
-    for env_id, kwargs in tqdm(rows, desc="bench envs", disable=not progress):
+    for env_id, kwargs in progress_bar(rows, desc="bench envs", disable=not progress):
         report["envs"][variant_name(env_id, kwargs)] = {**bench_env(env_id, seconds, env_kwargs=kwargs),
                                                         "env_id": env_id, "env_kwargs": kwargs}
     report["raw"] = bench_raw(seconds)

@@ -15,10 +15,10 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
-from tqdm.auto import tqdm
 
 import mobimanip
 from mobimanip.envs.wrappers import ScaledObservation
+from mobimanip.training.progress import progress_bar
 from mobimanip.training.results import git_commit
 from mobimanip.yaml_files import read_yaml_mapping
 
@@ -54,7 +54,7 @@ def _budget_callback(total: int, max_seconds: float, save: Any, checkpoint_every
     class Budget(BaseCallback):
         def _on_training_start(self) -> None:
             self.start = time.perf_counter()
-            self.bar = tqdm(total=total, unit="step", desc="train", disable=not progress, mininterval=2.0)
+            self.bar = progress_bar(total=total, unit="step", desc="train", disable=not progress, mininterval=2.0)
             self.successes: list[float] = []
 
         def _on_step(self) -> bool:
