@@ -4,7 +4,17 @@ from mobimanip.policies.base import Policy
 from mobimanip.policies.dead_reckoning import DeadReckoningNavigator, make_dead_reckoning
 from mobimanip.policies.ibvs import IBVSGraspPolicy, make_ibvs, make_ibvs_predictive
 from mobimanip.policies.localizing import LOCALIZATION_POLICIES, LocalizingNavigator
-from mobimanip.policies.registry import PolicySpec, list_policies, make, register_policy
+from mobimanip.policies.registry import (
+    PolicySpec,
+    get_spec,
+    list_policies,
+    make,
+    register_policy,
+    required_env_kwargs,
+)
+
+#: What the IBVS grasps need of TrackGrasp-v0: the detected box of the target (they servo on it).
+IBVS_ENV_KWARGS = {"obs_mode": "detection"}
 
 register_policy("dead-reckoning", make_dead_reckoning, ("mobimanip/Localization-v0",),
                 "odometry-only navigator: start-pose guess (+) wheel odometry, turn-drive-turn docking")
@@ -12,9 +22,11 @@ for _name, (_factory, _help) in LOCALIZATION_POLICIES.items():
     register_policy(_name, _factory, ("mobimanip/Localization-v0",), _help)
 
 register_policy("ibvs", make_ibvs, ("mobimanip/TrackGrasp-v0",),
-                "the paper's tracking grasp: IBVS on the detected box, approach along the optical axis, close, lift")
+                "the paper's tracking grasp: IBVS on the detected box, approach along the optical axis, close, lift",
+                IBVS_ENV_KWARGS)
 register_policy("ibvs-predictive", make_ibvs_predictive, ("mobimanip/TrackGrasp-v0",),
-                "ours: the IBVS grasp with a constant-velocity Kalman feed-forward of the target's motion")
+                "ours: the IBVS grasp with a constant-velocity Kalman feed-forward of the target's motion",
+                IBVS_ENV_KWARGS)
 
 __all__ = ["DeadReckoningNavigator", "IBVSGraspPolicy", "LocalizingNavigator", "Policy", "PolicySpec",
-           "list_policies", "make", "register_policy"]
+           "get_spec", "list_policies", "make", "register_policy", "required_env_kwargs"]
