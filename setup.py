@@ -28,8 +28,9 @@ setup(
         "pyyaml>=6",
         "tqdm>=4.60",
         "matplotlib>=3.7",
+        "scipy>=1.15",  # the results' Wilson and bootstrap intervals (stats.bootstrap's rng= is from 1.15)
     ],
-    extras_require={"test": ["pytest>=7", "hypothesis>=6", "ruff>=0.4", "scipy>=1.10"]},
+    extras_require={"test": ["pytest>=7", "hypothesis>=6", "ruff>=0.4"]},
     entry_points={"console_scripts": ["mobimanip=mobimanip.cli:main"]},
     classifiers=[
         "Programming Language :: Python :: 3",
