@@ -20,12 +20,20 @@ def read_yaml_mapping(path: str | Path, what: str, expected: str | None = None,
 
     Raises:
         FileNotFoundError: ``"<what> file not found: <path>"``.
-        ValueError: when the file holds something other than a mapping, naming the file and what it held.
+        ValueError: when the file is not valid YAML (naming the file, line and column) or holds something
+            other than a mapping, naming the file and what it held.
     """
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"{what} file not found: {path}")
-    doc = yaml.safe_load(path.read_text())
+    try:
+        doc = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as err:
+        mark = getattr(err, "problem_mark", None)
+        where = f"{path}:{mark.line + 1}:{mark.column + 1}" if mark is not None else str(path)
+        problem = getattr(err, "problem", None) or str(err)
+        raise ValueError(f"{where}: malformed YAML ({' '.join(problem.split())}); expected "
+                         f"{expected or f'a mapping of {what}'}") from err
     if doc is None and empty_ok:
         return {}
     if not isinstance(doc, dict):
