@@ -1,10 +1,27 @@
-"""The ``mobimanip`` command: ``demo``, ``eval``, ``train``, ``bench``, ``policies``, ``reproduce``, ``export-map``."""
+"""The ``mobimanip`` command: ``demo``, ``eval``, ``train``, ``bench``, ``policies``, ``reproduce``, ``export-map``.
+
+A user error (a bad flag value, a missing or malformed file, an unknown env kwarg, a policy that does not
+fit the env) ends in one line, ``mobimanip COMMAND: error: ...``, and exit status 2; Ctrl-C keeps what the
+command had finished, says so in one line and exits 130. ``--debug`` shows the traceback instead.
+"""
 
 from __future__ import annotations
 
 import argparse
 import sys
-from collections.abc import Sequence
+import textwrap
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import mobimanip
+
+DESCRIPTION = """Gymnasium environments and reference policies for reflector-enhanced mobile manipulation.
+
+A user error ends in one line and exit status 2; Ctrl-C keeps what a command had finished and exits 130;
+--debug shows tracebacks."""
+
+#: Exit status of a user error (as argparse's) and of Ctrl-C (128 + SIGINT).
+EXIT_USAGE, EXIT_INTERRUPTED = 2, 130
 
 
 def _torch_one_thread() -> None:
@@ -14,11 +31,18 @@ def _torch_one_thread() -> None:
     torch.set_num_threads(1)
 
 
+def _env_kwargs(args: argparse.Namespace) -> tuple[dict[str, Any], dict[str, str]]:
+    """The env kwargs of ``--env-kwargs FILE`` and ``--env-kwarg KEY=VALUE`` (the flags win), with their sources."""
+    from mobimanip.training.evaluate import gather_env_kwargs
+
+    return gather_env_kwargs(args.env_kwargs, args.env_kwarg)
+
+
 def _cmd_demo(args: argparse.Namespace) -> int:
     from mobimanip.training.demo import run_demo
-    from mobimanip.training.evaluate import load_env_kwargs
 
-    files = run_demo(args.env, args.policy, args.seed, args.out, load_env_kwargs(args.env_kwargs))
+    env_kwargs, origins = _env_kwargs(args)
+    files = run_demo(args.env, args.policy, args.seed, args.out, env_kwargs, origins, log=print)
     print("demo written:")
     for name, path in files.items():
         print(f"  {name:9s} {path.resolve()}")
@@ -26,17 +50,14 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 
 
 def _cmd_eval(args: argparse.Namespace) -> int:
-    from mobimanip.training.evaluate import evaluate, load_env_kwargs, load_policy_kwargs
+    from mobimanip.training.evaluate import evaluate, format_summary, load_policy_kwargs
 
     _torch_one_thread()
-    doc = evaluate(args.env, args.policy, args.episodes, args.seed, load_env_kwargs(args.env_kwargs),
-                   load_policy_kwargs(args.policy_kwargs, args.env), out=args.out, progress=not args.quiet)
-    summary = doc["summary"]
-    print(f"{args.policy} on {args.env}: success rate {summary['success_rate']:.2f} over {args.episodes} episodes")
-    for key, stats in summary.items():
-        if isinstance(stats, dict):
-            mean, std = (f"{v:.6g}" if isinstance(v, int | float) else "n/a" for v in (stats["mean"], stats["std"]))
-            print(f"  {key:20s} mean {mean}  std {std}")  # n/a: undefined in some episode (e.g. out of view)
+    env_kwargs, origins = _env_kwargs(args)
+    doc = evaluate(args.env, args.policy, args.episodes, args.seed, env_kwargs,
+                   load_policy_kwargs(args.policy_kwargs, args.env), out=args.out, progress=not args.quiet,
+                   resume=args.resume, env_kwargs_origins=origins, log=print)
+    print(format_summary(doc))
     if args.out:
         print(f"wrote {args.out}")
     return 0
@@ -63,8 +84,11 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 def _cmd_policies(args: argparse.Namespace) -> int:
     from mobimanip.policies import list_policies
 
+    print(f"{'policy':16s} {'env ids':28s} {'needs env kwargs':22s} description")
     for spec in list_policies():
-        print(f"{spec.name:16s} {', '.join(spec.env_ids):32s} {spec.description}")
+        needs = ", ".join(f"{k}={v}" for k, v in spec.env_kwargs.items()) or "-"
+        print(f"{spec.name:16s} {', '.join(spec.env_ids):28s} {needs:22s} {spec.description}")
+    print("or the path of an SB3 model .zip from `mobimanip train` (it brings the env kwargs of its train.json)")
     return 0
 
 
@@ -91,78 +115,160 @@ def _cmd_export_map(args: argparse.Namespace) -> int:
     return 0
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="mobimanip", description=__doc__)
-    sub = parser.add_subparsers(dest="command", required=True)
+def _epilog() -> str:
+    """The registered env ids and policies (imported only when help is shown)."""
+    from mobimanip.policies import list_policies
 
-    demo = sub.add_parser("demo", help="one episode of the default scene; pictures and results into --out")
-    demo.add_argument("--env", default="mobimanip/Localization-v0")
+    names = ", ".join(spec.name for spec in list_policies())
+    lines = [f"env ids: {', '.join(mobimanip.ENV_IDS)}", f"policies: {names} (details: mobimanip policies)"]
+    return "\n".join(textwrap.fill(line, 100, subsequent_indent="  ") for line in lines)
+
+
+class _HelpFormatter(argparse.ArgumentDefaultsHelpFormatter, argparse.RawDescriptionHelpFormatter):
+    """Shows each option's default (except None and False, which say nothing) and keeps the epilog's lines."""
+
+    def _get_help_string(self, action: argparse.Action) -> str | None:
+        if action.default is None or action.default is False:
+            return action.help
+        return super()._get_help_string(action)
+
+
+class _Parser(argparse.ArgumentParser):
+    """An ``ArgumentParser`` whose epilog may be computed when help is shown (``epilog_factory``)."""
+
+    def __init__(self, *args: Any, epilog_factory: Callable[[], str] | None = None, **kwargs: Any) -> None:
+        kwargs.setdefault("formatter_class", _HelpFormatter)
+        super().__init__(*args, **kwargs)
+        self.epilog_factory = epilog_factory
+
+    def format_help(self) -> str:
+        if self.epilog_factory is not None:
+            self.epilog = self.epilog_factory()
+        return super().format_help()
+
+
+def _add_env_kwargs_options(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--env-kwargs", default=None, metavar="FILE",
+                        help="YAML file of env kwargs, or the name of a packaged example (mobimanip/configs/"
+                             "env_kwargs/, e.g. TrackGrasp-v0_fast_target)")
+    parser.add_argument("--env-kwarg", action="append", default=None, metavar="KEY=VALUE",
+                        help="one env kwarg, the value read as YAML (repeatable; wins over --env-kwargs), "
+                             "e.g. --env-kwarg object_speed=0.1 --env-kwarg camera_size=[64,64]")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="mobimanip", description=DESCRIPTION, epilog_factory=_epilog)
+    parser.add_argument("--version", action="version", version=f"mobimanip {mobimanip.__version__}")
+    parser.add_argument("--debug", action="store_true", help="show the traceback of an error")
+    # Also after the command (`mobimanip eval ... --debug`); SUPPRESS keeps the top-level flag's value.
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
+                        help="show the traceback of an error")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    def command(name: str, help_text: str, **kwargs: Any) -> argparse.ArgumentParser:
+        return sub.add_parser(name, help=help_text, description=help_text, parents=[common], **kwargs)
+
+    demo = command("demo", "one episode of the default scene; pictures and results into --out",
+                   epilog_factory=_epilog)
+    demo.add_argument("--env", default="mobimanip/Localization-v0", help="registered env id")
     demo.add_argument("--policy", default=None, help="registered policy name (default: the env's reference)")
-    demo.add_argument("--seed", type=int, default=0)
-    demo.add_argument("--out", default="mobimanip_demo")
-    demo.add_argument("--env-kwargs", default=None, help="YAML file of env kwargs")
+    demo.add_argument("--seed", type=int, default=0, help="the episode's reset seed")
+    demo.add_argument("--out", default="mobimanip_demo", help="output directory")
+    _add_env_kwargs_options(demo)
     demo.set_defaults(func=_cmd_demo)
 
-    ev = sub.add_parser("eval", help="evaluate a policy for N seeded episodes; write the results JSON")
-    ev.add_argument("--env", required=True)
+    ev = command("eval", "evaluate a policy for N seeded episodes; write the results JSON (after every episode)",
+                 epilog_factory=_epilog)
+    ev.add_argument("--env", required=True, help="registered env id")
     ev.add_argument("--policy", required=True, help="registered policy name or path to an SB3 .zip")
-    ev.add_argument("--episodes", type=int, default=10)
-    ev.add_argument("--seed", type=int, default=0)
+    ev.add_argument("--episodes", type=int, default=10, help="episodes, seeded --seed, --seed + 1, ...")
+    ev.add_argument("--seed", type=int, default=0, help="seed of the first episode")
     ev.add_argument("--out", default=None, help="results JSON path")
-    ev.add_argument("--env-kwargs", default=None, help="YAML file of env kwargs")
+    ev.add_argument("--resume", action="store_true",
+                    help="continue the interrupted run in --out (same arguments): run only its missing seeds")
+    _add_env_kwargs_options(ev)
     ev.add_argument("--policy-kwargs", default=None, help="configs/ YAML keyed by env id (e.g. configs/amcl.yml)")
     ev.add_argument("--quiet", action="store_true", help="no progress bar")
     ev.set_defaults(func=_cmd_eval)
 
-    tr = sub.add_parser("train", help="train an SB3 agent from a configs/ YAML; model, log and curve into --out")
+    tr = command("train", "train an SB3 agent from a configs/ YAML; model, log and curve into --out")
     tr.add_argument("--algo", default="sac", help="sac, td3 or ppo")
     tr.add_argument("--env", required=True)
     tr.add_argument("--config", default=None, help="YAML keyed by env id (default: configs/<algo>.yml)")
     tr.add_argument("--variant", default=None, help="entry under the env id, e.g. state or detection")
     tr.add_argument("--out", required=True, help="run directory")
-    tr.add_argument("--seed", type=int, default=0)
+    tr.add_argument("--seed", type=int, default=0, help="seed of the agent and the env")
     tr.add_argument("--timesteps", type=int, default=None, help="override the config's n_timesteps")
     tr.add_argument("--max-minutes", type=float, default=None, help="override the config's wall-clock budget")
-    tr.add_argument("--quiet", action="store_true")
+    tr.add_argument("--quiet", action="store_true", help="no progress bar")
     tr.set_defaults(func=_cmd_train)
 
-    bench = sub.add_parser("bench", help="env steps/s beside the simulator's raw limits")
+    bench = command("bench", "env steps/s beside the simulator's raw limits")
     bench.add_argument("--out", default=None, help="JSON path")
     bench.add_argument("--env", action="append", default=None, help="env id (repeatable; default: all)")
     bench.add_argument("--seconds", type=float, default=3.0, help="measuring time per item")
-    bench.add_argument("--quiet", action="store_true")
+    bench.add_argument("--quiet", action="store_true", help="no progress bar")
     bench.set_defaults(func=_cmd_bench)
 
-    pol = sub.add_parser("policies", help="list registered policy names")
+    pol = command("policies", "list the registered policies: their env ids and the env kwargs they need")
     pol.set_defaults(func=_cmd_policies)
 
-    rep = sub.add_parser("reproduce", help="regenerate the paper's results in simulation")
+    rep = command("reproduce", "regenerate the paper's results in simulation")
     rep.add_argument("what", choices=["localization", "tracking"], help="which results")
     rep.add_argument("--runs", type=int, default=20, help="localization: runs per method for the table")
     rep.add_argument("--trials", type=int, default=10, help="tracking: episodes per table cell / sweep point")
     rep.add_argument("--part", action="append", choices=["sweep", "table3"], default=None,
                      help="tracking: which part (repeatable; default both)")
-    rep.add_argument("--seed", type=int, default=0)
+    rep.add_argument("--seed", type=int, default=0, help="seed of the first run / trial")
     rep.add_argument("--out", default=None, help="output directory (default: reproduce/<what>)")
     rep.set_defaults(func=_cmd_reproduce)
 
-    exp = sub.add_parser("export-map", help="write map.yaml/map.pgm/reflectors.yaml for a scenario YAML")
+    exp = command("export-map", "write map.yaml/map.pgm/reflectors.yaml for a scenario YAML")
     exp.add_argument("--scenario", default=None, help="scenario YAML (default: the paper's lobby)")
-    exp.add_argument("--out", required=True)
+    exp.add_argument("--out", required=True, help="output directory")
     exp.add_argument("--resolution", type=float, default=0.05, help="metres per cell")
     exp.set_defaults(func=_cmd_export_map)
     return parser
 
 
+def _one_line(err: BaseException) -> str:
+    """The error's message on one line (a KeyError's own text, not its repr)."""
+    text = err.args[0] if isinstance(err, KeyError) and err.args and isinstance(err.args[0], str) else str(err)
+    return " ".join(text.split()) or type(err).__name__
+
+
+def _is_user_error(err: BaseException) -> bool:
+    """ValueError, OSError (a missing file) and a KeyError that is a sentence are what bad input raises here;
+    a bare ``KeyError('detection')`` is a lookup gone wrong inside, not a message."""
+    if isinstance(err, KeyError):
+        return bool(err.args) and isinstance(err.args[0], str) and " " in err.args[0]
+    return isinstance(err, ValueError | OSError)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    """Run the command line ``argv`` (default: ``sys.argv[1:]``); returns the exit status."""
     parser = build_parser()
     args = parser.parse_args(argv)
+    debug = bool(getattr(args, "debug", False))
+    prefix = f"mobimanip {args.command}"
     try:
         return args.func(args)
-    except (ValueError, KeyError, FileNotFoundError) as err:
-        message = err.args[0] if isinstance(err, KeyError) and err.args else err
-        print(f"mobimanip {args.command}: error: {message}", file=sys.stderr)
-        return 2
+    except KeyboardInterrupt as stop:
+        from mobimanip.training.results import Interrupted
+
+        detail = f": {stop}" if isinstance(stop, Interrupted) else " (nothing kept)"
+        print(f"{prefix}: interrupted{detail}", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except Exception as err:
+        if debug:
+            raise
+        if _is_user_error(err):
+            print(f"{prefix}: error: {_one_line(err)}", file=sys.stderr)
+            return EXIT_USAGE
+        print(f"{prefix}: error: {type(err).__name__}: {_one_line(err)} (rerun with --debug for the traceback)",
+              file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":

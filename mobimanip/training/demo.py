@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -11,17 +12,18 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
-from tqdm.auto import tqdm
 
 import mobimanip
 from mobimanip import policies
 from mobimanip.maps import OCCUPIED, UNKNOWN, load_landmarks, load_occupancy_map
-from mobimanip.training.evaluate import run_episode
+from mobimanip.training.evaluate import check_env_id, make_env, resolve_env_kwargs, run_episode
+from mobimanip.training.progress import progress_bar
 from mobimanip.training.results import results_document, write_results
 
 DEFAULT_POLICY = {"mobimanip/Localization-v0": "reflector-amcl", "mobimanip/TrackGrasp-v0": "ibvs-predictive"}
-#: The TrackGrasp demo's settings: the reference policies need the detection observation.
-GRASP_DEMO_KWARGS = {"obs_mode": "detection", "control": "joint_velocity"}
+#: The TrackGrasp demo's scene: joint-velocity control, as in the reproduction (the user's kwargs override it).
+#: The observation mode is the policy's to declare (the IBVS grasps need ``obs_mode="detection"``).
+GRASP_DEMO_KWARGS = {"control": "joint_velocity"}
 
 
 def plot_top_down(map_yaml: Path, landmarks_yaml: Path, true_path: np.ndarray, estimated_path: np.ndarray,
@@ -92,22 +94,36 @@ def save_camera_frame(env: gym.Env, path: Path) -> Path:
 
 
 def run_demo(env_id: str = "mobimanip/Localization-v0", policy_name: str | None = None, seed: int = 0,
-             out: str | Path = "mobimanip_demo", env_kwargs: dict[str, Any] | None = None) -> dict[str, Path]:
-    """Run one episode, write ``top_down.png``, ``camera.png`` and ``results.json`` into ``out``."""
+             out: str | Path = "mobimanip_demo", env_kwargs: dict[str, Any] | None = None,
+             env_kwargs_origins: dict[str, str] | None = None,
+             log: Callable[[str], None] | None = None) -> dict[str, Path]:
+    """Run one episode, write ``top_down.png``, ``camera.png`` and ``results.json`` into ``out``
+    (TrackGrasp-v0: ``grasp.png`` and ``results.json``).
+
+    The env kwargs are ``env_kwargs`` plus what the policy needs; ``log`` gets one line saying what was
+    applied (``env_kwargs_origins``: per kwarg, the file or flag it came from, for the errors).
+    """
+    check_env_id(env_id)
     policy_name = policy_name or DEFAULT_POLICY.get(env_id)
     if policy_name is None:
         raise ValueError(f"no default policy for {env_id!r}; pass --policy")
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
     env_kwargs = dict(env_kwargs or {})
     if env_id == "mobimanip/TrackGrasp-v0":
-        return run_grasp_demo(policy_name, seed, out, {**GRASP_DEMO_KWARGS, **env_kwargs})
-    env = gym.make(env_id, render_mode="rgb_array", **env_kwargs)
+        env_kwargs = {**GRASP_DEMO_KWARGS, **env_kwargs}
+    env_kwargs, note = resolve_env_kwargs(env_id, policy_name, env_kwargs, env_kwargs_origins)
+    if note and log is not None:
+        log(note)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    if env_id == "mobimanip/TrackGrasp-v0":
+        return run_grasp_demo(policy_name, seed, out, env_kwargs, env_kwargs_origins)
+    env = make_env(env_id, env_kwargs, env_kwargs_origins, render_mode="rgb_array")
     try:
         policy = policies.make(policy_name, env)
         true_path: list[tuple[float, float, float]] = []
         estimated: list[np.ndarray] = []
-        bar = tqdm(total=env.spec.max_episode_steps, desc=f"demo {policy_name}", unit="step", mininterval=0.5)
+        bar = progress_bar(total=env.spec.max_episode_steps, desc=f"demo {policy_name}", unit="step",
+                           mininterval=0.5)
 
         def on_step(obs: dict[str, np.ndarray], info: dict[str, Any]) -> None:
             true_path.append(info["true_pose"])
@@ -115,7 +131,7 @@ def run_demo(env_id: str = "mobimanip/Localization-v0", policy_name: str | None 
             if estimate is not None and len(true_path) > 1:
                 estimated.append(np.array(estimate))
             bar.update(1)
-            bar.set_postfix(error_cm=f"{100 * info['position_error']:.1f}")
+            bar.set_postfix(error_cm=f"{100 * info['position_error']:.1f}", refresh=False)
 
         record = run_episode(env, policy, seed, on_step)
         bar.close()
@@ -136,15 +152,18 @@ def run_demo(env_id: str = "mobimanip/Localization-v0", policy_name: str | None 
     return files
 
 
-def run_grasp_demo(policy_name: str, seed: int, out: Path, env_kwargs: dict[str, Any]) -> dict[str, Path]:
+def run_grasp_demo(policy_name: str, seed: int, out: Path, env_kwargs: dict[str, Any],
+                   env_kwargs_origins: dict[str, str] | None = None) -> dict[str, Path]:
     """One TrackGrasp-v0 episode: ``grasp.png`` (third-person views at four moments, tracking error and lift
-    height against time, the grasp phases) and ``results.json``."""
+    height against time, the grasp phases) and ``results.json``. ``env_kwargs`` as they are (see
+    :func:`run_demo` for the policy's)."""
     env_id = "mobimanip/TrackGrasp-v0"
-    env = gym.make(env_id, render_mode="rgb_array", **env_kwargs)
+    env = make_env(env_id, env_kwargs, env_kwargs_origins, render_mode="rgb_array")
     try:
         policy = policies.make(policy_name, env)
         errors, lifts, views = [], [], []
-        bar = tqdm(total=env.spec.max_episode_steps, desc=f"demo {policy_name}", unit="step", mininterval=0.5)
+        bar = progress_bar(total=env.spec.max_episode_steps, desc=f"demo {policy_name}", unit="step",
+                           mininterval=0.5)
 
         def on_step(obs: dict[str, np.ndarray], info: dict[str, Any]) -> None:
             errors.append(info["tracking_error_px"])
