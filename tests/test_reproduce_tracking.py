@@ -45,3 +45,63 @@ def test_wilson_interval_matches_the_closed_form_and_stays_in_0_1() -> None:
     assert wilson_interval(40, 40)[0] == pytest.approx(0.9124, abs=5e-4)
     with pytest.raises(ValueError, match="41 of 40"):
         wilson_interval(41, 40)
+
+
+def _fake_row(policy_name, env_kwargs, trials, seed, bar=None):
+    return {"policy": policy_name, "env_kwargs": env_kwargs, "trials": trials, "success_rate": 0.5,
+            "mean_tracking_error_px": 3.0, "mean_tracking_error_m": 0.01, "mean_time_s": 4.0, "episodes": []}
+
+
+def test_sweep_plot_legend_stays_off_the_curves_and_counts_trials_right() -> None:
+    import matplotlib.pyplot as plt
+
+    from mobimanip.training.reproduce_tracking import sweep_figure
+
+    rows = [{**_fake_row(name, {"object_speed": v}, 1, 0), "success_rate": rate}
+            for name, rate in (("ibvs", 1.0), ("ibvs-predictive", 0.0)) for v in (0.0, 0.1, 0.3)]
+    fig = sweep_figure(rows)
+    fig.canvas.draw()
+    renderer = fig.canvas.get_renderer()
+    (legend,) = fig.legends
+    box = legend.get_window_extent(renderer)
+    for ax in fig.axes:
+        assert not box.overlaps(ax.get_window_extent(renderer))
+    assert "(1 trial per point)" in fig._suptitle.get_text()
+    plt.close(fig)
+    rows[0]["trials"] = 40
+    fig = sweep_figure([{**r, "trials": 40} for r in rows])
+    assert "(40 trials per point)" in fig._suptitle.get_text()
+    plt.close(fig)
+
+
+def test_mean_time_uses_the_envs_own_control_rate() -> None:
+    from mobimanip.training.reproduce_tracking import run_trials
+
+    row = run_trials("ibvs", {"control_hz": 40.0, "object_speed": 0.0}, 1, 100)
+    episode = row["episodes"][0]
+    assert row["mean_time_s"] == pytest.approx(episode["length"] / 40.0)
+    assert row["mean_time_s"] == pytest.approx(episode["time"], abs=0.03)
+
+
+def test_ctrl_c_keeps_the_finished_rows(tmp_path, monkeypatch) -> None:
+    import json
+
+    from mobimanip.training import reproduce_tracking as rt
+    from mobimanip.training.results import Interrupted
+
+    calls = {"n": 0}
+
+    def interrupted_on_the_third(*args, **kwargs):
+        calls["n"] += 1
+        if calls["n"] == 3:
+            raise KeyboardInterrupt
+        return _fake_row(*args, **kwargs)
+
+    monkeypatch.setattr(rt, "run_trials", interrupted_on_the_third)
+    with pytest.raises(Interrupted, match="sweep 2 rows"):
+        rt.reproduce_tracking(1, 0, tmp_path, parts=("sweep",), progress=False)
+    rows = json.loads((tmp_path / "velocity_sweep.json").read_text())
+    assert [r["env_kwargs"]["object_speed"] for r in rows] == [0.0, 0.05]
+    assert (tmp_path / "velocity_sweep.md").read_text().count("| ibvs |") == 2
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["complete"] is False and len(summary["sweep"]) == 2

@@ -10,11 +10,14 @@
 
 Errors in the figures are those of each method's *estimate* against the true pose; Table 2's are those
 of the robot's final pose against the target, as in the paper.
+
+Each part's files are written as soon as it is done (Table 2 after every method), so that Ctrl-C keeps what
+was finished; ``summary.json`` then says ``"complete": false`` and which parts are done.
 """
 
 from __future__ import annotations
 
-import json
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -25,12 +28,14 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
-from tqdm.auto import tqdm
 
 import mobimanip
 from mobimanip import policies
 from mobimanip.classical.reflectors import TriangleLibrary, crlb_position_rms, locate
 from mobimanip.maps import load_landmarks
+from mobimanip.training.evaluate import resolve_env_kwargs
+from mobimanip.training.progress import progress_bar
+from mobimanip.training.results import Interrupted, write_json_atomic
 
 ENV_ID = "mobimanip/Localization-v0"
 TABLE_METHODS = ("dead-reckoning", "trilateration", "amcl", "t-amcl", "scan-matching", "reflector-amcl")
@@ -71,7 +76,8 @@ class Trace:
 
 def run_trace(method: str, seed: int, env_kwargs: dict[str, Any] | None = None) -> Trace:
     """One episode of ``method`` from ``reset(seed=seed)``, recording the estimate after every step."""
-    env = gym.make(ENV_ID, **(env_kwargs or {}))
+    kwargs, _ = resolve_env_kwargs(ENV_ID, method, env_kwargs)  # what the method needs (none so far)
+    env = gym.make(ENV_ID, **kwargs)
     trace = Trace(method, seed)
     try:
         policy = policies.make(method, env)
@@ -100,22 +106,42 @@ def run_trace(method: str, seed: int, env_kwargs: dict[str, Any] | None = None) 
     return trace
 
 
-def table2(runs: int, seed: int, methods=TABLE_METHODS) -> dict[str, Any]:
-    """Table 2 analogue: per method, means over ``runs`` episodes seeded ``seed..seed+runs-1``."""
+def table2_row(finals: list[dict[str, Any]]) -> dict[str, Any]:
+    """One method's row of Table 2 from its runs' :attr:`Trace.final` records."""
+    return {
+        "x_cm": 100 * float(np.mean([f["x_error"] for f in finals])),
+        "y_cm": 100 * float(np.mean([f["y_error"] for f in finals])),
+        "position_cm": 100 * float(np.mean([f["position_error"] for f in finals])),
+        "position_cm_std": 100 * float(np.std([f["position_error"] for f in finals])),
+        "theta_rad": float(np.mean([f["heading_error"] for f in finals])),
+        "success_rate": float(np.mean([f["position_error"] < 0.011 for f in finals])),
+        "env_success_rate": float(np.mean([f["is_success"] for f in finals])),
+        "runs": finals,
+    }
+
+
+def table2(runs: int, seed: int, methods=TABLE_METHODS,
+           on_row: Callable[[dict[str, Any]], None] | None = None) -> dict[str, Any]:
+    """Table 2 analogue: per method, means over ``runs`` episodes seeded ``seed..seed+runs-1``.
+
+    ``on_row(rows)`` is called after each method. On Ctrl-C the method under way gets a row of its finished
+    runs (``"complete": false``), ``on_row`` sees it, and the KeyboardInterrupt goes on.
+    """
     rows: dict[str, Any] = {}
     for method in methods:
-        finals = [run_trace(method, seed + k).final
-                  for k in tqdm(range(runs), desc=f"table 2: {method}", unit="run", mininterval=1.0)]
-        rows[method] = {
-            "x_cm": 100 * float(np.mean([f["x_error"] for f in finals])),
-            "y_cm": 100 * float(np.mean([f["y_error"] for f in finals])),
-            "position_cm": 100 * float(np.mean([f["position_error"] for f in finals])),
-            "position_cm_std": 100 * float(np.std([f["position_error"] for f in finals])),
-            "theta_rad": float(np.mean([f["heading_error"] for f in finals])),
-            "success_rate": float(np.mean([f["position_error"] < 0.011 for f in finals])),
-            "env_success_rate": float(np.mean([f["is_success"] for f in finals])),
-            "runs": finals,
-        }
+        finals: list[dict[str, Any]] = []
+        try:
+            for k in progress_bar(range(runs), desc=f"table 2: {method}", unit="run", mininterval=1.0):
+                finals.append(run_trace(method, seed + k).final)
+        except KeyboardInterrupt:
+            if finals:
+                rows[method] = {**table2_row(finals), "complete": False}
+                if on_row is not None:
+                    on_row(rows)
+            raise
+        rows[method] = table2_row(finals)
+        if on_row is not None:
+            on_row(rows)
     return rows
 
 
@@ -177,23 +203,47 @@ def crlb_at_target(seed: int) -> dict[str, float]:
     return {"crlb_position_rms_m": float(rms), "reflectors": len(xy), "target": target.tolist()}
 
 
+def _write_table2(out: Path, rows: dict[str, Any]) -> None:
+    (out / "table2.md").write_text(table2_markdown(rows) + "\n")
+    write_json_atomic(rows, out / "table2.json")
+
+
 def reproduce_localization(runs: int = 20, seed: int = 0, out: str | Path = "reproduce/localization",
                            methods=TABLE_METHODS) -> dict[str, Any]:
-    """Everything above; writes ``table2.md``, ``table2.json``, ``fig9.png``, ``fig10.png``, ``summary.json``."""
+    """Everything above; writes ``table2.md``, ``table2.json``, ``fig9.png``, ``fig10.png``, ``kidnap.png``,
+    ``summary.json``, each part as soon as it is done.
+
+    Ctrl-C writes ``summary.json`` with ``"complete": false`` and the parts done, and raises
+    :class:`~mobimanip.training.results.Interrupted`.
+    """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    rows = table2(runs, seed, methods)
-    (out / "table2.md").write_text(table2_markdown(rows) + "\n")
-    (out / "table2.json").write_text(json.dumps(rows, indent=2) + "\n")
+    done: list[str] = []
+    try:
+        summary = _reproduce(runs, seed, out, methods, done)
+    except KeyboardInterrupt:
+        note = {"runs": runs, "seed": seed, "complete": False, "parts_done": done, "version": mobimanip.__version__}
+        write_json_atomic(note, out / "summary.json")
+        raise Interrupted(f"parts done: {', '.join(done) or 'none'}; kept in {out} (summary.json says "
+                          "\"complete\": false)") from None
+    return summary
+
+
+def _reproduce(runs: int, seed: int, out: Path, methods: tuple[str, ...], done: list[str]) -> dict[str, Any]:
+    """The body of :func:`reproduce_localization`; appends each part's name to ``done`` once it is written."""
+    rows = table2(runs, seed, methods, on_row=lambda rows: _write_table2(out, rows))
+    done.append("table2")
 
     fig9 = [run_trace(m, seed) for m in ("amcl", "scan-matching", "reflector-amcl")]
     _plot_errors(fig9, out / "fig9.png", f"Fig. 9 analogue (seed {seed}): estimate error against time")
+    done.append("fig9")
 
     outage = (6.0, 14.0)
     kwargs = {"reflector_blackouts": [(outage[0], outage[1], 2)], "distance_range": (6.0, 8.0)}
     fig10 = [run_trace(m, seed, kwargs) for m in ("trilateration", "amcl", "t-amcl", "reflector-amcl")]
     _plot_errors(fig10, out / "fig10.png", f"Fig. 10 analogue: at most 2 reflectors from {outage[0]} to "
                  f"{outage[1]} s", shade=outage)
+    done.append("fig10")
     after_outage = {t.method: t.time_under(RECOVERED, outage[1]) for t in fig10}
     during_outage = {}
     for t in fig10:
@@ -212,6 +262,7 @@ def reproduce_localization(runs: int = 20, seed: int = 0, out: str | Path = "rep
     after_kidnap = {t.method: t.time_under(RECOVERED, kidnap_time + 1e-9) for t in kid}
     _plot_errors(kid, out / "kidnap.png", f"Kidnapping at {kidnap_time} s: carried to {kidnap['kidnap'][1:]}",
                  shade=(kidnap_time, kidnap_time + 0.125), shade_label="kidnapping")
+    done.append("kidnap")
 
     bound = crlb_at_target(seed)
     summary = {
@@ -221,9 +272,10 @@ def reproduce_localization(runs: int = 20, seed: int = 0, out: str | Path = "rep
                    "estimate_error_during": during_outage},
         "kidnap": {"at_s": kidnap_time, "to_pose": kidnap["kidnap"][1:], "time_to_under_2cm_s": after_kidnap},
         "crlb": bound,
+        "complete": True,
         "version": mobimanip.__version__,
     }
-    (out / "summary.json").write_text(json.dumps(summary, indent=2, default=float) + "\n")
+    write_json_atomic(summary, out / "summary.json")
     print(table2_markdown(rows))
     print()
     ours = rows.get("reflector-amcl")

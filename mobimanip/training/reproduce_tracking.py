@@ -7,27 +7,31 @@
   light presets, with the noisy-mask detection (its recall falls with the target's contrast, so light
   matters; the learned detector replaces it in a later issue). The objects stand still, as in Table 3.
 
-Every trial is one seeded TrackGrasp-v0 episode (``obs_mode="detection"``, ``control="joint_velocity"``);
-trial ``i`` uses seed ``seed + i`` for every row, so rows differ only in what the row changes.
+Every trial is one seeded TrackGrasp-v0 episode (``control="joint_velocity"``, and the ``obs_mode="detection"``
+that the IBVS policies declare they need); trial ``i`` uses seed ``seed + i`` for every row, so rows differ
+only in what the row changes. Each part's files are rewritten after every row, so that Ctrl-C keeps the
+finished rows (``summary.json`` then says ``"complete": false``).
 """
 
 from __future__ import annotations
 
-import json
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-import gymnasium as gym
 import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
+from matplotlib.figure import Figure
 from tqdm.auto import tqdm
 
-import mobimanip  # noqa: F401  (registers the env ids)
+import mobimanip
 from mobimanip import policies
-from mobimanip.training.evaluate import run_episode
+from mobimanip.training.evaluate import make_env, resolve_env_kwargs, run_episode
+from mobimanip.training.progress import progress_bar
+from mobimanip.training.results import Interrupted, wilson_interval, write_json_atomic
 
 ENV_ID = "mobimanip/TrackGrasp-v0"
 SPEEDS = (0.0, 0.05, 0.1, 0.2, 0.3)
@@ -39,15 +43,22 @@ PAPER_TABLE3 = {"yida_bottle": (0.90, 0.95, 0.80), "yellow_glue": (0.80, 0.90, 0
                 "tennis_ball": (0.95, 0.95, 0.70), "cube": (0.85, 0.90, 0.75),
                 "water_bottle": (0.75, 0.85, 0.75), "stick": (0.85, 0.90, 0.50),
                 "paper_cup": (0.90, 0.90, 0.65)}
-BASE_KWARGS: dict[str, Any] = {"obs_mode": "detection", "control": "joint_velocity"}
+#: Every trial's env kwargs besides the row's (the policies add the ``obs_mode`` they need).
+BASE_KWARGS: dict[str, Any] = {"control": "joint_velocity"}
+
+#: Called with the rows finished so far, after each row.
+RowsCallback = Callable[[list[dict[str, Any]]], None]
 
 
 def run_trials(policy_name: str, env_kwargs: dict[str, Any], trials: int, seed: int,
                bar: tqdm | None = None) -> dict[str, Any]:
-    """``trials`` seeded episodes; success rate, and the tracking error averaged over the steps before the
-    grasp in which the target was in view (px from the image centre; m from the TCP)."""
-    env = gym.make(ENV_ID, **{**BASE_KWARGS, **env_kwargs})
+    """``trials`` seeded episodes; success rate, the tracking error averaged over the steps before the
+    grasp in which the target was in view (px from the image centre; m from the TCP), and the mean episode
+    duration (s, at the env's own control rate)."""
+    kwargs, _ = resolve_env_kwargs(ENV_ID, policy_name, {**BASE_KWARGS, **env_kwargs})
+    env = make_env(ENV_ID, kwargs)
     try:
+        control_dt = float(env.unwrapped.control_dt)
         policy = policies.make(policy_name, env)
         records = []
         for i in range(trials):
@@ -74,37 +85,37 @@ def run_trials(policy_name: str, env_kwargs: dict[str, Any], trials: int, seed: 
             "success_rate": float(np.mean(success)),
             "mean_tracking_error_px": float(np.nanmean([r["mean_tracking_error_px"] for r in records])),
             "mean_tracking_error_m": float(np.nanmean([r["mean_tracking_error_m"] for r in records])),
-            "mean_time_s": float(np.mean([r["length"] for r in records])) / 20.0, "episodes": records}
+            "mean_time_s": float(np.mean([r["length"] for r in records])) * control_dt, "episodes": records}
 
 
-def velocity_sweep(trials: int, seed: int, speeds=SPEEDS, names=SWEEP_POLICIES, progress: bool = True
-                   ) -> list[dict[str, Any]]:
-    """One row per (policy, speed): the target moves ``linear`` at that speed, a random object each trial."""
-    bar = tqdm(total=len(speeds) * len(names) * trials, desc="velocity sweep", unit="ep", disable=not progress)
-    rows = [run_trials(name, {"object_speed": speed, "motion": "linear"}, trials, seed, bar)
-            for name in names for speed in speeds]
-    bar.close()
+def _rows(cells: list[tuple[str, dict[str, Any]]], trials: int, seed: int, desc: str, progress: bool,
+          on_row: RowsCallback | None) -> list[dict[str, Any]]:
+    """One :func:`run_trials` row per ``(policy, env_kwargs)`` cell, ``on_row`` after each."""
+    bar = progress_bar(total=len(cells) * trials, desc=desc, unit="ep", disable=not progress)
+    rows: list[dict[str, Any]] = []
+    try:
+        for name, kwargs in cells:
+            rows.append(run_trials(name, kwargs, trials, seed, bar))
+            if on_row is not None:
+                on_row(list(rows))
+    finally:
+        bar.close()
     return rows
+
+
+def velocity_sweep(trials: int, seed: int, speeds=SPEEDS, names=SWEEP_POLICIES, progress: bool = True,
+                   on_row: RowsCallback | None = None) -> list[dict[str, Any]]:
+    """One row per (policy, speed): the target moves ``linear`` at that speed, a random object each trial."""
+    cells = [(name, {"object_speed": speed, "motion": "linear"}) for name in names for speed in speeds]
+    return _rows(cells, trials, seed, "velocity sweep", progress, on_row)
 
 
 def table3(trials: int, seed: int, objects=OBJECTS, lights=LIGHTS, policy_name: str = "ibvs",
-           progress: bool = True) -> list[dict[str, Any]]:
+           progress: bool = True, on_row: RowsCallback | None = None) -> list[dict[str, Any]]:
     """One row per (object, light): that object, standing still, grasped by ``policy_name``."""
-    bar = tqdm(total=len(objects) * len(lights) * trials, desc="table 3", unit="ep", disable=not progress)
-    rows = [run_trials(policy_name, {"target": name, "object_speed": 0.0, "lighting": light}, trials, seed, bar)
-            for name in objects for light in lights]
-    bar.close()
-    return rows
-
-
-def wilson_interval(successes: int, trials: int, z: float = 1.96) -> tuple[float, float]:
-    """The Wilson score interval of a success rate (95 % for ``z = 1.96``); sound at 0 and 1 successes too."""
-    if trials < 1 or not 0 <= successes <= trials:
-        raise ValueError(f"need 0 <= successes <= trials and trials >= 1, got {successes} of {trials}")
-    p, n = successes / trials, trials
-    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
-    half = z * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
-    return float(max(0.0, centre - half)), float(min(1.0, centre + half))
+    cells = [(policy_name, {"target": name, "object_speed": 0.0, "lighting": light})
+             for name in objects for light in lights]
+    return _rows(cells, trials, seed, "table 3", progress, on_row)
 
 
 def sweep_markdown(rows: list[dict[str, Any]]) -> str:
@@ -128,8 +139,16 @@ def table3_markdown(rows: list[dict[str, Any]]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def plot_sweep(rows: list[dict[str, Any]], path: Path) -> Path:
-    fig, (a, b) = plt.subplots(1, 2, figsize=(10, 3.8))
+def _trials_label(rows: list[dict[str, Any]]) -> str:
+    counts = sorted({int(r["trials"]) for r in rows})
+    text = " or ".join(map(str, counts))
+    return f"{text} trial{'s' if counts != [1] else ''} per point"
+
+
+def sweep_figure(rows: list[dict[str, Any]]) -> Figure:
+    """Success rate (95 % Wilson interval) and tracking error against the target speed, one curve per
+    policy; the legend sits below the panels, clear of the curves."""
+    fig, (a, b) = plt.subplots(1, 2, figsize=(10, 4.2))
     for name in dict.fromkeys(r["policy"] for r in rows):
         mine = [r for r in rows if r["policy"] == name]
         speeds = [r["env_kwargs"]["object_speed"] for r in mine]
@@ -139,20 +158,46 @@ def plot_sweep(rows: list[dict[str, Any]], path: Path) -> Path:
                    label=name)
         b.plot(speeds, [r["mean_tracking_error_px"] for r in mine], "o-", label=name)
     a.axvline(0.1, color="grey", ls=":", lw=1)
-    a.text(0.102, 0.05, "paper: reliable below 0.1 m/s", color="grey", fontsize=8)
+    a.text(0.104, 0.04, "paper: reliable below 0.1 m/s", color="grey", fontsize=8, rotation=90, va="bottom")
     a.set(xlabel="target speed (m/s)", ylabel="grasp success rate (95 % Wilson interval)", ylim=(-0.02, 1.02))
     b.set(xlabel="target speed (m/s)", ylabel="mean tracking error (px from image centre)")
-    a.legend()
-    fig.suptitle(f"TrackGrasp-v0 velocity sweep ({rows[0]['trials']} trials per point)")
-    fig.tight_layout()
+    handles, labels = a.get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=max(1, len(labels)), frameon=False)
+    fig.suptitle(f"TrackGrasp-v0 velocity sweep ({_trials_label(rows)})")
+    fig.tight_layout(rect=(0.0, 0.07, 1.0, 1.0))
+    return fig
+
+
+def plot_sweep(rows: list[dict[str, Any]], path: Path) -> Path:
+    """:func:`sweep_figure` as a PNG."""
+    fig = sweep_figure(rows)
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
 
 
+def _write_sweep(out: Path, rows: list[dict[str, Any]]) -> str:
+    text = sweep_markdown(rows)
+    (out / "velocity_sweep.md").write_text(text)
+    write_json_atomic(rows, out / "velocity_sweep.json", indent=1)
+    plot_sweep(rows, out / "velocity_sweep.png")
+    return text
+
+
+def _write_table3(out: Path, rows: list[dict[str, Any]]) -> str:
+    text = table3_markdown(rows)
+    (out / "table3.md").write_text(text)
+    write_json_atomic(rows, out / "table3.json", indent=1)
+    return text
+
+
 def reproduce_tracking(trials: int = 10, seed: int = 0, out: str | Path = "reproduce/tracking",
                        parts: tuple[str, ...] = ("sweep", "table3"), progress: bool = True) -> dict[str, Any]:
-    """Run the chosen parts, write their Markdown/JSON/PNG into ``out``, print the tables; returns the summary."""
+    """Run the chosen parts, write their Markdown/JSON/PNG into ``out``, print the tables; returns the summary.
+
+    Each part's files are rewritten after every row. Ctrl-C writes ``summary.json`` with ``"complete": false``
+    and the rows finished so far, and raises :class:`~mobimanip.training.results.Interrupted`.
+    """
     if trials < 1:
         raise ValueError(f"trials must be >= 1, got {trials}")
     unknown = set(parts) - {"sweep", "table3"}
@@ -160,22 +205,37 @@ def reproduce_tracking(trials: int = 10, seed: int = 0, out: str | Path = "repro
         raise ValueError(f"parts must be 'sweep' and/or 'table3', got {sorted(unknown)}")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    summary: dict[str, Any] = {"trials": trials, "seed": seed}
-    if "sweep" in parts:
-        rows = velocity_sweep(trials, seed, progress=progress)
-        text = sweep_markdown(rows)
-        (out / "velocity_sweep.md").write_text(text)
-        (out / "velocity_sweep.json").write_text(json.dumps(rows, indent=1, default=float) + "\n")
-        plot_sweep(rows, out / "velocity_sweep.png")
-        print(text)
-        summary["sweep"] = [{k: r[k] for k in r if k != "episodes"} for r in rows]
-    if "table3" in parts:
-        rows = table3(trials, seed, progress=progress)
-        text = table3_markdown(rows)
-        (out / "table3.md").write_text(text)
-        (out / "table3.json").write_text(json.dumps(rows, indent=1, default=float) + "\n")
-        print(text)
-        summary["table3"] = [{k: r[k] for k in r if k != "episodes"} for r in rows]
-    (out / "summary.json").write_text(json.dumps(summary, indent=1, default=float) + "\n")
+    used = [*(SWEEP_POLICIES if "sweep" in parts else ()), *(("ibvs",) if "table3" in parts else ())]
+    for name in dict.fromkeys(used):
+        _, note = resolve_env_kwargs(ENV_ID, name, BASE_KWARGS)
+        if note:
+            print(note)
+    summary: dict[str, Any] = {"trials": trials, "seed": seed, "complete": False, "version": mobimanip.__version__}
+    rows_so_far: dict[str, list[dict[str, Any]]] = {}
+
+    def keep(part: str, write: Callable[[Path, list[dict[str, Any]]], str]) -> RowsCallback:
+        def on_row(rows: list[dict[str, Any]]) -> None:
+            rows_so_far[part] = rows
+            write(out, rows)
+        return on_row
+
+    try:
+        if "sweep" in parts:
+            rows = velocity_sweep(trials, seed, progress=progress, on_row=keep("sweep", _write_sweep))
+            print(_write_sweep(out, rows))
+        if "table3" in parts:
+            rows = table3(trials, seed, progress=progress, on_row=keep("table3", _write_table3))
+            print(_write_table3(out, rows))
+    except KeyboardInterrupt:
+        done = {part: len(rows) for part, rows in rows_so_far.items()}
+        summary.update({part: [{k: r[k] for k in r if k != "episodes"} for r in rows]
+                        for part, rows in rows_so_far.items()})
+        write_json_atomic(summary, out / "summary.json", indent=1)
+        kept = ", ".join(f"{part} {n} rows" for part, n in done.items()) or "no finished rows"
+        raise Interrupted(f"kept {kept} in {out} (summary.json says \"complete\": false)") from None
+    summary.update({part: [{k: r[k] for k in r if k != "episodes"} for r in rows]
+                    for part, rows in rows_so_far.items()})
+    summary["complete"] = True
+    write_json_atomic(summary, out / "summary.json", indent=1)
     print(f"wrote {out.resolve()}")
     return summary
