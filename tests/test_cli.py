@@ -89,3 +89,52 @@ def test_eval_takes_policy_kwargs_from_a_configs_file(tmp_path) -> None:
     bad.write_text("mobimanip/Other-v0: {}\n")
     out = _run("eval", "--env", "mobimanip/Localization-v0", "--policy", "amcl", "--policy-kwargs", str(bad))
     assert out.returncode == 2 and "Localization-v0" in out.stderr
+
+
+#: Cheap Localization-v0 episodes for the command-line tests (about a second each).
+CHEAP_KWARGS = ["--env-kwarg", "distance_range=[1.5, 2.0]", "--env-kwarg", "lidar_beams=90"]
+
+
+def test_ctrl_c_keeps_the_finished_episodes_and_resume_matches_an_uninterrupted_run(tmp_path) -> None:
+    import signal
+    import time
+
+    from mobimanip.training.evaluate import evaluate
+
+    out = tmp_path / "r.json"
+    args = [sys.executable, "-m", "mobimanip.cli", "eval", "--env", "mobimanip/Localization-v0", "--policy",
+            "dead-reckoning", "--episodes", "6", "--seed", "20", "--out", str(out), "--quiet", *CHEAP_KWARGS]
+    proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 300
+    while time.monotonic() < deadline and proc.poll() is None:
+        if out.is_file() and len(json.loads(out.read_text())["episodes"]) >= 2:
+            break
+        time.sleep(0.05)
+    assert proc.poll() is None, "the run ended before it could be interrupted"
+    proc.send_signal(signal.SIGINT)
+    _, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 130
+    lines = [line for line in stderr.splitlines() if not line.startswith("pybullet build time")]
+    assert len(lines) == 1 and "interrupted" in lines[0] and "--resume" in lines[0], stderr
+    partial = json.loads(out.read_text())
+    done = [e["seed"] for e in partial["episodes"]]
+    assert partial["complete"] is False and partial["seeds"] == list(range(20, 26)) and 2 <= len(done) < 6
+    assert done == list(range(20, 20 + len(done)))
+
+    resumed = _run(*args[3:], "--resume")
+    assert resumed.returncode == 0, resumed.stderr
+    doc = json.loads(out.read_text())
+    assert doc["complete"] is True and doc["episodes"][: len(done)] == partial["episodes"]
+    fresh = evaluate("mobimanip/Localization-v0", "dead-reckoning", 6, 20,
+                     {"distance_range": [1.5, 2.0], "lidar_beams": 90}, progress=False)
+    assert doc["episodes"] == fresh["episodes"]  # resuming gives what one uninterrupted run gives
+
+
+def test_logs_get_a_few_progress_lines_and_no_pybullet_chatter(tmp_path) -> None:
+    out = _run("eval", "--env", "mobimanip/Localization-v0", "--policy", "dead-reckoning", "--episodes", "4",
+               *CHEAP_KWARGS)
+    assert out.returncode == 0, out.stderr
+    renders = [r for r in out.stderr.replace("\r", "\n").splitlines() if r.startswith("eval dead-reckoning")]
+    assert 1 <= len(renders) <= 3 and "4/4" in renders[-1], renders  # not one per episode and postfix
+    assert "argv[0]" not in out.stdout
+    assert "seeds 0-3 (4 episodes)" in out.stdout
