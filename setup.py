@@ -29,7 +29,7 @@ setup(
         "pyyaml>=6",
         "tqdm>=4.60",
         "matplotlib>=3.7",
-        "scipy>=1.10",
+        "scipy>=1.15",  # the results' Wilson and bootstrap intervals (stats.bootstrap's rng= is from 1.15)
         "pandas>=1.5",  # stable_baselines3.common.monitor.load_results reads monitor.csv with it
     ],
     extras_require={"test": ["pytest>=7", "hypothesis>=6", "ruff>=0.4"]},

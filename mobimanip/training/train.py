@@ -21,12 +21,12 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
-from tqdm.auto import tqdm
 
 import mobimanip
 from mobimanip.configs import SUFFIX, config_path, resolve_config
 from mobimanip.envs.wrappers import ScaledObservation
 from mobimanip.policies.sb3 import observation_mode
+from mobimanip.training.progress import progress_bar
 from mobimanip.training.results import git_commit
 from mobimanip.yaml_files import read_yaml_mapping
 
@@ -179,8 +179,8 @@ def _budget_callback(total: int, max_seconds: float, save: Any, checkpoint_every
     class Budget(BaseCallback):
         def _on_training_start(self) -> None:
             self.start = time.perf_counter()
-            self.bar = tqdm(total=total, unit="step", desc="train", disable=not progress, mininterval=2.0,
-                            bar_format=_BAR_FORMAT)
+            self.bar = progress_bar(total=total, unit="step", desc="train", disable=not progress, mininterval=2.0,
+                                    bar_format=_BAR_FORMAT)
             self.successes: list[float] = []
             self.stats: dict[str, str] = {}
 
