@@ -21,6 +21,7 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
+from tqdm.auto import tqdm as _tqdm
 
 import mobimanip
 from mobimanip.configs import SUFFIX, config_path, resolve_config
@@ -164,7 +165,7 @@ def time_left(steps_done: int, total_steps: int, elapsed_s: float, budget_s: flo
 
 def _clock(seconds: float) -> str:
     """``H:MM:SS`` (or ``MM:SS``) for the progress bar; ``?`` while unknown."""
-    return "?" if not math.isfinite(seconds) else tqdm.format_interval(seconds)
+    return "?" if not math.isfinite(seconds) else _tqdm.format_interval(seconds)
 
 
 #: The training bar: steps done, and the time left by whichever limit ends training first (tqdm's own
