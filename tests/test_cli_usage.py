@@ -71,10 +71,13 @@ def test_a_model_fed_the_wrong_observation_mode_is_a_clear_message_not_a_bare_ke
     env = gym.make("mobimanip/TrackGrasp-v0", obs_mode="detection")
     PPO("MultiInputPolicy", env, n_steps=16, batch_size=16, seed=0, device="cpu").save(tmp_path / "ppo.zip")
     env.close()
+    record = {"algo": "ppo", "env_id": "mobimanip/TrackGrasp-v0", "env_kwargs": {"obs_mode": "detection"},
+              "obs_mode": "detection"}  # what ``mobimanip train`` writes beside the model
+    (tmp_path / "train.json").write_text(json.dumps(record))
     rc = main(["eval", "--env", "mobimanip/TrackGrasp-v0", "--policy", str(tmp_path / "ppo.zip"), "--episodes", "1",
-               "--quiet"])
+               "--env-kwarg", "obs_mode=state", "--quiet"])
     line = _one_error_line(capsys)
-    assert rc == 2 and "'detection'" in line and "obs_mode" in line and "target_cam" in line
+    assert rc == 2 and "'detection'" in line and "obs_mode" in line and "'state'" in line
 
 
 def test_unknown_env_id_and_policy_get_a_close_match(capsys) -> None:
