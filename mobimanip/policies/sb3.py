@@ -60,17 +60,6 @@ def check_trained_env(path: str | Path, record: dict[str, Any], env_id: str | No
                          f"not {obs_mode!r}")
 
 
-def trained_env_kwargs(path: str | Path, env_id: str) -> dict[str, Any]:
-    """The env kwargs a model was trained with, to evaluate it on ``env_id`` (``{}`` without ``train.json``).
-
-    Raises:
-        ValueError: when the model was trained on another env id (:func:`check_trained_env`).
-    """
-    record = read_training_record(Path(path))
-    check_trained_env(path, record, env_id)
-    return dict(record.get("env_kwargs") or {})
-
-
 def _model_shapes(space: Any) -> dict[str, tuple[int, ...]] | tuple[int, ...]:
     """Observation shapes as an SB3 model sees them: images channel-first, as SB3 transposes them."""
     from stable_baselines3.common.preprocessing import is_image_space, is_image_space_channels_first
