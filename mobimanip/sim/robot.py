@@ -156,14 +156,22 @@ class MobileManipulator:
         c, s = math.cos(th), math.sin(th)
         return self._footprint @ np.array([[c, s], [-s, c]]) + (x, y)
 
-    def lidar_origin(self) -> np.ndarray:
-        """World position of the lidar for the current pose, metres."""
-        x, y, th = self.pose
+    def lidar_origin(self, pose: Sequence[float] | None = None) -> np.ndarray:
+        """World position of the lidar, metres, for the base at ``pose`` (default: the current pose)."""
+        x, y, th = self.pose if pose is None else pose
         c, s = math.cos(th), math.sin(th)
         ox, oy, oz = self.lidar_offset
         return np.array([x + c * ox - s * oy, y + s * ox + c * oy, oz])
 
-    def _limit_twist(self, command: np.ndarray, dt: float) -> np.ndarray:
+    def set_base_state(self, pose: Sequence[float], twist: Sequence[float] = (0.0, 0.0)) -> None:
+        """Record the pose ``(x, y, theta)`` (map frame) and executed twist ``(v m/s, omega rad/s)`` that something
+        else gave the base (a weld that the caller moves); unlike :meth:`set_pose`, nothing moves in the simulator."""
+        self.pose = np.asarray(pose, dtype=float).copy()
+        self.twist = np.asarray(twist, dtype=float).copy()
+
+    def limit_twist(self, command: np.ndarray, dt: float) -> np.ndarray:
+        """The twist ``(v m/s, omega rad/s)`` executed after ``dt`` seconds towards ``command``: the command
+        clipped to the speed limits, reached from the current twist under the acceleration limits."""
         limits = np.array([self.max_linear_speed, self.max_angular_speed])
         accel = np.array([self.max_linear_accel, self.max_angular_accel]) * dt
         target = np.clip(command, -limits, limits)
@@ -174,7 +182,7 @@ class MobileManipulator:
 
         The command is clipped to the speed limits and ramped under the acceleration limits.
         """
-        self.twist = self._limit_twist(np.asarray(command, dtype=float), dt)
+        self.twist = self.limit_twist(np.asarray(command, dtype=float), dt)
         if self.base_model == "kinematic":
             v, w = self.twist
             if self.slip_std[0] or self.slip_std[1]:

@@ -90,7 +90,7 @@ class MobileTrackGraspEnv(TrackGraspEnv):
     """TrackGrasp-v0 with a base that drives: :meth:`set_base_command` sets the twist the next steps execute.
 
     Before every physics step the commanded twist ``(v, omega)`` is clipped to the robot's speed limits and ramped
-    under its acceleration limits (``MobileManipulator._limit_twist``), the pose is integrated along the unicycle
+    under its acceleration limits (``MobileManipulator.limit_twist``), the pose is integrated along the unicycle
     model and the weld that holds the base (``park()``) is moved there; the drive wheels turn at the matching rates,
     and (ideal) wheel odometry reads the executed twist. A motion that would put the chassis footprint into an
     occupied cell of the scene (the desk, a wall) is not executed: the base then tries the turn alone, then the
@@ -125,15 +125,14 @@ class MobileTrackGraspEnv(TrackGraspEnv):
         self.base_command = np.zeros(2)
         self.base_blocked = False
         self._wheel_rates = np.zeros(2)
-        self.robot.pose = self.base_pose.copy()
-        self.robot.twist = np.zeros(2)
+        self.robot.set_base_state(self.base_pose)
         x, y, th = self.base_pose
         self.sim.move_constraint(self._weld, (x, y, 0.0), yaw_quaternion(th), BASE_WELD_FORCE)
         return super().reset(seed=seed, options=options)
 
     def _before_physics_step(self, dt: float) -> None:
         robot = self.robot
-        twist = robot._limit_twist(self.base_command, dt)
+        twist = robot.limit_twist(self.base_command, dt)
         executed, pose = np.zeros(2), robot.pose.copy()
         v, w = twist
         for candidate in (twist, np.array([0.0, w]), np.array([v, 0.0])):  # the full twist, the turn, the drive
@@ -144,7 +143,7 @@ class MobileTrackGraspEnv(TrackGraspEnv):
                 executed, pose = candidate, candidate_pose
                 break
             self.base_blocked = True
-        robot.twist, robot.pose = executed.copy(), pose
+        robot.set_base_state(pose, executed)
         self.sim.move_constraint(self._weld, (pose[0], pose[1], 0.0), yaw_quaternion(pose[2]), BASE_WELD_FORCE)
         half = assets.WHEEL_SEPARATION / 2
         rates = np.array([executed[0] - executed[1] * half, executed[0] + executed[1] * half]) / assets.WHEEL_RADIUS
