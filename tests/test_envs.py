@@ -219,8 +219,8 @@ def test_actions_outside_the_box_are_clipped_to_it(env_id: str) -> None:
 
 
 @pytest.mark.parametrize("env_id", ENV_IDS)
-def test_unknown_kwarg_is_named(env_id: str) -> None:
-    with pytest.raises(TypeError, match="not_a_kwarg"):
+def test_unknown_kwarg_is_a_value_error_that_names_it(env_id: str) -> None:
+    with pytest.raises(ValueError, match=r"unknown keyword argument 'not_a_kwarg'.*\(valid: "):
         gym.make(env_id, not_a_kwarg=1)
 
 

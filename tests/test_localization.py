@@ -149,7 +149,7 @@ def test_random_starts_respect_regions_and_distance() -> None:
     ({"start": (1.0, float("nan"), 0.0)}, "start"),
     ({"base_model": "hover"}, "base_model"),
     ({"lidar_beams": 0}, "num_beams"),
-    ({"reflector_dropout": 2.0}, "dropout_prob"),
+    ({"reflector_dropout": 2.0}, "reflector_dropout"),
     ({"reflector_blackouts": [(2.0, 1.0, 0)]}, "blackout"),
     ({"render_mode": "ascii"}, "render_mode"),
 ])

@@ -10,6 +10,7 @@ from typing import Any, ClassVar
 import gymnasium as gym
 import numpy as np
 
+from mobimanip.envs.config import BaseConfig, RenderConfig
 from mobimanip.maps import packaged_map_dir
 from mobimanip.sim import SimClient
 from mobimanip.sim.assets import ROBOT_URDF
@@ -19,6 +20,9 @@ from mobimanip.sim.world import World, export_map_files
 
 #: Resolution of the exported occupancy map (metres per cell), as Gmapping's default.
 MAP_RESOLUTION = 0.05
+
+#: Clipping planes of ``render()``'s camera, m.
+RENDER_NEAR, RENDER_FAR = 0.1, 30.0
 
 
 def validate_action(action: Any, space: gym.spaces.Box) -> np.ndarray:
@@ -43,29 +47,31 @@ class MobimanipEnv(gym.Env):
 
     Subclasses build their spaces, call :meth:`_snapshot` once their bodies exist, and implement
     ``reset``/``step``. All randomness comes from ``self.np_random``, seeded only through ``reset(seed=...)``.
+    Subclasses take their settings as config dataclasses (:mod:`mobimanip.envs.config`).
 
     Args:
-        render_mode: ``"rgb_array"`` (an offscreen third-person view), ``"human"`` (the PyBullet GUI) or None.
+        render_mode: ``"rgb_array"`` (an offscreen view, see :class:`~mobimanip.envs.config.RenderConfig`),
+            ``"human"`` (the PyBullet GUI) or None.
         scenario: path of a scenario YAML; None for the paper's lobby.
-        base_model: ``"kinematic"`` or ``"dynamic"`` (see :mod:`mobimanip.sim.robot`).
-        robot_kwargs: further :class:`~mobimanip.sim.robot.MobileManipulator` arguments.
+        base: the mobile base.
+        render: the size and camera of ``render()``.
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array", "human"], "render_fps": 8}
-    render_size = (320, 240)
 
-    def __init__(self, render_mode: str | None = None, scenario: str | Path | None = None,
-                 base_model: str = "kinematic", robot_kwargs: dict[str, Any] | None = None) -> None:
+    def __init__(self, render_mode: str | None, scenario: str | Path | None, base: BaseConfig,
+                 render: RenderConfig) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, "
                              f"got {render_mode!r}")
         self.render_mode = render_mode
+        self.render_config = render
         self.scenario: Scenario = load_scenario(scenario)
         self._map_tmp: Path | None = None
         self.sim = SimClient(gui=render_mode == "human")
         try:
             self.world = World(self.sim, self.scenario)
-            self.robot = MobileManipulator(self.sim, base_model=base_model, **(robot_kwargs or {}))
+            self.robot = MobileManipulator(self.sim, **base.robot_kwargs())
         except BaseException:
             self.sim.close()
             raise
@@ -105,18 +111,22 @@ class MobimanipEnv(gym.Env):
 
     # -- rendering and lifetime ---------------------------------------------------------------------
     def render(self) -> np.ndarray | None:
-        """``rgb_array``: an ``(240, 320, 3)`` uint8 view from behind and above the robot."""
+        """``rgb_array``: a ``(height, width, 3)`` uint8 frame of ``render_config`` (size and camera); else None."""
         if self.render_mode != "rgb_array":
             return None
-        x, y, th = self.robot.pose
-        eye = np.array([x - 2.5 * np.cos(th), y - 2.5 * np.sin(th), 2.2])
-        target = np.array([x + 1.0 * np.cos(th), y + 1.0 * np.sin(th), 0.4])
-        width, height = self.render_size
-        view = self.sim.view_matrix(eye, target, (0, 0, 1))
-        projection = self.sim.projection_matrix_fov(60.0, width / height, 0.1, 30.0)
+        width, height = self.render_config.size
+        view, projection = self.render_matrices()
         rgba, _, _ = self.sim.camera_image(width, height, view, projection,
                                            {"lightAmbientCoeff": 0.6, "lightDiffuseCoeff": 0.5}, segmentation=False)
         return rgba[..., :3].copy()
+
+    def render_matrices(self) -> tuple[tuple[float, ...], tuple[float, ...]]:
+        """The OpenGL ``(view, projection)`` matrices (16 floats each, column-major) of ``render()``'s camera now."""
+        camera = self.render_config.camera
+        width, height = self.render_config.size
+        eye, target = camera.eye_and_target(self.robot.pose)
+        view = self.sim.view_matrix(eye, target, (0, 0, 1))
+        return view, self.sim.projection_matrix_fov(camera.fov, width / height, RENDER_NEAR, RENDER_FAR)
 
     def close(self) -> None:
         """Release the simulator and temporary map files; safe to call twice."""

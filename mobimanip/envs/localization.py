@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -11,8 +12,109 @@ import numpy as np
 from gymnasium import spaces
 
 from mobimanip.envs.base import MobimanipEnv, validate_action
+from mobimanip.envs.config import (
+    BaseConfig,
+    KwargTable,
+    LidarConfig,
+    OdometryConfig,
+    ReflectorSensorConfig,
+    RenderConfig,
+    check_integer,
+    check_number,
+    check_numbers,
+    document_kwargs,
+    fail,
+)
 from mobimanip.sim.scenario import Region
-from mobimanip.sim.sensors import Blackout, Lidar, ReflectorSensor, WheelOdometry, wrap_angle
+from mobimanip.sim.sensors import Lidar, ReflectorSensor, WheelOdometry, wrap_angle
+
+
+@dataclass(frozen=True)
+class LocalizationTaskConfig:
+    """The docking task of Localization-v0.
+
+    Attributes:
+        control_dt: seconds per env step (0.125 s = one NAV350 scan at 8 Hz).
+        initial_pose_std: std of the ``initial_pose`` guess ``(m, m, rad)``.
+        position_tolerance: success bound on the true position error, m (Table 2: 1.1 cm).
+        heading_tolerance: success bound on the true heading error, rad (1 degree).
+        settle_steps: consecutive still steps that end the episode.
+        start: fixed start pose ``(x, y, theta)`` (map frame, m and rad) or None for random.
+        target: fixed target pose ``(x, y, theta)`` or None for random.
+        distance_range: ``(min, max)`` start-target distance of random starts, m.
+        kidnap: ``(time_s, x, y, theta)``: at that episode time the robot is carried to that map-frame pose;
+            odometry does not see it (the kidnapped-robot problem). None: never.
+    """
+
+    control_dt: float = 0.125
+    initial_pose_std: tuple[float, float, float] = (0.10, 0.10, 0.05)
+    position_tolerance: float = 0.011
+    heading_tolerance: float = math.radians(1.0)
+    settle_steps: int = 4
+    start: tuple[float, float, float] | None = None
+    target: tuple[float, float, float] | None = None
+    distance_range: tuple[float, float] = (1.5, 8.0)
+    kidnap: tuple[float, float, float, float] | None = None
+
+    def __post_init__(self) -> None:
+        check_number(self, "control_dt", low=0.0, low_open=True, high=10.0, unit="s")
+        check_numbers(self, "initial_pose_std", 3, low=0.0, what="non-negative numbers (m, m, rad)")
+        check_number(self, "position_tolerance", low=0.0, low_open=True, unit="m")
+        check_number(self, "heading_tolerance", low=0.0, low_open=True, unit="rad")
+        check_integer(self, "settle_steps", low=1, high=100_000)
+        for name in ("start", "target"):
+            if getattr(self, name) is not None:
+                check_numbers(self, name, 3, what="finite numbers: a pose (x, y, theta) or None", unit="m, m, rad")
+        check_numbers(self, "distance_range", 2, low=0.0, what="numbers (min, max) with 0 <= min < max", unit="m")
+        if not self.distance_range[0] < self.distance_range[1]:
+            fail(self, "distance_range", "(min, max) with 0 <= min < max (m)")
+        if self.kidnap is not None:
+            check_numbers(self, "kidnap", 4, what="finite numbers (time_s, x, y, theta) or None")
+            if self.kidnap[0] < 0:
+                fail(self, "kidnap", "(time_s, x, y, theta) with time_s >= 0, or None")
+
+
+@dataclass(frozen=True)
+class LocalizationConfig:
+    """Every setting of Localization-v0, one part per dataclass; the defaults are the env's."""
+
+    task: LocalizationTaskConfig = field(default_factory=LocalizationTaskConfig)
+    base: BaseConfig = field(default_factory=BaseConfig)
+    lidar: LidarConfig = field(default_factory=LidarConfig)
+    reflectors: ReflectorSensorConfig = field(default_factory=ReflectorSensorConfig)
+    odometry: OdometryConfig = field(default_factory=OdometryConfig)
+    render: RenderConfig = field(default_factory=RenderConfig)
+
+
+#: The env's keyword arguments: each names one field of one part of :class:`LocalizationConfig`.
+KWARGS = KwargTable("LocalizationEnv", LocalizationConfig, {
+    "base_model": ("base", "model"),
+    "control_dt": ("task", "control_dt"),
+    "max_linear_speed": ("base", "max_linear_speed"),
+    "max_angular_speed": ("base", "max_angular_speed"),
+    "max_linear_accel": ("base", "max_linear_accel"),
+    "max_angular_accel": ("base", "max_angular_accel"),
+    "slip_std": ("base", "slip_std"),
+    "lidar_beams": ("lidar", "num_beams"),
+    "lidar_range_noise": ("lidar", "range_noise_std"),
+    "lidar_range_max": ("lidar", "range_max"),
+    "lidar_threads": ("lidar", "num_threads"),
+    "reflector_range_noise": ("reflectors", "range_noise_std"),
+    "reflector_bearing_noise": ("reflectors", "bearing_noise_std"),
+    "reflector_dropout": ("reflectors", "dropout"),
+    "reflector_blackouts": ("reflectors", "blackouts"),
+    "odometry_alphas": ("odometry", "alphas"),
+    "initial_pose_std": ("task", "initial_pose_std"),
+    "position_tolerance": ("task", "position_tolerance"),
+    "heading_tolerance": ("task", "heading_tolerance"),
+    "settle_steps": ("task", "settle_steps"),
+    "start": ("task", "start"),
+    "target": ("task", "target"),
+    "distance_range": ("task", "distance_range"),
+    "kidnap": ("task", "kidnap"),
+    "render_size": ("render", "size"),
+    "render_camera": ("render", "camera"),
+})
 
 
 class LocalizationEnv(MobimanipEnv):
@@ -31,8 +133,8 @@ class LocalizationEnv(MobimanipEnv):
     ## Observation Space
     A ``Dict``:
 
-    * ``lidar`` ``(1440,)`` float32: NAV350-like ranges in metres, beam ``k`` at bearing
-      ``-pi + k * 2pi/1440`` in the base frame; no return reads ``range_max``.
+    * ``lidar`` ``(lidar_beams,)`` float32: NAV350-like ranges in metres, beam ``k`` at bearing
+      ``-pi + k * 2pi/lidar_beams`` in the base frame; no return reads ``lidar_range_max``.
     * ``reflectors`` ``(16, 2)`` float32: ``(range m, bearing rad)`` of the visible reflector posts,
       sorted by bearing, without ids; rows beyond ``reflector_mask`` are zero.
     * ``reflector_mask`` ``(16,)`` MultiBinary: which rows of ``reflectors`` are valid.
@@ -56,7 +158,16 @@ class LocalizationEnv(MobimanipEnv):
     registration (800 steps = 100 s).
 
     ## Arguments
-    See ``__init__``. Noise parameters default to the sensors' data sheets.
+    ``render_mode`` (``"rgb_array"``, ``"human"`` or None) and ``scenario`` (a scenario YAML path; None for the
+    paper's lobby), then keywords that map by name onto the fields of :class:`LocalizationConfig`'s parts:
+    :class:`LocalizationTaskConfig` (``task``), :class:`~mobimanip.envs.config.BaseConfig` (``base``),
+    :class:`~mobimanip.envs.config.LidarConfig` (``lidar``), :class:`~mobimanip.envs.config.ReflectorSensorConfig`
+    (``reflectors``), :class:`~mobimanip.envs.config.OdometryConfig` (``odometry``) and
+    :class:`~mobimanip.envs.config.RenderConfig` (``render``), whose docstrings give the meaning and units. A
+    part's name takes a whole dataclass or a mapping of its fields (``lidar={"range_max": 8.0}``). Noise
+    parameters default to the sensors' data sheets. An unknown keyword raises ``ValueError``.
+
+    {kwargs_table}
 
     ## Info
     ``is_success``, ``true_pose`` (x, y, theta) map frame, ``position_error`` (m), ``heading_error``
@@ -66,109 +177,44 @@ class LocalizationEnv(MobimanipEnv):
     * v0: initial release.
     """
 
-    def __init__(
-        self,
-        render_mode: str | None = None,
-        scenario: str | Path | None = None,
-        base_model: str = "kinematic",
-        control_dt: float = 0.125,
-        max_linear_speed: float = 0.5,
-        max_angular_speed: float = 1.0,
-        max_linear_accel: float = 1.0,
-        max_angular_accel: float = 2.5,
-        slip_std: Sequence[float] = (0.01, 0.01),
-        lidar_beams: int = 1440,
-        lidar_range_noise: float = 0.02,
-        lidar_range_max: float = 30.0,
-        lidar_threads: int = 0,
-        reflector_range_noise: float = 0.004,
-        reflector_bearing_noise: float = math.radians(0.1),
-        reflector_dropout: float = 0.0,
-        reflector_blackouts: Sequence[Sequence[float]] = (),
-        odometry_alphas: Sequence[float] = (0.001, 0.0005, 0.001, 0.0005),
-        initial_pose_std: Sequence[float] = (0.10, 0.10, 0.05),
-        position_tolerance: float = 0.011,
-        heading_tolerance: float = math.radians(1.0),
-        settle_steps: int = 4,
-        start: Sequence[float] | None = None,
-        target: Sequence[float] | None = None,
-        distance_range: Sequence[float] = (1.5, 8.0),
-        kidnap: Sequence[float] | None = None,
-    ) -> None:
+    def __init__(self, render_mode: str | None = None, scenario: str | Path | None = None, **kwargs: Any) -> None:
         """
         Args:
             render_mode: ``"rgb_array"``, ``"human"`` or None.
             scenario: scenario YAML path; None for the paper's lobby.
-            base_model: ``"kinematic"`` (default) or ``"dynamic"``.
-            control_dt: seconds per env step (0.125 s = one NAV350 scan at 8 Hz).
-            max_linear_speed: m/s; also the action bound.
-            max_angular_speed: rad/s; also the action bound.
-            max_linear_accel: m/s^2; commands are ramped under it.
-            max_angular_accel: rad/s^2.
-            slip_std: relative wheel-slip noise ``(linear, angular)``.
-            lidar_beams: beams per revolution.
-            lidar_range_noise: contour range noise std, metres.
-            lidar_range_max: metres.
-            lidar_threads: pybullet ray-cast threads (0 = all cores; use 1 with several envs per core).
-            reflector_range_noise: metres.
-            reflector_bearing_noise: radians.
-            reflector_dropout: probability that a visible reflector is missed in a scan.
-            reflector_blackouts: ``[(start_s, end_s, max_visible), ...]`` intervals of episode time in which
-                at most ``max_visible`` reflectors are reported.
-            odometry_alphas: ``(alpha1..alpha4)`` of the odometry noise model.
-            initial_pose_std: std of the ``initial_pose`` guess ``(m, m, rad)``.
-            position_tolerance: success bound on the true position error, metres.
-            heading_tolerance: success bound on the true heading error, radians.
-            settle_steps: consecutive still steps that end the episode.
-            start: fixed start pose ``(x, y, theta)`` or None for random.
-            target: fixed target pose ``(x, y, theta)`` or None for random.
-            distance_range: ``(min, max)`` start-target distance for random starts, metres.
-            kidnap: ``(time_s, x, y, theta)``: at that episode time the robot is carried to that map-frame
-                pose; odometry does not see it (the kidnapped-robot problem). None: never.
+            **kwargs: the keywords of the class docstring's table, or whole parts (``lidar=LidarConfig(...)``).
+
+        Raises:
+            ValueError: for an unknown keyword (naming the closest valid one) or a bad value (naming the keyword,
+                its config field, the value and what was expected).
         """
-        super().__init__(render_mode, scenario, base_model,
-                         {"max_linear_speed": max_linear_speed, "max_angular_speed": max_angular_speed,
-                          "max_linear_accel": max_linear_accel, "max_angular_accel": max_angular_accel,
-                          "slip_std": slip_std})
+        self.config: LocalizationConfig = KWARGS.build(kwargs)
+        super().__init__(render_mode, scenario, self.config.base, self.config.render)
         try:
-            self._configure(control_dt, lidar_beams, lidar_range_noise, lidar_range_max, lidar_threads,
-                            reflector_range_noise, reflector_bearing_noise, reflector_dropout,
-                            reflector_blackouts, odometry_alphas, initial_pose_std, position_tolerance,
-                            heading_tolerance, settle_steps, start, target, distance_range, kidnap)
+            self._configure(self.config)
         except BaseException:
             self.close()
             raise
 
-    def _configure(self, control_dt, lidar_beams, lidar_range_noise, lidar_range_max, lidar_threads,
-                   reflector_range_noise, reflector_bearing_noise, reflector_dropout, reflector_blackouts,
-                   odometry_alphas, initial_pose_std, position_tolerance, heading_tolerance, settle_steps,
-                   start, target, distance_range, kidnap) -> None:
-        if not control_dt > 0:
-            raise ValueError(f"control_dt must be > 0 s, got {control_dt!r}")
-        if settle_steps < 1:
-            raise ValueError(f"settle_steps must be >= 1, got {settle_steps!r}")
-        if len(initial_pose_std) != 3 or min(initial_pose_std) < 0:
-            raise ValueError(f"initial_pose_std must be 3 non-negative numbers, got {initial_pose_std!r}")
-        if len(distance_range) != 2 or not 0 <= distance_range[0] < distance_range[1]:
-            raise ValueError(f"distance_range must be (min, max) with 0 <= min < max, got {distance_range!r}")
-        self.control_dt = float(control_dt)
-        self.lidar = Lidar(self.sim, num_beams=lidar_beams, range_max=lidar_range_max,
-                           range_noise_std=lidar_range_noise, rate_hz=1.0 / control_dt, num_threads=lidar_threads)
+    def _configure(self, config: LocalizationConfig) -> None:
+        task, lidar, reflectors = config.task, config.lidar, config.reflectors
+        self.control_dt = task.control_dt
+        self.lidar = Lidar(self.sim, num_beams=lidar.num_beams, range_max=lidar.range_max,
+                           range_noise_std=lidar.range_noise_std, rate_hz=1.0 / task.control_dt,
+                           num_threads=lidar.num_threads)
         sc = self.scenario
         self.reflector_sensor = ReflectorSensor(
-            self.world.reflector_positions, sc.reflector_radius, sc.reflector_height, range_max=lidar_range_max,
-            range_std=reflector_range_noise, bearing_std=reflector_bearing_noise, dropout_prob=reflector_dropout,
-            blackouts=[Blackout(*b) for b in reflector_blackouts])
-        self.odometry = WheelOdometry(odometry_alphas)
-        self.initial_pose_std = np.asarray(initial_pose_std, dtype=float)
-        self.position_tolerance, self.heading_tolerance = float(position_tolerance), float(heading_tolerance)
-        self.settle_steps = int(settle_steps)
-        self.fixed_start = self._pose_or_none(start, "start")
-        self.fixed_target = self._pose_or_none(target, "target")
-        self.distance_range = (float(distance_range[0]), float(distance_range[1]))
-        if kidnap is not None and (len(kidnap) != 4 or not np.isfinite(kidnap).all() or kidnap[0] < 0):
-            raise ValueError(f"kidnap must be (time_s >= 0, x, y, theta), got {kidnap!r}")
-        self.kidnap = None if kidnap is None else tuple(float(v) for v in kidnap)
+            self.world.reflector_positions, sc.reflector_radius, sc.reflector_height, range_max=lidar.range_max,
+            range_std=reflectors.range_noise_std, bearing_std=reflectors.bearing_noise_std,
+            dropout_prob=reflectors.dropout, blackouts=reflectors.blackouts)
+        self.odometry = WheelOdometry(config.odometry.alphas)
+        self.initial_pose_std = np.asarray(task.initial_pose_std, dtype=float)
+        self.position_tolerance, self.heading_tolerance = task.position_tolerance, task.heading_tolerance
+        self.settle_steps = task.settle_steps
+        self.fixed_start = self._pose_or_none(task.start)
+        self.fixed_target = self._pose_or_none(task.target)
+        self.distance_range = task.distance_range
+        self.kidnap = task.kidnap
         self.lidar.set_extra_targets(self.reflector_sensor.targets(float(self.robot.lidar_offset[2])))
 
         v_max, w_max = self.robot.max_linear_speed, self.robot.max_angular_speed
@@ -187,7 +233,7 @@ class LocalizationEnv(MobimanipEnv):
         self.observation_space = spaces.Dict({
             "lidar": spaces.Box(0.0, self.lidar.range_max, (self.lidar.num_beams,), np.float32),
             "reflectors": spaces.Box(np.tile(np.array([0.0, -np.pi], np.float32), (n_ref, 1)),
-                                     np.tile(np.array([lidar_range_max + 1.0, np.pi], np.float32), (n_ref, 1)),
+                                     np.tile(np.array([self.lidar.range_max + 1.0, np.pi], np.float32), (n_ref, 1)),
                                      dtype=np.float32),
             "reflector_mask": spaces.MultiBinary(n_ref),
             "odometry": odom_box,
@@ -202,13 +248,8 @@ class LocalizationEnv(MobimanipEnv):
         self._last_obs: dict[str, np.ndarray] | None = None
 
     @staticmethod
-    def _pose_or_none(pose: Sequence[float] | None, name: str) -> np.ndarray | None:
-        if pose is None:
-            return None
-        arr = np.asarray(pose, dtype=float)
-        if arr.shape != (3,) or not np.isfinite(arr).all():
-            raise ValueError(f"{name} must be a finite pose (x, y, theta), got {pose!r}")
-        return arr
+    def _pose_or_none(pose: tuple[float, float, float] | None) -> np.ndarray | None:
+        return None if pose is None else np.asarray(pose, dtype=float)
 
     # -- sampling -------------------------------------------------------------------------------
     def _uniform_pose(self, region: Region) -> np.ndarray:
@@ -300,13 +341,10 @@ class LocalizationEnv(MobimanipEnv):
         from mobimanip.sim.robot import yaw_quaternion
 
         poses = np.atleast_2d(self.robot.pose if poses is None else np.asarray(poses, float))
-        saved = self.robot.pose.copy()
         inputs = []
         for x, y, th in poses:
-            self.robot.pose = np.array([x, y, th])
-            ray_from, ray_to = (a.copy() for a in self.lidar.rays(self.robot.lidar_origin(), th))
+            ray_from, ray_to = (a.copy() for a in self.lidar.rays(self.robot.lidar_origin((x, y, th)), th))
             inputs.append(((x, y, 0.0), yaw_quaternion(th), ray_from, ray_to))
-        self.robot.pose = saved
         counter = iter(range(1 << 62))
 
         def call() -> None:
@@ -352,3 +390,6 @@ class LocalizationEnv(MobimanipEnv):
             "reflectors_visible": int(self._last_obs["reflector_mask"].sum()) if self._last_obs else 0,
             "time": self.time,
         }
+
+
+document_kwargs(LocalizationEnv, KWARGS)

@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, ClassVar
 
@@ -12,6 +13,18 @@ from gymnasium import spaces
 
 from mobimanip.camera_info import CameraInfo, write_camera_info
 from mobimanip.envs.base import MobimanipEnv, validate_action
+from mobimanip.envs.config import (
+    BaseConfig,
+    CameraConfig,
+    DetectionConfig,
+    KwargTable,
+    RenderCamera,
+    RenderConfig,
+    check_choice,
+    check_number,
+    document_kwargs,
+    fail,
+)
 from mobimanip.sim import assets
 from mobimanip.sim.robot import ARM_DESK_VIEW
 from mobimanip.sim.sensors import LIGHTING, WristCamera, detect_from_mask
@@ -29,15 +42,118 @@ CONTACT_CHECK_EVERY = 3
 #: ``target_cam`` is clipped to this many metres per axis (the desk lies well inside it).
 TARGET_CAM_RANGE = 3.0
 
+#: The base parks this far (m) before the desk centre, facing it: ``ARM_DESK_VIEW`` is calibrated for it.
+DESK_STANDOFF = 0.75
+
+#: The parked base: the dynamic model (the arm's motors and contacts are simulated), locked by ``park()``.
+PARKED_BASE = BaseConfig(model="dynamic")
+
+#: ``render()``'s default view: from behind the robot's right, 1 m from the hand, onto the gripper and the desk objects.
+DESK_CAMERA = RenderCamera(distance=1.05, yaw=55.0, pitch=-32.0, target=(0.7, 0.0, 0.62), fov=55.0)
+
+
+@dataclass(frozen=True)
+class TrackGraspTaskConfig:
+    """The tracking-grasp task of TrackGrasp-v0.
+
+    Attributes:
+        target: object name to grasp (one of the scenario's), or None for one drawn at every reset.
+        object_speed: target speed on the desk, m/s.
+        motion: ``"linear"``, ``"random_walk"`` or ``"conveyor"``.
+        turn_std: heading diffusion of ``random_walk``, rad/sqrt(s).
+        obs_mode: ``"state"``, ``"detection"`` or ``"rgbd"``.
+        lift_height: success height of the target's bottom above the desk, m.
+        hold_time: how long it must stay there, s.
+    """
+
+    target: str | None = None
+    object_speed: float = 0.05
+    motion: str = "linear"
+    turn_std: float = 1.0
+    obs_mode: str = "state"
+    lift_height: float = 0.05
+    hold_time: float = 1.0
+
+    def __post_init__(self) -> None:
+        if self.target is not None and not (isinstance(self.target, str) and self.target):
+            fail(self, "target", "an object name (a string) or None")
+        check_choice(self, "motion", MOTIONS)
+        check_choice(self, "obs_mode", OBS_MODES)
+        for name, unit in (("object_speed", "m/s"), ("turn_std", "rad/sqrt(s)"), ("lift_height", "m"),
+                           ("hold_time", "s")):
+            check_number(self, name, low=0.0, unit=unit)
+
+
+@dataclass(frozen=True)
+class ArmControlConfig:
+    """How actions command the UR5e.
+
+    Attributes:
+        control: ``"ee_twist"`` (TCP twist) or ``"joint_velocity"``.
+        control_hz: env steps per second; must divide the simulator's physics rate (``SimClient.time_step``).
+        max_tcp_speed: action bound of the linear TCP twist, m/s.
+        max_tcp_angular_speed: action bound of the angular TCP twist, rad/s.
+        max_joint_speed: action bound of the joint velocities, rad/s (UR5e limit pi).
+    """
+
+    control: str = "ee_twist"
+    control_hz: float = 20.0
+    max_tcp_speed: float = 0.25
+    max_tcp_angular_speed: float = 1.0
+    max_joint_speed: float = 1.5
+
+    def __post_init__(self) -> None:
+        check_choice(self, "control", CONTROLS)
+        check_number(self, "control_hz", low=0.0, low_open=True, unit="Hz")
+        check_number(self, "max_tcp_speed", low=0.0, low_open=True, unit="m/s")
+        check_number(self, "max_tcp_angular_speed", low=0.0, low_open=True, unit="rad/s")
+        check_number(self, "max_joint_speed", low=0.0, low_open=True, high=math.pi, unit="rad/s, the UR5e limit")
+
+
+@dataclass(frozen=True)
+class TrackGraspConfig:
+    """Every setting of TrackGrasp-v0, one part per dataclass; the defaults are the env's."""
+
+    task: TrackGraspTaskConfig = field(default_factory=TrackGraspTaskConfig)
+    arm: ArmControlConfig = field(default_factory=ArmControlConfig)
+    camera: CameraConfig = field(default_factory=CameraConfig)
+    detection: DetectionConfig = field(default_factory=DetectionConfig)
+    render: RenderConfig = field(default_factory=lambda: RenderConfig(camera=DESK_CAMERA))
+
+
+#: The env's keyword arguments: each names one field of one part of :class:`TrackGraspConfig`.
+KWARGS = KwargTable("TrackGraspEnv", TrackGraspConfig, {
+    "target": ("task", "target"),
+    "object_speed": ("task", "object_speed"),
+    "motion": ("task", "motion"),
+    "turn_std": ("task", "turn_std"),
+    "obs_mode": ("task", "obs_mode"),
+    "control": ("arm", "control"),
+    "control_hz": ("arm", "control_hz"),
+    "camera_size": ("camera", "size"),
+    "lighting": ("camera", "lighting"),
+    "detection_jitter_px": ("detection", "jitter_px"),
+    "detection_miss_prob": ("detection", "miss_prob"),
+    "detection_contrast_scale": ("detection", "contrast_scale"),
+    "max_tcp_speed": ("arm", "max_tcp_speed"),
+    "max_tcp_angular_speed": ("arm", "max_tcp_angular_speed"),
+    "max_joint_speed": ("arm", "max_joint_speed"),
+    "lift_height": ("task", "lift_height"),
+    "hold_time": ("task", "hold_time"),
+    "render_size": ("render", "size"),
+    "render_camera": ("render", "camera"),
+})
+
 
 class TrackGraspEnv(MobimanipEnv):
     """Dynamic tracking grasp (paper Sec. 3.2.2 and 4.3.3).
 
     ## Description
-    The base is parked (locked: it neither rolls nor tips) 0.75 m before the desk centre; the objects of
-    Fig. 11 stand on the desk and one of them, the target, moves on the desk surface (an operator pushing
+    The base is parked (locked: it neither rolls nor tips) ``DESK_STANDOFF`` (0.75 m) before the desk centre; the
+    objects of Fig. 11 stand on the desk and one of them, the target, moves on the desk surface (an operator pushing
     it, or a conveyor). The arm must keep it in view, grasp it with the 2F-85-like gripper and lift it.
-    Physics runs at 240 Hz; the env steps at the controller's rate (``control_hz``, 20 Hz by default).
+    Physics runs at the simulator's rate (``SimClient.time_step``, 240 Hz); the env steps at the controller's rate
+    (``control_hz``, 20 Hz by default).
     While the target is moved it is carried kinematically, like an operator's hand; at the first touch of
     a finger it is let go (keeping its velocity), and from then on the physics alone moves and holds it.
 
@@ -76,6 +192,17 @@ class TrackGraspEnv(MobimanipEnv):
     Terminated on success (the target's bottom at least ``lift_height`` above the desk, grasped, for
     ``hold_time`` s) or when the target falls off the desk. Truncated by the ``TimeLimit`` (400 steps).
 
+    ## Arguments
+    ``render_mode`` (``"rgb_array"``, ``"human"`` or None) and ``scenario`` (a scenario YAML path; None for the
+    paper's lobby), then keywords that map by name onto the fields of :class:`TrackGraspConfig`'s parts:
+    :class:`TrackGraspTaskConfig` (``task``), :class:`ArmControlConfig` (``arm``),
+    :class:`~mobimanip.envs.config.CameraConfig` (``camera``), :class:`~mobimanip.envs.config.DetectionConfig`
+    (``detection``) and :class:`~mobimanip.envs.config.RenderConfig` (``render``; by default ``DESK_CAMERA``, a
+    view of the desk and the hand), whose docstrings give the meaning and units. A part's name takes a whole
+    dataclass or a mapping of its fields. An unknown keyword raises ``ValueError``.
+
+    {kwargs_table}
+
     ## Info
     ``is_success``, ``tracking_error_px`` (target centre to image centre, px; NaN when out of view),
     ``tracking_error_m`` (TCP to target centre, m), ``manipulability`` (sqrt det(J J^T), Eq. 14),
@@ -88,97 +215,53 @@ class TrackGraspEnv(MobimanipEnv):
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array", "human"], "render_fps": 20}
 
-    def __init__(
-        self,
-        render_mode: str | None = None,
-        scenario: str | Path | None = None,
-        target: str | None = None,
-        object_speed: float = 0.05,
-        motion: str = "linear",
-        turn_std: float = 1.0,
-        obs_mode: str = "state",
-        control: str = "ee_twist",
-        control_hz: float = 20.0,
-        camera_size: Sequence[int] = (128, 128),
-        lighting: str = "normal",
-        detection_jitter_px: float = 1.5,
-        detection_miss_prob: float = 0.05,
-        detection_contrast_scale: float = 3.0,
-        max_tcp_speed: float = 0.25,
-        max_tcp_angular_speed: float = 1.0,
-        max_joint_speed: float = 1.5,
-        lift_height: float = 0.05,
-        hold_time: float = 1.0,
-    ) -> None:
+    #: The keyword table (subclasses such as the PettingZoo env's check their keywords against it).
+    kwargs_table: ClassVar[KwargTable] = KWARGS
+
+    def __init__(self, render_mode: str | None = None, scenario: str | Path | None = None, **kwargs: Any) -> None:
         """
         Args:
             render_mode: ``"rgb_array"``, ``"human"`` or None.
             scenario: scenario YAML path; None for the paper's lobby.
-            target: object name to grasp, or None for one drawn at every reset.
-            object_speed: target speed on the desk, m/s.
-            motion: ``"linear"``, ``"random_walk"`` or ``"conveyor"``.
-            turn_std: heading diffusion of ``random_walk``, rad/sqrt(s).
-            obs_mode: ``"state"``, ``"detection"`` or ``"rgbd"``.
-            control: ``"ee_twist"`` or ``"joint_velocity"``.
-            control_hz: env steps per second (the physics runs at 240 Hz).
-            camera_size: ``(width, height)`` of the wrist camera, px.
-            lighting: ``"high"``, ``"normal"`` or ``"dark"`` (Table 3).
-            detection_jitter_px: std of the bounding-box jitter, px.
-            detection_miss_prob: probability that a visible target is not detected in a frame.
-            detection_contrast_scale: faint targets are missed more: the recall falls as
-                ``1 - exp(-CNR / scale)`` with the target's contrast-to-noise ratio (0 turns it off; see
-                :func:`mobimanip.sim.sensors.detect_from_mask`).
-            max_tcp_speed: action bound of the linear TCP twist, m/s.
-            max_tcp_angular_speed: action bound of the angular TCP twist, rad/s.
-            max_joint_speed: action bound of the joint velocities, rad/s (UR5e limit pi).
-            lift_height: success height of the target's bottom above the desk, m.
-            hold_time: how long it must stay there, s.
+            **kwargs: the keywords of the class docstring's list, or whole parts (``camera=CameraConfig(...)``).
+
+        Raises:
+            ValueError: for an unknown keyword (naming the closest valid one) or a bad value (naming the keyword,
+                its config field, the value and what was expected).
         """
-        super().__init__(render_mode, scenario, base_model="dynamic")
+        self.config: TrackGraspConfig = self.kwargs_table.build(kwargs)
+        super().__init__(render_mode, scenario, PARKED_BASE, self.config.render)
         try:
-            self._configure(target, object_speed, motion, turn_std, obs_mode, control, control_hz, camera_size,
-                            lighting, detection_jitter_px, detection_miss_prob, detection_contrast_scale,
-                            max_tcp_speed,
-                            max_tcp_angular_speed, max_joint_speed, lift_height, hold_time)
+            self._configure(self.config)
         except BaseException:
             self.close()
             raise
 
-    def _configure(self, target, object_speed, motion, turn_std, obs_mode, control, control_hz, camera_size,
-                   lighting, detection_jitter_px, detection_miss_prob, detection_contrast_scale, max_tcp_speed,
-                   max_tcp_angular_speed,
-                   max_joint_speed, lift_height, hold_time) -> None:
+    def _configure(self, config: TrackGraspConfig) -> None:
+        task, arm, detection = config.task, config.arm, config.detection
         names = self.world.object_names
-        if target is not None and target not in names:
-            raise ValueError(f"target must be one of {list(names)} or None, got {target!r}")
-        for name, value, allowed in (("motion", motion, MOTIONS), ("obs_mode", obs_mode, OBS_MODES),
-                                     ("control", control, CONTROLS)):
-            if value not in allowed:
-                raise ValueError(f"{name} must be one of {allowed}, got {value!r}")
-        for name, value in (("object_speed", object_speed), ("turn_std", turn_std), ("lift_height", lift_height),
-                            ("hold_time", hold_time), ("detection_jitter_px", detection_jitter_px),
-                            ("detection_contrast_scale", detection_contrast_scale)):
-            if not (math.isfinite(value) and value >= 0):
-                raise ValueError(f"{name} must be a non-negative number, got {value!r}")
-        if not 0 < control_hz <= 240 or 240 % control_hz:
-            raise ValueError(f"control_hz must divide the 240 Hz physics rate, got {control_hz!r}")
-        if not 0 < max_joint_speed <= math.pi:
-            raise ValueError(f"max_joint_speed must lie in (0, pi] rad/s (the UR5e limit), got {max_joint_speed!r}")
-        if not 0 <= detection_miss_prob <= 1:
-            raise ValueError(f"detection_miss_prob must lie in [0, 1], got {detection_miss_prob!r}")
-        self.target_choice, self.motion, self.obs_mode, self.control = target, motion, obs_mode, control
-        self.object_speed, self.turn_std = float(object_speed), float(turn_std)
-        self.control_dt = 1.0 / control_hz
-        self.substeps = round(240 / control_hz)
-        self.lift_height, self.hold_time = float(lift_height), float(hold_time)
-        self.jitter_px, self.miss_prob = float(detection_jitter_px), float(detection_miss_prob)
-        self.contrast_scale = float(detection_contrast_scale)
-        self.camera = WristCamera(self.sim, int(camera_size[0]), int(camera_size[1]), lighting=lighting)
+        if task.target is not None and task.target not in names:
+            raise ValueError(f"{type(self).__name__}: target must be one of {list(names)} or None, "
+                             f"got {task.target!r}")
+        physics_hz = 1.0 / self.sim.time_step
+        substeps = physics_hz / arm.control_hz
+        if not (substeps >= 1 and math.isclose(substeps, round(substeps), rel_tol=0.0, abs_tol=1e-9)):
+            raise ValueError(f"{type(self).__name__}: control_hz must divide the {physics_hz:g} Hz physics rate "
+                             f"(SimClient.time_step), got {arm.control_hz!r}")
+        self.target_choice, self.motion, self.obs_mode = task.target, task.motion, task.obs_mode
+        self.control = arm.control
+        self.object_speed, self.turn_std = task.object_speed, task.turn_std
+        self.control_dt = 1.0 / arm.control_hz
+        self.substeps = round(substeps)
+        self.lift_height, self.hold_time = task.lift_height, task.hold_time
+        self.jitter_px, self.miss_prob = detection.jitter_px, detection.miss_prob
+        self.contrast_scale = detection.contrast_scale
+        self.camera = WristCamera(self.sim, *config.camera.size, lighting=config.camera.lighting)
         desk = self.scenario.desk
         self.desk_top = desk.size[2]
         self._desk_lo = np.array(desk.center) - np.array(desk.size[:2]) / 2
         self._desk_hi = np.array(desk.center) + np.array(desk.size[:2]) / 2
-        self.base_pose = np.array([desk.center[0] - 0.75, desk.center[1], 0.0])
+        self.base_pose = np.array([desk.center[0] - DESK_STANDOFF, desk.center[1], 0.0])
         self.robot.set_pose(self.base_pose)
         self.robot.park()
         self.robot.set_arm(ARM_DESK_VIEW)
@@ -194,10 +277,10 @@ class TrackGraspEnv(MobimanipEnv):
         self._snapshot()
         self._heights = {o.name: o.standing_height for o in self.scenario.objects}
 
-        if control == "ee_twist":
-            high = np.r_[[max_tcp_speed] * 3, [max_tcp_angular_speed] * 3, 1.0].astype(np.float32)
+        if arm.control == "ee_twist":
+            high = np.r_[[arm.max_tcp_speed] * 3, [arm.max_tcp_angular_speed] * 3, 1.0].astype(np.float32)
         else:
-            high = np.r_[[max_joint_speed] * 6, 1.0].astype(np.float32)
+            high = np.r_[[arm.max_joint_speed] * 6, 1.0].astype(np.float32)
         self.action_space = spaces.Box(-high, high, dtype=np.float32)
         lower, upper = self.robot.arm_lower.astype(np.float32), self.robot.arm_upper.astype(np.float32)
         vmax = self.robot.arm_max_velocity.astype(np.float32) * 2  # motors may overshoot briefly
@@ -207,9 +290,9 @@ class TrackGraspEnv(MobimanipEnv):
             "gripper": spaces.Box(0.0, 2 * assets.FINGER_STROKE + 0.01, (1,), np.float32),
         }
         w, h = self.camera.width, self.camera.height
-        if obs_mode == "state":
+        if task.obs_mode == "state":
             obs["target_cam"] = spaces.Box(-TARGET_CAM_RANGE, TARGET_CAM_RANGE, (3,), np.float32)
-        elif obs_mode == "detection":
+        elif task.obs_mode == "detection":
             obs["detection"] = spaces.Box(np.zeros(6, np.float32),
                                           np.array([w, h, w, h, self.camera.far, 1.0], np.float32), dtype=np.float32)
         else:
@@ -396,3 +479,6 @@ class TrackGraspEnv(MobimanipEnv):
                 self.camera.capture(*camera_pose, rng, segmentation=segmentation)
 
         return call
+
+
+document_kwargs(TrackGraspEnv, KWARGS)

@@ -10,6 +10,7 @@ and the arm's motors and contacts see it move.
 from __future__ import annotations
 
 import copy
+import dataclasses
 import math
 from collections.abc import Sequence
 from typing import Any, ClassVar
@@ -20,6 +21,7 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
 from mobimanip.envs.base import validate_action
+from mobimanip.envs.track_grasp import KWARGS as TRACK_GRASP_KWARGS
 from mobimanip.envs.track_grasp import TrackGraspEnv
 from mobimanip.sim import assets
 from mobimanip.sim.robot import WHEEL_TORQUE, yaw_quaternion
@@ -36,6 +38,13 @@ ODOMETRY_MARGIN = 2.0
 
 #: Upper bound of the ``manipulability`` observation (the UR5e's sqrt(det(J J^T)) stays below 0.1).
 MANIPULABILITY_HIGH = 1.0
+
+#: The keywords of :class:`BaseArmParallelEnv`'s signature and ``scenario``; every other one is in TrackGraspEnv's
+#: keyword table.
+OWN_KWARGS = ("render_mode", "scenario", "max_cycles", "max_base_speed", "max_base_angular_speed")
+
+#: TrackGraspEnv's keyword table, naming this env in its errors.
+KWARGS = dataclasses.replace(TRACK_GRASP_KWARGS, env_name="base_arm_v0")
 
 
 def unicycle_step(pose: Sequence[float], twist: Sequence[float], dt: float) -> np.ndarray:
@@ -227,12 +236,14 @@ class BaseArmParallelEnv(ParallelEnv):
     ``(v, omega)``) and ``base_blocked`` (a motion was refused this step). Ground truth: for evaluation only.
 
     ## Arguments
-    * ``render_mode``: ``"rgb_array"`` (320 x 240 view from behind the robot), ``"human"`` (PyBullet GUI) or None.
+    * ``render_mode``: ``"rgb_array"`` (TrackGrasp's view of the desk and the hand, following the base; see
+      ``render_size`` and ``render_camera``), ``"human"`` (PyBullet GUI) or None.
     * ``max_cycles``: steps until truncation (PettingZoo's name; ``parallel_api_test`` sets it).
     * ``max_base_speed``: bound of ``v``, m/s. ``max_base_angular_speed``: bound of ``omega``, rad/s.
-    * ``obs_mode``, ``control`` and every other keyword: :class:`~mobimanip.envs.track_grasp.TrackGraspEnv`'s
-      (``scenario``, ``target``, ``object_speed``, ``motion``, ``control_hz``, ``camera_size``, ``lighting``,
-      ...).
+    * ``obs_mode`` (here ``"detection"`` by default) and every other keyword of
+      :class:`~mobimanip.envs.track_grasp.TrackGraspEnv` (``scenario``, ``target``, ``object_speed``, ``motion``,
+      ``control``, ``control_hz``, ``camera_size``, ``lighting``, ...), mapped by name onto its config dataclasses.
+      An unknown keyword raises ``ValueError`` naming it and the closest valid one.
 
     Seeding: only ``reset(seed=...)``; same seed and same actions give bitwise-identical observations.
 
@@ -244,8 +255,7 @@ class BaseArmParallelEnv(ParallelEnv):
                                           "render_fps": 20, "is_parallelizable": True}
 
     def __init__(self, render_mode: str | None = None, max_cycles: int = 400, max_base_speed: float = 0.3,
-                 max_base_angular_speed: float = 0.5, obs_mode: str = "detection", control: str = "ee_twist",
-                 **track_grasp_kwargs: Any) -> None:
+                 max_base_angular_speed: float = 0.5, obs_mode: str = "detection", **track_grasp_kwargs: Any) -> None:
         """
         Args:
             render_mode: ``"rgb_array"``, ``"human"`` or None.
@@ -253,13 +263,15 @@ class BaseArmParallelEnv(ParallelEnv):
             max_base_speed: action bound of the base's forward speed, m/s (at most the robot's 0.5 m/s).
             max_base_angular_speed: action bound of the base's yaw rate, rad/s (at most the robot's 1 rad/s).
             obs_mode: TrackGrasp's observation mode of the arm (``"detection"``, ``"state"`` or ``"rgbd"``).
-            control: TrackGrasp's arm control (``"ee_twist"`` or ``"joint_velocity"``).
-            **track_grasp_kwargs: further :class:`~mobimanip.envs.track_grasp.TrackGraspEnv` arguments.
+            **track_grasp_kwargs: further :class:`~mobimanip.envs.track_grasp.TrackGraspEnv` keywords, by name.
+
+        Raises:
+            ValueError: for an unknown keyword (naming it and the closest valid one) or a bad value.
         """
+        KWARGS.check_names(track_grasp_kwargs, extra=OWN_KWARGS)
         if int(max_cycles) != max_cycles or max_cycles < 1:
             raise ValueError(f"max_cycles must be a positive integer, got {max_cycles!r}")
-        self.track_env = MobileTrackGraspEnv(render_mode=render_mode, obs_mode=obs_mode, control=control,
-                                             **track_grasp_kwargs)
+        self.track_env = MobileTrackGraspEnv(render_mode=render_mode, obs_mode=obs_mode, **track_grasp_kwargs)
         try:
             robot = self.track_env.robot
             for name, value, limit in (("max_base_speed", max_base_speed, robot.max_linear_speed),
