@@ -217,6 +217,23 @@ def test_render_follows_the_base() -> None:
         seen.close()
 
 
+def test_the_robot_limits_and_records_a_driven_base_through_public_methods() -> None:
+    """What the weld-driven base needs of the robot: ``limit_twist`` and ``set_base_state`` (no private reach)."""
+    scene = base_arm_v0.parallel_env()
+    try:
+        robot = scene.track_env.robot
+        robot.set_base_state((1.0, 2.0, 0.5))
+        assert np.array_equal(robot.pose, [1.0, 2.0, 0.5]) and np.array_equal(robot.twist, [0.0, 0.0])
+        dt = 0.1  # from rest, 1 m/s^2 and 2.5 rad/s^2 allow 0.1 m/s and 0.25 rad/s; the command is clipped first
+        assert np.allclose(robot.limit_twist(np.array([5.0, -5.0]), dt), [0.1, -0.25])
+        robot.set_base_state((1.0, 2.0, 0.5), (0.45, 0.9))
+        assert np.allclose(robot.limit_twist(np.array([5.0, 5.0]), dt), [0.5, 1.0])  # the speed limits
+        position, _ = scene.track_env.sim.base_pose("robot")
+        assert abs(position[0] - 1.0) > 0.1  # set_base_state moved nothing in the simulator
+    finally:
+        scene.close()
+
+
 def test_unicycle_and_wheel_odometry() -> None:
     assert np.allclose(unicycle_step((1.0, 2.0, 0.0), (0.5, 0.0), 2.0), (2.0, 2.0, 0.0))
     quarter = unicycle_step((0.0, 0.0, 0.0), (math.pi / 2, math.pi / 2), 1.0)  # a quarter circle of radius 1

@@ -95,3 +95,56 @@ def test_rgbd_frames_have_the_configured_size_and_lighting() -> None:
 def test_bad_kwargs_are_named(kwargs: dict, message: str) -> None:
     with pytest.raises(ValueError, match=message):
         gym.make(ENV_ID, **kwargs)
+
+
+def _project(view: tuple, projection: tuple, point: np.ndarray, size: tuple[int, int]) -> tuple[float, float]:
+    """Pixel ``(u, v)`` of a world point in an OpenGL view (column-major matrices, as pybullet gives them)."""
+    clip = np.reshape(projection, (4, 4), order="F") @ np.reshape(view, (4, 4), order="F") @ np.r_[point, 1.0]
+    x, y = clip[:2] / clip[3]
+    return (x + 1) / 2 * size[0], (1 - y) / 2 * size[1]
+
+
+def test_the_default_render_frames_the_desk_and_the_hand() -> None:
+    env = gym.make(ENV_ID, render_mode="rgb_array", target="tennis_ball", object_speed=0.0)
+    env.reset(seed=0)
+    inner = env.unwrapped
+    try:
+        width, height = inner.render_config.size
+        assert env.render().shape == (height, width, 3)
+        view, projection = inner.render_matrices()
+        _, _, segmentation = inner.sim.camera_image(width, height, view, projection, {}, segmentation=True)
+        ball_pixels = int((segmentation == inner.sim.bodies["tennis_ball"]).sum())
+        tcp, _ = inner.robot.link_pose(assets.TCP_LINK)
+        u, v = _project(view, projection, tcp, (width, height))
+        eye, _ = inner.render_config.camera.eye_and_target(inner.robot.pose)
+        desk = inner.scenario.desk
+        corners = [(desk.center[0] + dx * desk.size[0] / 2, desk.center[1] + dy * desk.size[1] / 2, desk.size[2])
+                   for dx in (-1, 1) for dy in (-1, 1)]
+        inside = [0 <= cu < width and 0 <= cv < height
+                  for cu, cv in (_project(view, projection, np.array(c), (width, height)) for c in corners)]
+    finally:
+        env.close()
+    assert ball_pixels >= 100  # a 6.7 cm ball some 14 px across (the first release's chase view showed none)
+    assert 0.05 * width < u < 0.95 * width and 0.05 * height < v < 0.95 * height  # the hand is in view
+    assert np.linalg.norm(tcp - eye) < 1.5  # and near: the 85 mm gripper spans over 10 px
+    assert sum(inside) >= 2  # the desk fills the frame's lower part
+
+
+def test_substeps_follow_the_simulators_time_step(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The physics rate has one home, ``SimClient.time_step``: at 120 Hz a 20 Hz env takes 6 substeps."""
+    import mobimanip.envs.base
+    from mobimanip.envs.track_grasp import TrackGraspEnv
+    from mobimanip.sim.client import SimClient
+
+    class CoarseSim(SimClient):
+        def __init__(self, gui: bool = False) -> None:
+            super().__init__(gui, time_step=1.0 / 120.0)
+
+    monkeypatch.setattr(mobimanip.envs.base, "SimClient", CoarseSim)
+    env = TrackGraspEnv(control_hz=20.0)
+    try:
+        assert env.substeps == 6 and env.substeps * env.sim.time_step == pytest.approx(env.control_dt)
+    finally:
+        env.close()
+    with pytest.raises(ValueError, match=r"control_hz must divide the 120 Hz physics rate"):
+        TrackGraspEnv(control_hz=240.0)

@@ -93,6 +93,7 @@ def bench_env(env_id: str, seconds: float = 3.0, seed: int = 0, rounds: int = 10
 def bench_raw(seconds: float = 3.0, camera_size: tuple[int, int] = (128, 128)) -> dict[str, float]:
     """The simulator alone in the paper's lobby: physics steps, lidar scans and wrist-camera frames per second."""
     from mobimanip.envs.localization import LocalizationEnv
+    from mobimanip.envs.track_grasp import DESK_STANDOFF
     from mobimanip.sim.robot import ARM_DESK_VIEW
     from mobimanip.sim.sensors import WristCamera
 
@@ -105,7 +106,7 @@ def bench_raw(seconds: float = 3.0, camera_size: tuple[int, int] = (128, 128)) -
                                                                             env.robot.pose[2]))
         scans = _rate(lambda: env.sim.raw_ray_test(ray_from, ray_to, num_threads=lidar.num_threads), seconds)
         # Park in front of the desk with the camera looking down at the objects.
-        env.robot.set_pose((desk.center[0] - 0.75, desk.center[1], 0.0))
+        env.robot.set_pose((desk.center[0] - DESK_STANDOFF, desk.center[1], 0.0))
         env.robot.set_arm(ARM_DESK_VIEW)
         camera = WristCamera(env.sim, *camera_size)
         position, rotation = env.robot.camera_pose()
