@@ -162,8 +162,9 @@ def test_bad_kwargs_raise_value_errors_that_name_them(kwargs: dict, message: str
 def test_prior_knowledge_files_exist_and_custom_scenarios_get_their_own(tmp_path) -> None:
     env = gym.make("mobimanip/Localization-v0")
     files = env.unwrapped.prior_knowledge()
+    assert all(p.is_file() for p in files.values())  # they live as long as the env
+    assert {"map_yaml", "landmarks", "robot_urdf", "lidar"} <= files.keys()
     env.close()
-    assert all(p.is_file() for p in files.values())
     custom = tmp_path / "lobby.yaml"
     custom.write_text(mobimanip.sim.scenario.DEFAULT_SCENARIO.read_text().replace("name: paper_lobby", "name: mine"))
     env = gym.make("mobimanip/Localization-v0", scenario=custom)

@@ -9,6 +9,7 @@ import pytest
 import mobimanip  # noqa: F401
 from mobimanip import policies
 from mobimanip.classical.localizers import TAMCLLocalizer, TrilaterationLocalizer
+from mobimanip.lidar_info import read_lidar_info
 from mobimanip.maps import load_landmarks, load_occupancy_map, packaged_map_dir
 from mobimanip.training.reproduce_localization import run_trace
 
@@ -19,6 +20,36 @@ def test_every_localization_policy_is_registered_for_the_env() -> None:
     names = {p.name: p for p in policies.list_policies()}
     for name in LOCALIZERS:
         assert names[name].env_ids == ("mobimanip/Localization-v0",)
+
+
+def test_localizers_take_the_lidar_geometry_the_env_publishes() -> None:
+    """With an 8 m lidar every no-return beam reads 8 m; a localizer modelling a 30 m scanner scored them as hits."""
+    env = gym.make("mobimanip/Localization-v0", lidar_range_max=8.0)
+    try:
+        obs, _ = env.reset(seed=0)
+        lidar = read_lidar_info(env.unwrapped.prior_knowledge()["lidar"])
+        assert (lidar.range_max, lidar.num_beams) == (8.0, 1440)
+        np.testing.assert_array_equal(lidar.angles(), env.unwrapped.lidar.angles)  # the beams as cast
+        ranges = obs["lidar"].astype(float)
+        no_return = ranges >= 8.0
+        assert no_return.sum() > 100  # the lobby is larger than 8 m: many beams see nothing
+        for name in ("amcl", "reflector-amcl", "t-amcl", "scan-matching"):
+            policy = policies.make(name, env)
+            np.testing.assert_array_equal(policy.angles, lidar.angles())
+            localizer = policy.make_localizer(np.random.default_rng(0))
+            if name == "scan-matching":
+                matcher = localizer.matcher.matcher  # the wrapper's Hector localizer's Gauss-Newton matcher
+                assert matcher.range_max == 8.0
+                points = matcher.scan_points(ranges, policy.angles)
+                reach = np.hypot(*points.T) - matcher.endpoint_offset  # the endpoints are lengthened by it
+                assert len(points) > 0 and reach.max() < 8.0  # no endpoint at the no-return range
+                continue
+            amcl = localizer.filter.amcl if name == "reflector-amcl" else localizer.filter
+            assert amcl.range_max == 8.0 and amcl.field.range_max == 8.0
+            used, _ = amcl.select_beams(ranges, policy.angles)
+            assert len(used) > 0 and used.max() < 8.0  # the no-return beams are not scored as hits
+    finally:
+        env.close()
 
 
 @pytest.mark.parametrize("seed", [0, 1])
@@ -71,11 +102,12 @@ def test_t_amcl_reinitialises_on_a_disagreeing_fix() -> None:
     landmarks = load_landmarks(packaged_map_dir() / "reflectors.yaml")
     env = gym.make("mobimanip/Localization-v0")
     obs, info = env.reset(seed=0)
+    lidar = read_lidar_info(env.unwrapped.prior_knowledge()["lidar"])
     env.close()
     truth = np.array(info["true_pose"])
     returns = obs["reflectors"][obs["reflector_mask"].astype(bool)].astype(float)
-    angles = -np.pi + 2 * np.pi * np.arange(1440) / 1440
-    loc = TAMCLLocalizer(occupancy, landmarks, rng=np.random.default_rng(0))
+    angles = lidar.angles()
+    loc = TAMCLLocalizer(occupancy, landmarks, rng=np.random.default_rng(0), range_max=lidar.range_max)
     loc.reset(truth + np.array([0.4, -0.3, 0.0]))  # a start guess 0.5 m off
     pose = loc.update(np.zeros(3), obs["lidar"].astype(float), angles, returns)
     assert loc.reinitialisations == 1

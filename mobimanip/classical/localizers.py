@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import math
 from abc import ABC, abstractmethod
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -92,15 +93,19 @@ class TrilaterationLocalizer(Localizer):
 
 
 class AMCLLocalizer(Localizer):
-    """nav2-style AMCL started from a Gaussian around the start-pose guess."""
+    """nav2-style AMCL started from a Gaussian around the start-pose guess.
+
+    ``range_max`` (m; a beam that reads it had no return) and ``laser_pose`` (``(x, y, yaw)`` of the scanner
+    in the base frame, m and rad) are the scanner's, as it publishes them (:mod:`mobimanip.lidar_info`).
+    """
 
     name = "amcl"
 
     def __init__(self, occupancy: OccupancyMap, params: AMCLParams | None = None,
-                 rng: np.random.Generator | None = None, initial_pose_std=INITIAL_POSE_STD,
-                 range_max: float = 30.0) -> None:
+                 rng: np.random.Generator | None = None, initial_pose_std=INITIAL_POSE_STD, *,
+                 range_max: float, laser_pose: Sequence[float] = (0.0, 0.0, 0.0)) -> None:
         super().__init__()
-        self.filter = AMCL(occupancy, params, rng=rng, range_max=range_max)
+        self.filter = AMCL(occupancy, params, rng=rng, laser_pose=laser_pose, range_max=range_max)
         self.initial_cov = np.diag(np.square(initial_pose_std))
 
     def reset(self, initial_pose: np.ndarray) -> None:
@@ -121,8 +126,9 @@ class TAMCLLocalizer(AMCLLocalizer):
 
     def __init__(self, occupancy: OccupancyMap, landmarks: Landmarks, params: AMCLParams | None = None,
                  rng: np.random.Generator | None = None, initial_pose_std=INITIAL_POSE_STD,
-                 reinit_distance: float = 0.05, reinit_angle: float = 0.10, range_max: float = 30.0) -> None:
-        super().__init__(occupancy, params, rng, initial_pose_std, range_max)
+                 reinit_distance: float = 0.05, reinit_angle: float = 0.10, *, range_max: float,
+                 laser_pose: Sequence[float] = (0.0, 0.0, 0.0)) -> None:
+        super().__init__(occupancy, params, rng, initial_pose_std, range_max=range_max, laser_pose=laser_pose)
         self.trilateration = TrilaterationLocalizer(landmarks)
         self.reinit_distance, self.reinit_angle = reinit_distance, reinit_angle
         self.reinitialisations = 0
@@ -141,15 +147,18 @@ class TAMCLLocalizer(AMCLLocalizer):
 
 
 class ReflectorAMCLLocalizer(Localizer):
-    """The paper's improved AMCL (Algorithm 1), see :mod:`mobimanip.classical.reflector_amcl`."""
+    """The paper's improved AMCL (Algorithm 1), see :mod:`mobimanip.classical.reflector_amcl`; ``range_max`` and
+    ``laser_pose`` as :class:`AMCLLocalizer`'s."""
 
     name = "reflector-amcl"
 
     def __init__(self, occupancy: OccupancyMap, landmarks: Landmarks, params: AMCLParams | None = None,
                  reflector_params: ReflectorAMCLParams | None = None, rng: np.random.Generator | None = None,
-                 initial_pose_std=INITIAL_POSE_STD, range_max: float = 30.0) -> None:
+                 initial_pose_std=INITIAL_POSE_STD, *, range_max: float,
+                 laser_pose: Sequence[float] = (0.0, 0.0, 0.0)) -> None:
         super().__init__()
-        self.filter = ReflectorAMCL(occupancy, landmarks, params, reflector_params, rng=rng, range_max=range_max)
+        self.filter = ReflectorAMCL(occupancy, landmarks, params, reflector_params, rng=rng, range_max=range_max,
+                                    laser_pose=laser_pose)
         self.initial_cov = np.diag(np.square(initial_pose_std))
 
     def reset(self, initial_pose: np.ndarray) -> None:
@@ -163,13 +172,16 @@ class ReflectorAMCLLocalizer(Localizer):
 
 
 class ScanMatchingLocalizer(Localizer):
-    """Hector-SLAM-style scan-to-map matching (Gauss-Newton on a multi-resolution map), odometry-predicted."""
+    """Hector-SLAM-style scan-to-map matching (Gauss-Newton on a multi-resolution map), odometry-predicted.
+
+    ``range_max``: the scanner's maximum range, m (beams that read it had no return); ``kwargs``: the matcher's.
+    """
 
     name = "scan-matching"
 
-    def __init__(self, occupancy: OccupancyMap, **kwargs: Any) -> None:
+    def __init__(self, occupancy: OccupancyMap, *, range_max: float, **kwargs: Any) -> None:
         super().__init__()
-        self.matcher = _HectorLocalizer(occupancy, **kwargs)
+        self.matcher = _HectorLocalizer(occupancy, range_max=range_max, **kwargs)
 
     def reset(self, initial_pose: np.ndarray) -> None:
         self.matcher.reset(np.asarray(initial_pose, float))

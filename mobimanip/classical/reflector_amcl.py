@@ -42,6 +42,7 @@ Where the paper is ambiguous we chose what makes the method work, and say so:
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -165,14 +166,15 @@ class ReflectorAMCL:
         params: Algorithm 1 parameters.
         rng: random generator.
         range_max: the lidar's maximum range, m.
+        laser_pose: ``(x, y, yaw)`` of the lidar in the base frame (m, rad), for the scan's likelihood.
     """
 
     def __init__(self, occupancy: OccupancyMap, landmarks: Landmarks, amcl_params: AMCLParams | None = None,
                  params: ReflectorAMCLParams | None = None, rng: np.random.Generator | None = None,
-                 range_max: float = 30.0) -> None:
+                 range_max: float = 30.0, laser_pose: Sequence[float] = (0.0, 0.0, 0.0)) -> None:
         self.params = params or ReflectorAMCLParams()
         self.rng = rng if rng is not None else np.random.default_rng()
-        self.amcl = AMCL(occupancy, amcl_params, rng=self.rng, range_max=range_max)
+        self.amcl = AMCL(occupancy, amcl_params, rng=self.rng, laser_pose=laser_pose, range_max=range_max)
         self.library = TriangleLibrary(landmarks, tolerance=self.params.match_tolerance)
         self.last_fix: np.ndarray | None = None
         self.last_status = "init"

@@ -25,6 +25,8 @@ from mobimanip.envs.config import (
     document_kwargs,
     fail,
 )
+from mobimanip.lidar_info import LidarInfo, write_lidar_info
+from mobimanip.sim import assets
 from mobimanip.sim.scenario import Region
 from mobimanip.sim.sensors import Lidar, ReflectorSensor, WheelOdometry, wrap_angle
 
@@ -134,7 +136,8 @@ class LocalizationEnv(MobimanipEnv):
     A ``Dict``:
 
     * ``lidar`` ``(lidar_beams,)`` float32: NAV350-like ranges in metres, beam ``k`` at bearing
-      ``-pi + k * 2pi/lidar_beams`` in the base frame; no return reads ``lidar_range_max``.
+      ``-pi + k * 2pi/lidar_beams`` in the base frame; no return reads ``lidar_range_max``. The scanner's
+      geometry is published in ``prior_knowledge()["lidar"]`` (:mod:`mobimanip.lidar_info`).
     * ``reflectors`` ``(16, 2)`` float32: ``(range m, bearing rad)`` of the visible reflector posts,
       sorted by bearing, without ids; rows beyond ``reflector_mask`` are zero.
     * ``reflector_mask`` ``(16,)`` MultiBinary: which rows of ``reflectors`` are valid.
@@ -250,6 +253,21 @@ class LocalizationEnv(MobimanipEnv):
     @staticmethod
     def _pose_or_none(pose: tuple[float, float, float] | None) -> np.ndarray | None:
         return None if pose is None else np.asarray(pose, dtype=float)
+
+    def lidar_info(self) -> LidarInfo:
+        """The scanner's geometry as a real robot's driver publishes it (beams, range, mounting in base_link)."""
+        lidar = self.lidar
+        return LidarInfo(lidar.num_beams, lidar.angle_min, lidar.angle_increment, lidar.range_min, lidar.range_max,
+                         self.control_dt, tuple(float(v) for v in self.robot.lidar_offset), 0.0, assets.LIDAR_LINK)
+
+    def prior_knowledge(self) -> dict[str, Path]:
+        """The base class's files plus ``lidar``: the scanner's published geometry (:mod:`mobimanip.lidar_info`)."""
+        files = super().prior_knowledge()
+        path = self._files_dir() / "lidar.yaml"
+        if not path.is_file():
+            write_lidar_info(self.lidar_info(), path)
+        files["lidar"] = path
+        return files
 
     # -- sampling -------------------------------------------------------------------------------
     def _uniform_pose(self, region: Region) -> np.ndarray:

@@ -38,7 +38,7 @@ class DeadReckoningNavigator(Policy):
 
     name = "dead-reckoning"
 
-    def __init__(self, observation_space: gym.Space, action_space: gym.spaces.Box, control_dt: float = 0.125,
+    def __init__(self, observation_space: gym.Space, action_space: gym.spaces.Box, control_dt: float,
                  **controller_kwargs: Any) -> None:
         super().__init__(observation_space, action_space)
         self.controller_kwargs = {"max_linear_speed": float(action_space.high[0]),
@@ -62,8 +62,7 @@ class DeadReckoningNavigator(Policy):
 
 
 def make_dead_reckoning(env: gym.Env, **kwargs: Any) -> DeadReckoningNavigator:
-    dt = getattr(env.unwrapped, "control_dt", 0.125)
-    return DeadReckoningNavigator(env.observation_space, env.action_space, control_dt=dt, **kwargs)
+    return DeadReckoningNavigator(env.observation_space, env.action_space, env.unwrapped.control_dt, **kwargs)
 
 
 __all__ = ["DeadReckoningNavigator", "NavigatorState", "make_dead_reckoning"]

@@ -1,8 +1,10 @@
 """Navigators that dock on a localizer's estimate: one registered policy per localizer (Sec. 4.3.1).
 
-They read only observations and the files a real robot loads (the map and the reflector landmarks, from
-``env.unwrapped.prior_knowledge()``). Each episode gets a fresh localizer whose random generator is seeded
-from the policy's ``seed`` and the episode's first observation, so the same env seed gives the same run.
+They read only observations and the files a real robot loads (the map, the reflector landmarks and the lidar's
+published geometry, from ``env.unwrapped.prior_knowledge()``): the localizers' beam bearings, maximum range and
+mounting are the scanner's, never a copy of a default. Each episode gets a fresh localizer whose random
+generator is seeded from the policy's ``seed`` and the episode's first observation, so the same env seed gives
+the same run.
 """
 
 from __future__ import annotations
@@ -24,7 +26,8 @@ from mobimanip.classical.localizers import (
     TrilaterationLocalizer,
 )
 from mobimanip.classical.reflector_amcl import ReflectorAMCLParams
-from mobimanip.maps import load_landmarks, load_occupancy_map
+from mobimanip.lidar_info import LidarInfo, read_lidar_info
+from mobimanip.maps import Landmarks, OccupancyMap, load_landmarks, load_occupancy_map
 from mobimanip.policies.dead_reckoning import DeadReckoningNavigator, NavigatorState
 
 #: AMCL settings of the localization policies, where they differ from nav2's defaults: filter updates
@@ -50,20 +53,28 @@ class LocalizingNavigator(DeadReckoningNavigator):
         observation_space, action_space: the env's spaces.
         make_localizer: ``rng -> Localizer``, called at the start of every episode.
         name: the registered name.
-        seed: seeds the localizers' generators (with the episode's first observation).
+        lidar: the scanner's published geometry (``prior_knowledge()["lidar"]``); its beam bearings go with
+            every scan.
         control_dt: the env step, seconds.
+        seed: seeds the localizers' generators (with the episode's first observation).
         controller_kwargs: :class:`~mobimanip.classical.navigation.GoToPoseController` arguments.
+
+    Raises:
+        ValueError: if the published scanner has another number of beams than the ``lidar`` observation.
     """
 
     def __init__(self, observation_space: gym.Space, action_space: gym.spaces.Box,
-                 make_localizer: Callable[[np.random.Generator], Localizer], name: str, seed: int = 0,
-                 control_dt: float = 0.125, **controller_kwargs: Any) -> None:
+                 make_localizer: Callable[[np.random.Generator], Localizer], name: str, *, lidar: LidarInfo,
+                 control_dt: float, seed: int = 0, **controller_kwargs: Any) -> None:
         super().__init__(observation_space, action_space, control_dt, **{**DOCKING_CONTROLLER, **controller_kwargs})
+        beams = observation_space["lidar"].shape[0]
+        if lidar.num_beams != beams:
+            raise ValueError(f"the published lidar has {lidar.num_beams} beams, the lidar observation {beams}")
         self.make_localizer = make_localizer
         self.name = name
         self.seed = int(seed)
-        beams = observation_space["lidar"].shape[0]
-        self.angles = -math.pi + 2 * math.pi * np.arange(beams) / beams  # the env's documented beam layout
+        self.lidar = lidar
+        self.angles = lidar.angles()
 
     def estimate(self, observation: dict[str, np.ndarray], state: NavigatorState) -> np.ndarray:
         initial = np.asarray(observation["initial_pose"], float)
@@ -78,15 +89,21 @@ class LocalizingNavigator(DeadReckoningNavigator):
                                       np.asarray(observation["lidar"], float), self.angles, returns)
 
 
-def _prior(env: gym.Env):
+def _prior(env: gym.Env) -> tuple[OccupancyMap, Landmarks, LidarInfo]:
+    """The map, the reflector landmarks and the lidar's geometry, from the files the env publishes."""
     files = env.unwrapped.prior_knowledge()
-    return load_occupancy_map(files["map_yaml"]), load_landmarks(files["landmarks"])
+    return load_occupancy_map(files["map_yaml"]), load_landmarks(files["landmarks"]), read_lidar_info(files["lidar"])
+
+
+def _scanner(lidar: LidarInfo) -> dict[str, Any]:
+    """The localizers' keyword arguments that describe the scanner (maximum range, mounting)."""
+    return {"range_max": lidar.range_max, "laser_pose": lidar.laser_pose}
 
 
 def _navigator(env: gym.Env, name: str, make: Callable[[np.random.Generator], Localizer], seed: int,
-               controller: dict[str, Any] | None) -> LocalizingNavigator:
-    dt = getattr(env.unwrapped, "control_dt", 0.125)
-    return LocalizingNavigator(env.observation_space, env.action_space, make, name, seed, dt, **(controller or {}))
+               controller: dict[str, Any] | None, lidar: LidarInfo) -> LocalizingNavigator:
+    return LocalizingNavigator(env.observation_space, env.action_space, make, name, lidar=lidar,
+                               control_dt=env.unwrapped.control_dt, seed=seed, **(controller or {}))
 
 
 def _amcl_params(overrides: dict[str, Any] | None) -> AMCLParams:
@@ -96,43 +113,46 @@ def _amcl_params(overrides: dict[str, Any] | None) -> AMCLParams:
 def make_amcl(env: gym.Env, seed: int = 0, amcl: dict[str, Any] | None = None,
               controller: dict[str, Any] | None = None) -> LocalizingNavigator:
     """AMCL on the lidar scan (``amcl``: nav2 parameter overrides)."""
-    occupancy, _ = _prior(env)
+    occupancy, _, lidar = _prior(env)
     params = _amcl_params(amcl)
-    return _navigator(env, "amcl", lambda rng: AMCLLocalizer(occupancy, params, rng), seed, controller)
+    return _navigator(env, "amcl", lambda rng: AMCLLocalizer(occupancy, params, rng, **_scanner(lidar)), seed,
+                      controller, lidar)
 
 
 def make_reflector_amcl(env: gym.Env, seed: int = 0, amcl: dict[str, Any] | None = None,
                         reflector: dict[str, Any] | None = None,
                         controller: dict[str, Any] | None = None) -> LocalizingNavigator:
     """The paper's reflector-enhanced AMCL (``reflector``: :class:`ReflectorAMCLParams` overrides)."""
-    occupancy, landmarks = _prior(env)
+    occupancy, landmarks, lidar = _prior(env)
     params, rparams = _amcl_params(amcl), ReflectorAMCLParams(**(reflector or {}))
     return _navigator(env, "reflector-amcl",
-                      lambda rng: ReflectorAMCLLocalizer(occupancy, landmarks, params, rparams, rng), seed, controller)
+                      lambda rng: ReflectorAMCLLocalizer(occupancy, landmarks, params, rparams, rng, **_scanner(lidar)),
+                      seed, controller, lidar)
 
 
 def make_t_amcl(env: gym.Env, seed: int = 0, amcl: dict[str, Any] | None = None,
                 controller: dict[str, Any] | None = None) -> LocalizingNavigator:
     """AMCL re-initialised by trilateration when the two disagree."""
-    occupancy, landmarks = _prior(env)
+    occupancy, landmarks, lidar = _prior(env)
     params = _amcl_params(amcl)
-    return _navigator(env, "t-amcl", lambda rng: TAMCLLocalizer(occupancy, landmarks, params, rng), seed,
-                      controller)
+    return _navigator(env, "t-amcl", lambda rng: TAMCLLocalizer(occupancy, landmarks, params, rng, **_scanner(lidar)),
+                      seed, controller, lidar)
 
 
 def make_trilateration(env: gym.Env, seed: int = 0, controller: dict[str, Any] | None = None
                        ) -> LocalizingNavigator:
     """Reflector trilateration only (Eq. 1-2)."""
-    _, landmarks = _prior(env)
-    return _navigator(env, "trilateration", lambda rng: TrilaterationLocalizer(landmarks), seed, controller)
+    _, landmarks, lidar = _prior(env)
+    return _navigator(env, "trilateration", lambda rng: TrilaterationLocalizer(landmarks), seed, controller, lidar)
 
 
 def make_scan_matching(env: gym.Env, seed: int = 0, matcher: dict[str, Any] | None = None,
                        controller: dict[str, Any] | None = None) -> LocalizingNavigator:
     """Hector-SLAM-style scan-to-map matching."""
-    occupancy, _ = _prior(env)
-    return _navigator(env, "scan-matching", lambda rng: ScanMatchingLocalizer(occupancy, **(matcher or {})), seed,
-                      controller)
+    occupancy, _, lidar = _prior(env)
+    return _navigator(env, "scan-matching",
+                      lambda rng: ScanMatchingLocalizer(occupancy, range_max=lidar.range_max, **(matcher or {})),
+                      seed, controller, lidar)
 
 
 LOCALIZATION_POLICIES = {
