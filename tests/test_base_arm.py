@@ -83,31 +83,54 @@ def test_module_convention_and_spaces(env: BaseArmParallelEnv) -> None:
         env.action_space("wheel")
 
 
-def test_parallel_api_test_passes_without_warnings() -> None:
+@pytest.mark.parametrize("num_cycles", [25, pytest.param(1000, marks=pytest.mark.slow)])
+def test_parallel_api_test_passes_without_warnings(num_cycles: int) -> None:
+    """It sets ``max_cycles = num_cycles``: episodes run until they terminate or reach it. 1000 is its default
+    (two episodes of up to 1000 steps: minutes, so among the slow tests)."""
     par_env = base_arm_v0.parallel_env()
     try:
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
-            parallel_api_test(par_env, num_cycles=25)  # sets max_cycles = 25: every episode is truncated there
+            parallel_api_test(par_env, num_cycles=num_cycles)
         assert [str(w.message) for w in caught] == []
-        assert par_env.agents == [] and par_env.num_moves == 25
+        assert par_env.max_cycles == num_cycles and par_env.agents == [] and 0 < par_env.num_moves <= num_cycles
         with pytest.raises(RuntimeError, match="call reset"):
             par_env.step({})
     finally:
         par_env.close()
 
 
+def test_parallel_seed_test_at_its_default_length() -> None:
+    """500 cycles: a whole episode (400 steps) of random actions, in which the target leaves the camera's view;
+    every ``info`` value is finite (NaN != NaN failed the comparison), the flag says when it is unseen."""
+    parallel_seed_test(base_arm_v0.parallel_env)
+
+
 @pytest.mark.filterwarnings("ignore:Observation is not a NumPy array", "ignore:Observation space for each agent",
                             "ignore:We recommend agents to be named", "ignore:Agents have different observation")
-def test_parallel_seed_test_and_aec_api_test() -> None:
+def test_aec_api_test_at_its_default_length() -> None:
     """The AEC test's warnings are recommendations (Box spaces, ``player_0`` names) that Dict observations of a
     base and an arm cannot follow."""
-    parallel_seed_test(base_arm_v0.parallel_env, num_cycles=10)
     aec = base_arm_v0.env()
     try:
-        api_test(aec, num_cycles=10)
+        api_test(aec)
     finally:
         aec.close()
+
+
+def test_gymnasium_checks_the_driven_track_grasp_env() -> None:
+    from gymnasium.utils.env_checker import check_env
+
+    from mobimanip.envs.multi.base_arm import MobileTrackGraspEnv
+
+    inner = MobileTrackGraspEnv(obs_mode="detection")
+    try:
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            check_env(inner, skip_render_check=True)
+        assert [str(w.message) for w in caught] == []
+    finally:
+        inner.close()
 
 
 def test_same_seed_and_actions_give_bitwise_identical_rollouts(env: BaseArmParallelEnv) -> None:

@@ -21,7 +21,8 @@ ENV_IDS = list(mobimanip.ENV_IDS)
 #: The ground-truth metrics each stage's ``info`` carries (design.md: is_success plus the stage's metrics).
 INFO_KEYS = {
     "mobimanip/Localization-v0": {"true_pose", "position_error", "heading_error", "collision"},
-    "mobimanip/TrackGrasp-v0": {"true_pose", "tracking_error_px", "tracking_error_m", "manipulability", "grasped"},
+    "mobimanip/TrackGrasp-v0": {"true_pose", "tracking_error_px", "target_visible", "tracking_error_m",
+                                "manipulability", "grasped"},
 }
 
 
@@ -29,6 +30,15 @@ def _equal_obs(a: dict | np.ndarray, b: dict | np.ndarray) -> bool:
     if isinstance(a, dict):
         return a.keys() == b.keys() and all(np.array_equal(a[k], b[k]) for k in a)
     return np.array_equal(a, b)
+
+
+def _all_finite(value: object) -> bool:
+    """Every number in a (nested) info value is finite."""
+    if isinstance(value, dict):
+        return all(_all_finite(v) for v in value.values())
+    if isinstance(value, tuple | list | np.ndarray):
+        return all(_all_finite(v) for v in np.ravel(np.asarray(value, dtype=object)))
+    return not isinstance(value, float | np.floating) or math.isfinite(value)
 
 
 def _rollout(env: gym.Env, seed: int, steps: int) -> list:
@@ -81,6 +91,7 @@ def test_random_rollout_of_1000_steps_stays_in_spaces(env_id: str) -> None:
             assert math.isfinite(reward)
             assert isinstance(info["is_success"], bool)
             assert INFO_KEYS[env_id] <= info.keys()
+            assert _all_finite(info), info  # an undefined metric is a finite placeholder plus a flag
             if terminated or truncated:
                 episodes += 1
                 obs, info = env.reset()

@@ -97,6 +97,24 @@ def test_bad_kwargs_are_named(kwargs: dict, message: str) -> None:
         gym.make(ENV_ID, **kwargs)
 
 
+def test_an_unseen_target_gives_a_finite_error_and_a_flag() -> None:
+    """NaN in ``info`` broke PettingZoo's seed test and every average: unseen reads the half-diagonal, flagged."""
+    env = gym.make(ENV_ID, target="cube", object_speed=0.0, control="joint_velocity")
+    _, info = env.reset(seed=0)
+    assert info["target_visible"] and 0.0 <= info["tracking_error_px"] < 64 * 2**0.5
+    action = _still(env)
+    action[0] = 1.5  # swing the shoulder: the wrist camera turns away from the desk
+    seen = []
+    for _ in range(20):
+        *_, info = env.step(action)
+        assert np.isfinite(info["tracking_error_px"])
+        if not info["target_visible"]:
+            assert info["tracking_error_px"] == pytest.approx(np.hypot(64, 64))  # the 128 px image's half-diagonal
+        seen.append(info["target_visible"])
+    env.close()
+    assert seen[0] and not seen[-1]
+
+
 def _project(view: tuple, projection: tuple, point: np.ndarray, size: tuple[int, int]) -> tuple[float, float]:
     """Pixel ``(u, v)`` of a world point in an OpenGL view (column-major matrices, as pybullet gives them)."""
     clip = np.reshape(projection, (4, 4), order="F") @ np.reshape(view, (4, 4), order="F") @ np.r_[point, 1.0]

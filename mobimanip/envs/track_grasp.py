@@ -204,10 +204,13 @@ class TrackGraspEnv(MobimanipEnv):
     {kwargs_table}
 
     ## Info
-    ``is_success``, ``tracking_error_px`` (target centre to image centre, px; NaN when out of view),
-    ``tracking_error_m`` (TCP to target centre, m), ``manipulability`` (sqrt det(J J^T), Eq. 14),
-    ``grasped``, ``lift_height`` (m), ``target`` (name), ``target_position`` (map frame, m), ``true_pose``
-    (the parked base, map frame). For evaluation only.
+    ``is_success``, ``tracking_error_px`` (target centre to image centre, px), ``target_visible`` (the target's
+    centre projects into the wrist camera's image; occlusion is not considered; while it is False,
+    ``tracking_error_px`` reads the image's half-diagonal, the largest error a visible target can have: average it
+    over the visible steps only), ``tracking_error_m`` (TCP to target centre, m), ``manipulability``
+    (sqrt det(J J^T), Eq. 14), ``grasped``, ``lift_height`` (m), ``target`` (name), ``target_position`` (map
+    frame, m), ``true_pose`` (the parked base, map frame), ``time`` (s). Every value is finite. For evaluation
+    only.
 
     ## Version History
     * v0: initial release.
@@ -436,23 +439,28 @@ class TrackGraspEnv(MobimanipEnv):
             obs["depth"] = np.clip(frame.depth, 0.0, space["depth"].high.max())[..., None]
         return obs
 
-    def _info(self, success: bool) -> dict[str, Any]:
-        position = self.sim.base_pose(self.target_name)[0]
-        tcp, _ = self.robot.link_pose(assets.TCP_LINK)
+    def _tracking_error_px(self) -> tuple[float, bool]:
+        """``(distance of the target centre's projection from the principal point in px, whether it is in the
+        image)``; an unseen target reads the image's half-diagonal (finite, see the Info section)."""
         in_cam = self._target_cam
         K = self.camera.K
         if in_cam[2] > 1e-3:
             u, v = K[0, 0] * in_cam[0] / in_cam[2] + K[0, 2], K[1, 1] * in_cam[1] / in_cam[2] + K[1, 2]
-            inside = 0 <= u < self.camera.width and 0 <= v < self.camera.height
-            error_px = float(math.hypot(u - K[0, 2], v - K[1, 2])) if inside else float("nan")
-        else:
-            error_px = float("nan")
+            if 0 <= u < self.camera.width and 0 <= v < self.camera.height:
+                return float(math.hypot(u - K[0, 2], v - K[1, 2])), True
+        return float(math.hypot(self.camera.width / 2, self.camera.height / 2)), False
+
+    def _info(self, success: bool) -> dict[str, Any]:
+        position = self.sim.base_pose(self.target_name)[0]
+        tcp, _ = self.robot.link_pose(assets.TCP_LINK)
+        error_px, visible = self._tracking_error_px()
         jac = self.robot.tcp_jacobian()
         base = self.robot.pose
         return {
             "is_success": bool(success),
             "true_pose": (float(base[0]), float(base[1]), float(base[2])),
             "tracking_error_px": error_px,
+            "target_visible": visible,
             "tracking_error_m": float(np.linalg.norm(position - tcp)),
             "manipulability": float(math.sqrt(max(np.linalg.det(jac @ jac.T), 0.0))),
             "grasped": bool(self._grasped),

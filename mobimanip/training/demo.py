@@ -147,7 +147,7 @@ def run_grasp_demo(policy_name: str, seed: int, out: Path, env_kwargs: dict[str,
         bar = tqdm(total=env.spec.max_episode_steps, desc=f"demo {policy_name}", unit="step", mininterval=0.5)
 
         def on_step(obs: dict[str, np.ndarray], info: dict[str, Any]) -> None:
-            errors.append(info["tracking_error_px"])
+            errors.append(info["tracking_error_px"] if info["target_visible"] else float("nan"))  # gaps: unseen
             lifts.append(100 * info["lift_height"])
             if len(errors) % 20 == 1:
                 views.append((info["time"], env.render()))

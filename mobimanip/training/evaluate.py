@@ -17,7 +17,7 @@ from mobimanip.yaml_files import read_yaml_mapping
 
 #: ``info`` keys copied into each episode's record when present (the stage's ground-truth metrics).
 METRIC_KEYS = ("position_error", "heading_error", "collision", "reflectors_visible", "time",
-               "tracking_error_px", "tracking_error_m", "manipulability", "grasped")
+               "tracking_error_px", "target_visible", "tracking_error_m", "manipulability", "grasped")
 
 
 def _load_mapping(path: Path, what: str) -> dict[str, Any]:

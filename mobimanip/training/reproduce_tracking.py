@@ -57,7 +57,7 @@ def run_trials(policy_name: str, env_kwargs: dict[str, Any], trials: int, seed: 
             def on_step(_obs: dict[str, Any], info: dict[str, Any], px=errors_px, m=errors_m) -> None:
                 if not info["grasped"]:
                     m.append(info["tracking_error_m"])
-                    if np.isfinite(info["tracking_error_px"]):
+                    if info["target_visible"]:
                         px.append(info["tracking_error_px"])
 
             record = run_episode(env, policy, seed + i, on_step)
