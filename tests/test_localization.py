@@ -149,7 +149,7 @@ def test_random_starts_respect_regions_and_distance() -> None:
     ({"start": (1.0, float("nan"), 0.0)}, "start"),
     ({"base_model": "hover"}, "base_model"),
     ({"lidar_beams": 0}, "num_beams"),
-    ({"reflector_dropout": 2.0}, "dropout_prob"),
+    ({"reflector_dropout": 2.0}, "reflector_dropout"),
     ({"reflector_blackouts": [(2.0, 1.0, 0)]}, "blackout"),
     ({"render_mode": "ascii"}, "render_mode"),
 ])
@@ -162,8 +162,9 @@ def test_bad_kwargs_raise_value_errors_that_name_them(kwargs: dict, message: str
 def test_prior_knowledge_files_exist_and_custom_scenarios_get_their_own(tmp_path) -> None:
     env = gym.make("mobimanip/Localization-v0")
     files = env.unwrapped.prior_knowledge()
+    assert all(p.is_file() for p in files.values())  # they live as long as the env
+    assert {"map_yaml", "landmarks", "robot_urdf", "lidar"} <= files.keys()
     env.close()
-    assert all(p.is_file() for p in files.values())
     custom = tmp_path / "lobby.yaml"
     custom.write_text(mobimanip.sim.scenario.DEFAULT_SCENARIO.read_text().replace("name: paper_lobby", "name: mine"))
     env = gym.make("mobimanip/Localization-v0", scenario=custom)

@@ -29,7 +29,7 @@ from mobimanip.yaml_files import read_yaml_mapping
 
 #: ``info`` keys copied into each episode's record when present (the stage's ground-truth metrics).
 METRIC_KEYS = ("position_error", "heading_error", "collision", "reflectors_visible", "time",
-               "tracking_error_px", "tracking_error_m", "manipulability", "grasped")
+               "tracking_error_px", "target_visible", "tracking_error_m", "manipulability", "grasped")
 
 #: How the printed summary shows a metric: ``(unit, factor from the SI value)``, in the units of the stage's
 #: success criterion (Localization: cm and degrees; TrackGrasp: px, cm, s). The results file stays SI.
