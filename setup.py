@@ -14,7 +14,7 @@ setup(
     python_requires=">=3.10",
     packages=find_packages(include=["mobimanip", "mobimanip.*"]),
     package_data={
-        "mobimanip": ["scenarios/*.yaml", "maps/*/*.yaml", "maps/*/*.pgm", "sim/assets/*.urdf"],
+        "mobimanip": ["scenarios/*.yaml", "maps/*/*.yaml", "maps/*/*.pgm", "robot_model/*.urdf"],
     },
     install_requires=[
         "numpy>=1.24",

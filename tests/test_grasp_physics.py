@@ -20,8 +20,9 @@ import math
 import numpy as np
 import pytest
 
+from mobimanip import robot_model
 from mobimanip.classical.kinematics import ArmKinematics
-from mobimanip.sim import SimClient, assets
+from mobimanip.sim import SimClient
 from mobimanip.sim.robot import ARM_DESK_VIEW, MobileManipulator
 from mobimanip.sim.scenario import load_scenario
 from mobimanip.sim.world import World
@@ -81,7 +82,7 @@ def _grasp(name: str, offset: tuple[float, float, float] = (0.0, 0.0, 0.0), yaw_
         centre = sim.base_pose(name)[0]
         top = centre[2] + next(o for o in scenario.objects if o.name == name).standing_height / 2
         point = centre.copy()
-        point[2] = max(centre[2], top + PALM_CLEARANCE - assets.FINGER_SIZE[2])  # the palm clears the top
+        point[2] = max(centre[2], top + PALM_CLEARANCE - robot_model.FINGER_SIZE[2])  # the palm clears the top
         target = point - base + np.asarray(offset)  # the base faces +x, so map offsets are base_link offsets
         c, s = math.cos(math.radians(yaw_deg)), math.sin(math.radians(yaw_deg))
         rotation = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]) @ TOOL_DOWN

@@ -18,7 +18,7 @@ from mobimanip.classical.kinematics import (
     ArmKinematics,
     dh_forward_kinematics,
 )
-from mobimanip.sim.assets import (
+from mobimanip.robot_model import (
     ARM_BASE_LINK,
     ARM_JOINTS,
     ARM_MOUNT_XYZ,
@@ -39,7 +39,7 @@ from mobimanip.sim.assets import (
     UR5E_DH_D,
     WHEEL_JOINTS,
 )
-from mobimanip.sim.assets.make_urdf import build_urdf
+from mobimanip.robot_model.make_urdf import build_urdf
 
 N_CONFIGS = 50
 TOL = 1e-6

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import mobimanip  # noqa: F401
-from mobimanip.sim import assets
+from mobimanip import robot_model
 
 ENV_ID = "mobimanip/TrackGrasp-v0"
 
@@ -60,12 +60,12 @@ def test_ee_twist_moves_the_tcp_along_the_command() -> None:
     env = gym.make(ENV_ID, object_speed=0.0)
     env.reset(seed=0)
     robot = env.unwrapped.robot
-    before, _ = robot.link_pose(assets.TCP_LINK)
+    before, _ = robot.link_pose(robot_model.TCP_LINK)
     action = _still(env)
     action[2] = 0.1  # up at 0.1 m/s
     for _ in range(10):  # 0.5 s
         env.step(action)
-    after, _ = robot.link_pose(assets.TCP_LINK)
+    after, _ = robot.link_pose(robot_model.TCP_LINK)
     env.close()
     assert after[2] - before[2] == pytest.approx(0.05, rel=0.25)
     assert np.hypot(*(after[:2] - before[:2])) < 0.01

@@ -8,7 +8,8 @@ Two independent models are provided:
   (wheels and fingers locked at 0). Poses and Jacobians are expressed in the ``base_link`` frame, the URDF
   root (on the ground at the middle of the drive-wheel axle, x forward, y left, z up).
 
-This module deliberately imports neither pybullet nor gymnasium.
+This module deliberately imports neither pybullet nor gymnasium, nor :mod:`mobimanip.sim`: the URDF and joint
+names come from :mod:`mobimanip.robot_model`.
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from mobimanip.sim.assets import ARM_JOINTS, ROBOT_URDF
+from mobimanip.robot_model import ARM_JOINTS, ROBOT_URDF
 
 __all__ = [
     "DEFAULT_URDF",

@@ -11,8 +11,8 @@ import gymnasium as gym
 import numpy as np
 
 from mobimanip.maps import packaged_map_dir
+from mobimanip.robot_model import ROBOT_URDF
 from mobimanip.sim import SimClient
-from mobimanip.sim.assets import ROBOT_URDF
 from mobimanip.sim.robot import MobileManipulator
 from mobimanip.sim.scenario import DEFAULT_SCENARIO, Scenario, load_scenario
 from mobimanip.sim.world import World, export_map_files

@@ -10,9 +10,9 @@ from typing import Any, ClassVar
 import numpy as np
 from gymnasium import spaces
 
+from mobimanip import robot_model
 from mobimanip.camera_info import CameraInfo, write_camera_info
 from mobimanip.envs.base import MobimanipEnv, validate_action
-from mobimanip.sim import assets
 from mobimanip.sim.robot import ARM_DESK_VIEW
 from mobimanip.sim.sensors import LIGHTING, WristCamera, detect_from_mask
 
@@ -182,15 +182,15 @@ class TrackGraspEnv(MobimanipEnv):
         self.robot.set_pose(self.base_pose)
         self.robot.park()
         self.robot.set_arm(ARM_DESK_VIEW)
-        self.robot.set_gripper(2 * assets.FINGER_STROKE)
-        self.robot.command_gripper(2 * assets.FINGER_STROKE)
+        self.robot.set_gripper(2 * robot_model.FINGER_STROKE)
+        self.robot.command_gripper(2 * robot_model.FINGER_STROKE)
         # Step once and put everything back before the snapshot: the first step of a new constraint (the
         # parked base) initialises solver state that restoreState does not reset, and without this the first
         # episode after construction would differ from every later one with the same seed.
         self.sim.step()
         self.robot.set_pose(self.base_pose)
         self.robot.set_arm(ARM_DESK_VIEW)
-        self.robot.set_gripper(2 * assets.FINGER_STROKE)
+        self.robot.set_gripper(2 * robot_model.FINGER_STROKE)
         self._snapshot()
         self._heights = {o.name: o.standing_height for o in self.scenario.objects}
 
@@ -204,7 +204,7 @@ class TrackGraspEnv(MobimanipEnv):
         obs: dict[str, spaces.Space] = {
             "joint_pos": spaces.Box(lower, upper, dtype=np.float32),
             "joint_vel": spaces.Box(-vmax, vmax, dtype=np.float32),
-            "gripper": spaces.Box(0.0, 2 * assets.FINGER_STROKE + 0.01, (1,), np.float32),
+            "gripper": spaces.Box(0.0, 2 * robot_model.FINGER_STROKE + 0.01, (1,), np.float32),
         }
         w, h = self.camera.width, self.camera.height
         if obs_mode == "state":
@@ -224,7 +224,7 @@ class TrackGraspEnv(MobimanipEnv):
         files = super().prior_knowledge()
         path = self._files_dir() / "wrist_camera_info.yaml"
         if not path.is_file():
-            write_camera_info(CameraInfo(self.camera.width, self.camera.height, self.camera.K, assets.CAMERA_LINK),
+            write_camera_info(CameraInfo(self.camera.width, self.camera.height, self.camera.K, robot_model.CAMERA_LINK),
                               path)
         files["camera_info"] = path
         return files
@@ -299,7 +299,7 @@ class TrackGraspEnv(MobimanipEnv):
         limit = self.robot.arm_max_velocity
         scale = max(1.0, float(np.max(np.abs(q_dot) / limit)))  # keep the direction, respect the limits
         self.robot.command_arm_velocities(q_dot / scale)
-        self.robot.command_gripper((float(command[6]) + 1.0) / 2.0 * 2 * assets.FINGER_STROKE)
+        self.robot.command_gripper((float(command[6]) + 1.0) / 2.0 * 2 * robot_model.FINGER_STROKE)
         dt = self.sim.time_step
         for k in range(self.substeps):
             if not self._released:
@@ -355,7 +355,7 @@ class TrackGraspEnv(MobimanipEnv):
 
     def _info(self, success: bool) -> dict[str, Any]:
         position = self.sim.base_pose(self.target_name)[0]
-        tcp, _ = self.robot.link_pose(assets.TCP_LINK)
+        tcp, _ = self.robot.link_pose(robot_model.TCP_LINK)
         in_cam = self._target_cam
         K = self.camera.K
         if in_cam[2] > 1e-3:

@@ -1,7 +1,8 @@
 """The simulator layer: the only code in mobimanip that imports pybullet.
 
-``SimClient`` is imported lazily, so that ``mobimanip.sim.assets`` (names and dimensions of the robot,
-standard library only) can be used by pybullet-free code such as :mod:`mobimanip.classical`.
+``SimClient`` is imported lazily, so that importing a submodule does not start pybullet before it is needed.
+The robot's description (URDF, names, dimensions) is :mod:`mobimanip.robot_model`, shared with
+:mod:`mobimanip.classical`; ``sim`` never imports ``classical``.
 """
 
 from __future__ import annotations

@@ -16,7 +16,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from mobimanip.sim import assets
+from mobimanip import robot_model
 from mobimanip.sim.client import ALL_GROUPS, ROBOT_GROUP, SimClient
 
 #: Arm configuration used while driving (radians): folded over the chassis, camera looking ahead.
@@ -102,21 +102,21 @@ class MobileManipulator:
         self.max_linear_accel, self.max_angular_accel = float(max_linear_accel), float(max_angular_accel)
         self.slip_std = (float(slip_std[0]), float(slip_std[1]))
         self.arm_stow = np.asarray(arm_stow, dtype=float)
-        sim.load_urdf("robot", assets.ROBOT_URDF)
+        sim.load_urdf("robot", robot_model.ROBOT_URDF)
         sim.set_collision_group("robot", ROBOT_GROUP, ALL_GROUPS)
         joints = sim.joint_indices("robot")
         self.links = sim.link_indices("robot")
-        self.arm_joints = [joints[j] for j in assets.ARM_JOINTS]
-        self.finger_joints = [joints[j] for j in assets.FINGER_JOINTS]
-        self.wheel_joints = [joints[j] for j in assets.WHEEL_JOINTS]
+        self.arm_joints = [joints[j] for j in robot_model.ARM_JOINTS]
+        self.finger_joints = [joints[j] for j in robot_model.FINGER_JOINTS]
+        self.wheel_joints = [joints[j] for j in robot_model.WHEEL_JOINTS]
         # One actuator and a linkage: the finger openings stay equal (see FINGER_COUPLING_FORCE).
         sim.couple_joints("robot", *self.finger_joints, ratio=-1.0, max_force=FINGER_COUPLING_FORCE,
                           erp=FINGER_COUPLING_ERP)
         limits = sim.joint_limits("robot", self.arm_joints)
         self.arm_lower, self.arm_upper = limits[:, 0], limits[:, 1]
         self.arm_max_velocity, self.arm_max_effort = limits[:, 2], limits[:, 3]
-        self.lidar_offset = np.asarray(assets.LIDAR_XYZ, dtype=float)
-        length, width, _ = assets.CHASSIS_SIZE
+        self.lidar_offset = np.asarray(robot_model.LIDAR_XYZ, dtype=float)
+        length, width, _ = robot_model.CHASSIS_SIZE
         self._footprint = self._rectangle_outline(length, width, spacing=0.04)
         self.pose = np.zeros(3)
         self.twist = np.zeros(2)
@@ -124,7 +124,7 @@ class MobileManipulator:
         sim.velocity_control("robot", self.wheel_joints + self.arm_joints + self.finger_joints,
                              [0.0] * 10, [0.0] * 10)
         self.set_arm(self.arm_stow)
-        self.set_gripper(2 * assets.FINGER_STROKE)
+        self.set_gripper(2 * robot_model.FINGER_STROKE)
 
     @staticmethod
     def _rectangle_outline(length: float, width: float, spacing: float) -> np.ndarray:
@@ -191,8 +191,8 @@ class MobileManipulator:
             self.sim.set_base_pose("robot", (x, y, 0.0), yaw_quaternion(th))
         else:
             v, w = self.twist
-            half = assets.WHEEL_SEPARATION / 2
-            wheel = np.array([v - w * half, v + w * half]) / assets.WHEEL_RADIUS
+            half = robot_model.WHEEL_SEPARATION / 2
+            wheel = np.array([v - w * half, v + w * half]) / robot_model.WHEEL_RADIUS
             self.sim.velocity_control("robot", self.wheel_joints, wheel, [WHEEL_TORQUE] * 2)
             self.sim.step(max(1, round(dt / self.sim.time_step)))
             pos, quat = self.sim.base_pose("robot")
@@ -217,11 +217,11 @@ class MobileManipulator:
 
     def set_gripper(self, opening: float) -> None:
         """Place the fingers so that the gap between them is ``opening`` metres (0 = closed, 0.085 = open)."""
-        if not 0.0 <= opening <= 2 * assets.FINGER_STROKE + 1e-9:
-            raise ValueError(f"gripper opening must lie in [0, {2 * assets.FINGER_STROKE}] m, got {opening}")
+        if not 0.0 <= opening <= 2 * robot_model.FINGER_STROKE + 1e-9:
+            raise ValueError(f"gripper opening must lie in [0, {2 * robot_model.FINGER_STROKE}] m, got {opening}")
         self.sim.reset_joints("robot", self.finger_joints, [opening / 2, opening / 2])
         if self.base_model == "dynamic":
-            force = [assets.GRIPPER_GRASP_FORCE] * 2
+            force = [robot_model.GRIPPER_GRASP_FORCE] * 2
             self.sim.position_control("robot", self.finger_joints, [opening / 2, opening / 2], force)
 
     def command_arm_velocities(self, q_dot: Sequence[float]) -> None:
@@ -263,27 +263,27 @@ class MobileManipulator:
         self.sim.servo_control("robot", self.arm_joints, self._arm_reference, self._arm_velocity,
                                self.arm_max_effort)
 
-    def command_gripper(self, opening: float, force: float = assets.GRIPPER_GRASP_FORCE,
-                        speed: float = assets.FINGER_VELOCITY_LIMIT) -> None:
+    def command_gripper(self, opening: float, force: float = robot_model.GRIPPER_GRASP_FORCE,
+                        speed: float = robot_model.FINGER_VELOCITY_LIMIT) -> None:
         """Drive the fingers towards a gap of ``opening`` metres, like the 2F-85's position/speed/force request.
 
         Args:
             opening: target gap between the pads, m (0 closed, 0.085 open).
             force: grip force of each finger, N, in ``[20, 110]``; the fingers stop on an object and press
                 it with this force. The default (40 N) suits the desk objects from the 10 g paper cup to the
-                0.52 kg bottle (see :data:`mobimanip.sim.assets.GRIPPER_GRASP_FORCE`).
+                0.52 kg bottle (see :data:`mobimanip.robot_model.GRIPPER_GRASP_FORCE`).
             speed: finger speed limit, m/s, in ``[0.02, 0.15]`` (each finger moves at most this fast).
 
         Raises:
             ValueError: for an opening, force or speed out of range.
         """
-        if not 0.0 <= opening <= 2 * assets.FINGER_STROKE + 1e-9:
-            raise ValueError(f"gripper opening must lie in [0, {2 * assets.FINGER_STROKE}] m, got {opening}")
-        if not assets.GRIPPER_MIN_FORCE <= force <= assets.GRIPPER_FORCE_LIMIT:
-            raise ValueError(f"gripper force must lie in [{assets.GRIPPER_MIN_FORCE}, {assets.GRIPPER_FORCE_LIMIT}]"
-                             f" N, got {force}")
-        if not FINGER_MIN_SPEED <= speed <= assets.FINGER_VELOCITY_LIMIT:
-            raise ValueError(f"gripper speed must lie in [{FINGER_MIN_SPEED}, {assets.FINGER_VELOCITY_LIMIT}] m/s,"
+        if not 0.0 <= opening <= 2 * robot_model.FINGER_STROKE + 1e-9:
+            raise ValueError(f"gripper opening must lie in [0, {2 * robot_model.FINGER_STROKE}] m, got {opening}")
+        if not robot_model.GRIPPER_MIN_FORCE <= force <= robot_model.GRIPPER_FORCE_LIMIT:
+            raise ValueError(f"gripper force must lie in [{robot_model.GRIPPER_MIN_FORCE}, "
+                             f"{robot_model.GRIPPER_FORCE_LIMIT}] N, got {force}")
+        if not FINGER_MIN_SPEED <= speed <= robot_model.FINGER_VELOCITY_LIMIT:
+            raise ValueError(f"gripper speed must lie in [{FINGER_MIN_SPEED}, {robot_model.FINGER_VELOCITY_LIMIT}] m/s,"
                              f" got {speed}")
         self.sim.position_control("robot", self.finger_joints, [opening / 2, opening / 2], [float(force)] * 2,
                                   max_velocity=float(speed))
@@ -292,13 +292,13 @@ class MobileManipulator:
         """``(6, 6)`` Jacobian of the TCP for the arm joints: linear rows first, base_link axes, at the TCP."""
         movable = sorted(self.wheel_joints + self.arm_joints + self.finger_joints)
         positions, _ = self.sim.joint_states("robot", movable)
-        linear, angular = self.sim.jacobian("robot", self.links[assets.TCP_LINK], positions)
+        linear, angular = self.sim.jacobian("robot", self.links[robot_model.TCP_LINK], positions)
         columns = [6 + movable.index(j) for j in self.arm_joints]  # the floating base's 6 columns come first
         return np.vstack([linear[:, columns], angular[:, columns]])
 
     def finger_contacts(self, body: str) -> tuple[int, int]:
         """Contact points of the left and right finger with ``body``."""
-        left, right = (self.links[name] for name in assets.FINGER_LINKS)
+        left, right = (self.links[name] for name in robot_model.FINGER_LINKS)
         return self.sim.link_contact_count("robot", left, body), self.sim.link_contact_count("robot", right, body)
 
     def gripper_opening(self) -> float:
@@ -315,4 +315,4 @@ class MobileManipulator:
 
     def camera_pose(self) -> tuple[np.ndarray, np.ndarray]:
         """World pose of the wrist camera's optical frame (z forward, x right, y down)."""
-        return self.link_pose(assets.CAMERA_LINK)
+        return self.link_pose(robot_model.CAMERA_LINK)

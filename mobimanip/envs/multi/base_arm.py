@@ -19,9 +19,9 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
+from mobimanip import robot_model
 from mobimanip.envs.base import validate_action
 from mobimanip.envs.track_grasp import TrackGraspEnv
-from mobimanip.sim import assets
 from mobimanip.sim.robot import WHEEL_TORQUE, yaw_quaternion
 
 BASE_AGENT = "base"
@@ -60,8 +60,8 @@ def unicycle_step(pose: Sequence[float], twist: Sequence[float], dt: float) -> n
     return np.array([x, y, th])
 
 
-def wheel_odometry(wheel_rates: Sequence[float], radius: float = assets.WHEEL_RADIUS,
-                   separation: float = assets.WHEEL_SEPARATION) -> np.ndarray:
+def wheel_odometry(wheel_rates: Sequence[float], radius: float = robot_model.WHEEL_RADIUS,
+                   separation: float = robot_model.WHEEL_SEPARATION) -> np.ndarray:
     """Base twist of a differential drive from its wheel rates.
 
     Args:
@@ -146,8 +146,9 @@ class MobileTrackGraspEnv(TrackGraspEnv):
             self.base_blocked = True
         robot.twist, robot.pose = executed.copy(), pose
         self.sim.move_constraint(self._weld, (pose[0], pose[1], 0.0), yaw_quaternion(pose[2]), BASE_WELD_FORCE)
-        half = assets.WHEEL_SEPARATION / 2
-        rates = np.array([executed[0] - executed[1] * half, executed[0] + executed[1] * half]) / assets.WHEEL_RADIUS
+        half = robot_model.WHEEL_SEPARATION / 2
+        rates = (np.array([executed[0] - executed[1] * half, executed[0] + executed[1] * half])
+                 / robot_model.WHEEL_RADIUS)
         self.sim.velocity_control("robot", robot.wheel_joints, rates, [WHEEL_TORQUE] * 2)
         self._wheel_rates = rates
 
