@@ -15,8 +15,8 @@ import pytest
 from mobimanip.classical.geometry import compose, inverse, wrap_angle
 from mobimanip.classical.scan_matching import (
     HectorMatcher,
+    HectorPoseTracker,
     MultiResolutionMap,
-    ScanMatchingLocalizer,
     occupancy_probability,
 )
 from mobimanip.maps import FREE, OCCUPIED, UNKNOWN, OccupancyMap, load_occupancy_map, packaged_map_dir
@@ -289,7 +289,7 @@ def run_localizer(occ: OccupancyMap, seed: int, steps: int | None = None
     path = driven_path()[:steps]
     odom = biased_odometry(path, rng)
     guess = path[0] + np.array([0.1, -0.1, 0.05])  # the env's initial_pose guess is this far off (1-2 sigma)
-    localizer = ScanMatchingLocalizer(occ)
+    localizer = HectorPoseTracker(occ)
     localizer.reset(guess)
     estimates = np.array([localizer.update(o, noisy(ray_cast(occ, p, ANGLES), 0.02, rng), ANGLES)
                           for p, o in zip(path, odom, strict=True)])
@@ -307,7 +307,7 @@ def test_localizer_tracks_a_driven_path_while_odometry_drifts(occ: OccupancyMap)
 
 
 def test_localizer_falls_back_to_the_prediction(occ: OccupancyMap, scans: list[np.ndarray]) -> None:
-    localizer = ScanMatchingLocalizer(occ)
+    localizer = HectorPoseTracker(occ)
     start = LOBBY_POSES[0]
     localizer.reset(start)
     localizer.update(np.zeros(3), scans[0], ANGLES)

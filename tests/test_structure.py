@@ -1,4 +1,4 @@
-"""The package's structure: import layering (design, "The house") and shipped data files.
+"""The package's structure: import layering (design, "The house"), shipped data files, one name per class, no dead code.
 
 Static checks parse the source with ``ast``; the runtime checks import the layers in a fresh interpreter.
 """
@@ -9,6 +9,7 @@ import ast
 import fnmatch
 import subprocess
 import sys
+from collections import Counter
 from pathlib import Path
 
 import pytest
@@ -126,3 +127,27 @@ def test_every_data_file_in_the_package_ships() -> None:
     assert "robot_model/mobile_manipulator.urdf" in data
     unshipped = [name for name in data if not any(fnmatch.fnmatch(name, g) for g in globs)]
     assert not unshipped, f"not in setup.py package_data {globs}: {unshipped}"
+
+
+def test_class_names_are_unique() -> None:
+    """Two classes of one name (as the two ScanMatchingLocalizers were) make imports and docs ambiguous."""
+    names = Counter(node.name for path in SOURCES for node in ast.parse(path.read_text(encoding="utf-8")).body
+                    if isinstance(node, ast.ClassDef))
+    assert not [name for name, count in names.items() if count > 1]
+
+
+def test_no_public_class_function_or_method_is_unused() -> None:
+    """Every public class, function and method of the package is used somewhere in the package or its tests."""
+    files = SOURCES + sorted((REPO / "tests").rglob("*.py"))
+    trees = {path: ast.parse(path.read_text(encoding="utf-8")) for path in files}
+    used = {node.id if isinstance(node, ast.Name) else node.attr for tree in trees.values()
+            for node in ast.walk(tree) if isinstance(node, (ast.Name, ast.Attribute))}
+    unused = []
+    for path in SOURCES:
+        for node in trees[path].body:
+            members = node.body if isinstance(node, ast.ClassDef) else []
+            for item in [node, *members]:
+                if (isinstance(item, (ast.ClassDef, ast.FunctionDef)) and not item.name.startswith("_")
+                        and item.name not in used):
+                    unused.append(f"{path.relative_to(REPO)}:{item.lineno} {item.name}")
+    assert not unused, "unused: " + ", ".join(unused)

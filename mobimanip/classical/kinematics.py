@@ -292,16 +292,3 @@ class ArmKinematics:
         """
         jac = self.jacobian(q, frame)
         return float(math.sqrt(max(float(np.linalg.det(jac @ jac.T)), 0.0)))
-
-    def within_limits(self, q: np.ndarray | Sequence[float], tol: float = 0.0) -> bool:
-        """Whether joint angles are within the position limits.
-
-        Args:
-            q: Arm joint angles, shape (6,) [rad].
-            tol: Tolerance [rad].
-
-        Returns:
-            True if ``q_lower - tol <= q <= q_upper + tol`` element-wise.
-        """
-        q = np.asarray(q, dtype=float).reshape(-1)
-        return bool(np.all(q >= self.q_lower - tol) and np.all(q <= self.q_upper + tol))

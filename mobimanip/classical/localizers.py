@@ -4,14 +4,14 @@ Each takes the robot's own measurements only: wheel odometry ``(x, y, theta)`` i
 lidar scan (ranges in m at bearings in rad, base frame) and the valid reflector returns ``(k, 2)``
 ``(range m, bearing rad)``, and returns the map-frame pose estimate ``(x, y, theta)``.
 
-* :class:`DeadReckoningLocalizer`: the start-pose guess composed with odometry.
 * :class:`TrilaterationLocalizer`: reflectors only (Eq. 1-2); it keeps its last fix when fewer than three
   reflectors are identified, and so fails during a reflector outage (Fig. 10).
 * :class:`AMCLLocalizer`: nav2-style AMCL on the lidar scan.
 * :class:`TAMCLLocalizer`: AMCL re-initialised around the trilateration pose whenever the two disagree
   (the paper's "T-AMCL").
 * :class:`ReflectorAMCLLocalizer`: the paper's improved AMCL (Algorithm 1).
-* :class:`ScanMatchingLocalizer`: Hector-SLAM-style scan-to-map matching on the given map.
+* :class:`ScanMatchingLocalizer`: Hector-SLAM-style scan-to-map matching on the given map
+  (:class:`~mobimanip.classical.scan_matching.HectorPoseTracker` behind this interface).
 """
 
 from __future__ import annotations
@@ -23,10 +23,10 @@ from typing import Any
 import numpy as np
 
 from mobimanip.classical.amcl import AMCL, AMCLParams
-from mobimanip.classical.geometry import compose, wrap_angle
+from mobimanip.classical.geometry import wrap_angle
 from mobimanip.classical.reflector_amcl import ReflectorAMCL, ReflectorAMCLParams
 from mobimanip.classical.reflectors import TriangleLibrary, Trilateration, locate
-from mobimanip.classical.scan_matching import ScanMatchingLocalizer as _HectorLocalizer
+from mobimanip.classical.scan_matching import HectorPoseTracker
 from mobimanip.maps import Landmarks, OccupancyMap
 
 #: Default uncertainty of the start-pose guess (m, m, rad): what an operator's "2D pose estimate" gives.
@@ -49,20 +49,6 @@ class Localizer(ABC):
     def update(self, odometry: np.ndarray, ranges: np.ndarray, angles: np.ndarray,
                returns: np.ndarray) -> np.ndarray:
         """Fold in one step's measurements; returns the map-frame pose estimate (and sets ``self.pose``)."""
-
-
-class DeadReckoningLocalizer(Localizer):
-    """``initial_pose (+) odometry``: the floor every localizer must beat."""
-
-    name = "dead-reckoning"
-
-    def reset(self, initial_pose: np.ndarray) -> None:
-        self.start = np.asarray(initial_pose, float).copy()
-        self.pose = self.start.copy()
-
-    def update(self, odometry, ranges, angles, returns) -> np.ndarray:
-        self.pose = compose(self.start, np.asarray(odometry, float))
-        return self.pose
 
 
 class TrilaterationLocalizer(Localizer):
@@ -169,7 +155,7 @@ class ScanMatchingLocalizer(Localizer):
 
     def __init__(self, occupancy: OccupancyMap, **kwargs: Any) -> None:
         super().__init__()
-        self.matcher = _HectorLocalizer(occupancy, **kwargs)
+        self.matcher = HectorPoseTracker(occupancy, **kwargs)
 
     def reset(self, initial_pose: np.ndarray) -> None:
         self.matcher.reset(np.asarray(initial_pose, float))
@@ -180,5 +166,5 @@ class ScanMatchingLocalizer(Localizer):
         return self.pose
 
 
-__all__ = ["AMCLLocalizer", "DeadReckoningLocalizer", "Localizer", "ReflectorAMCLLocalizer",
-           "ScanMatchingLocalizer", "TAMCLLocalizer", "TrilaterationLocalizer"]
+__all__ = ["AMCLLocalizer", "Localizer", "ReflectorAMCLLocalizer", "ScanMatchingLocalizer", "TAMCLLocalizer",
+           "TrilaterationLocalizer"]

@@ -3,7 +3,7 @@
 The map is given (no mapping): an :class:`~mobimanip.maps.OccupancyMap` is turned into occupancy
 probability grids at several resolutions (:class:`MultiResolutionMap`), and each lidar scan is aligned
 with them by Gauss-Newton on the sum of squared "misses" ``(1 - M(S_i(xi)))^2``, coarse to fine
-(:class:`HectorMatcher`). :class:`ScanMatchingLocalizer` chains odometry prediction and matching into a
+(:class:`HectorMatcher`). :class:`HectorPoseTracker` chains odometry prediction and matching into a
 pose tracker for the ``mobimanip/Localization-v0`` observations.
 
 Reference (cited below as *Hector*): S. Kohlbrecher, O. von Stryk, J. Meyer, U. Klingauf, "A Flexible
@@ -47,9 +47,9 @@ from mobimanip.maps.io import FREE, OCCUPIED, OccupancyMap
 
 __all__ = [
     "HectorMatcher",
+    "HectorPoseTracker",
     "MatchResult",
     "MultiResolutionMap",
-    "ScanMatchingLocalizer",
     "bilinear_value_and_gradient",
     "occupancy_probability",
     "valid_beams",
@@ -267,7 +267,7 @@ class HectorMatcher:
     0.01 rad): offsets of 0.3 m / 0.1 rad all converge, 0.5 m / 0.1 rad 97 %, 0.3 m / 0.2 rad 94 %,
     1.0 m / 0.1 rad about 55 % and 1.5 m / 0.1 rad about 15 %; a 4th level (0.4 m cells) widens it
     (1.0 m: about 85 %). A match that ends elsewhere scores clearly lower than the true pose, which is
-    what :class:`ScanMatchingLocalizer` relies on to reject it.
+    what :class:`HectorPoseTracker` relies on to reject it.
 
     Args:
         occupancy: the given map.
@@ -382,7 +382,7 @@ class HectorMatcher:
         return MatchResult(pose, cov, float(np.mean(1.0 - residual)), steps)
 
 
-class ScanMatchingLocalizer:
+class HectorPoseTracker:
     """Pose tracking on a given map: odometry prediction + Hector scan matching of every scan.
 
     Each :meth:`update` composes the odometry increment since the previous call onto the last estimate

@@ -94,10 +94,6 @@ class SimClient:
             raise RuntimeError("the simulator client is closed")
         return self._pb
 
-    @property
-    def is_connected(self) -> bool:
-        return self._pb is not None
-
     def close(self) -> None:
         """Disconnect; safe to call more than once."""
         if self._pb is not None:
@@ -219,10 +215,6 @@ class SimClient:
 
     def set_base_pose(self, name: str, position: Sequence[float], quaternion: Sequence[float]) -> None:
         self.pb.resetBasePositionAndOrientation(self.bodies[name], position, quaternion)
-
-    def base_velocity(self, name: str) -> tuple[np.ndarray, np.ndarray]:
-        lin, ang = self.pb.getBaseVelocity(self.bodies[name])
-        return np.asarray(lin), np.asarray(ang)
 
     def set_base_velocity(self, name: str, linear: Sequence[float], angular: Sequence[float]) -> None:
         self.pb.resetBaseVelocity(self.bodies[name], list(linear), list(angular))
