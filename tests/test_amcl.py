@@ -16,9 +16,9 @@ from mobimanip.classical.amcl import (
     kld_bin_keys,
     kld_limit,
 )
-from mobimanip.classical.geometry import compose, inverse, wrap_angle
 from mobimanip.classical.likelihood_field import LikelihoodField
 from mobimanip.classical.motion_model import increment_stds, odometry_increments, sample_diff_drive
+from mobimanip.geometry import compose, inverse, wrap_angle
 from mobimanip.maps import FREE, OCCUPIED, UNKNOWN, OccupancyMap, load_occupancy_map, packaged_map_dir
 
 NUM_BEAMS = 1440

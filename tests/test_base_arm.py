@@ -11,7 +11,8 @@ import pytest
 from pettingzoo.test import api_test, parallel_api_test, parallel_seed_test
 
 from mobimanip.envs.multi import base_arm_v0
-from mobimanip.envs.multi.base_arm import BaseArmParallelEnv, unicycle_step, wheel_odometry
+from mobimanip.envs.multi.base_arm import BaseArmParallelEnv, wheel_odometry
+from mobimanip.geometry import unicycle_step
 from mobimanip.policies.base_arm import (
     UR5E_REACH,
     BaseArmReferencePolicy,

@@ -14,11 +14,11 @@ from mobimanip.classical.ibvs import (
     manipulability,
     manipulability_gradient,
     nullspace_projector,
-    project_points,
     scale_to_velocity_limit,
     twist_to_base,
 )
 from mobimanip.classical.kinematics import ArmKinematics
+from mobimanip.geometry import project
 
 CAMERA = "camera_optical_frame"
 K_D435 = np.array([[615.0, 0.0, 320.0], [0.0, 615.0, 240.0], [0.0, 0.0, 1.0]])  # 640x480 RealSense colour [px]
@@ -46,7 +46,8 @@ def _points_base(kin: ArmKinematics, points_cam: np.ndarray, q: np.ndarray) -> n
 def _observe(kin: ArmKinematics, points_base: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Pixels and depths of ``base_link`` points seen by the wrist camera at ``q``."""
     T = kin.forward(q, CAMERA)
-    return project_points((points_base - T[:3, 3]) @ T[:3, :3], K_D435)
+    points_cam = (points_base - T[:3, 3]) @ T[:3, :3]
+    return project(points_cam, K_D435), points_cam[:, 2]
 
 
 def _rodrigues(rotvec: np.ndarray) -> np.ndarray:
@@ -108,14 +109,14 @@ def test_interaction_matrix_matches_finite_difference_of_moved_camera() -> None:
     """(u' - u) / dt of static points seen from a camera displaced by twist * dt equals L @ twist."""
     rng = np.random.default_rng(1)
     points_cam = np.column_stack([rng.uniform(-0.4, 0.4, 6), rng.uniform(-0.3, 0.3, 6), rng.uniform(0.3, 2.0, 6)])
-    uv, Z = project_points(points_cam, K_D435)
+    uv, Z = project(points_cam, K_D435), points_cam[:, 2]
     L = interaction_matrix(uv, Z, K_D435)
     dt = 1e-6
     for _ in range(5):
         twist = np.concatenate([rng.normal(0.0, 0.2, 3), rng.normal(0.0, 0.5, 3)])  # [m/s, rad/s]
         R, t = _rodrigues(twist[3:] * dt), twist[:3] * dt  # camera displacement, in the old camera frame
         moved = (points_cam - t) @ R  # p' = R^T (p - t)
-        uv_moved, _ = project_points(moved, K_D435)
+        uv_moved = project(moved, K_D435)
         fd = ((uv_moved - uv) / dt).reshape(-1)
         predicted = L @ twist
         np.testing.assert_allclose(fd, predicted, rtol=1e-4, atol=1e-4 * np.linalg.norm(predicted))

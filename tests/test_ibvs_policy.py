@@ -8,6 +8,7 @@ import pytest
 
 import mobimanip  # noqa: F401
 from mobimanip import policies
+from mobimanip.geometry import back_project
 from mobimanip.policies.ibvs import pointing_down
 
 
@@ -160,9 +161,7 @@ def test_the_desired_point_lies_straight_below_the_tcp(env) -> None:
     depth = 0.25
     desired = policy._desired_point(q, T_bc, np.array([70.0, 90.0]), depth)
     seen = policy._target_in_base(T_bc, np.array([70.0, 90.0]), depth)
-    K = policy.camera.K
-    ray = np.array([(desired[0] - K[0, 2]) / K[0, 0], (desired[1] - K[1, 2]) / K[1, 1], 1.0])
-    direction = T_bc[:3, :3] @ ray
+    direction = T_bc[:3, :3] @ back_project(desired, 1.0, policy.camera.K)  # the ray through the desired point
     point = T_bc[:3, 3] + direction * (seen[2] - T_bc[2, 3]) / direction[2]  # the ray at the seen height
     np.testing.assert_allclose(point[:2], policy.kinematics.forward(q, "tcp")[:2, 3], atol=1e-9)
 

@@ -141,12 +141,11 @@ def _assert_pose_close(actual: np.ndarray, expected: np.ndarray, what: str) -> N
     np.testing.assert_allclose(actual[:3, :3], expected[:3, :3], atol=TOL, rtol=0, err_msg=f"{what} rotation")
 
 
-def test_dh_constants_match_assets() -> None:
-    assert UR5E_JOINT_NAMES == ARM_JOINTS
-    np.testing.assert_allclose(UR5E_DH.d, UR5E_DH_D, atol=1e-15)
-    np.testing.assert_allclose(UR5E_DH.a, UR5E_DH_A, atol=1e-15)
-    np.testing.assert_allclose(UR5E_DH.alpha, UR5E_DH_ALPHA, atol=1e-15)
-    assert DEFAULT_URDF.resolve() == ROBOT_URDF.resolve()
+def test_the_dh_constants_have_one_home_in_the_robot_model() -> None:
+    """The kinematics reads the robot model's DH rows, joint names and URDF; it keeps no copy of its own."""
+    assert UR5E_JOINT_NAMES is ARM_JOINTS
+    assert UR5E_DH.d is UR5E_DH_D and UR5E_DH.a is UR5E_DH_A and UR5E_DH.alpha is UR5E_DH_ALPHA
+    assert DEFAULT_URDF is ROBOT_URDF
 
 
 def test_dh_zero_configuration() -> None:

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 import mobimanip
+from mobimanip.geometry import wrap_angle
 
 QUIET = {"initial_pose_std": (0, 0, 0), "odometry_alphas": (0, 0, 0, 0), "slip_std": (0, 0),
          "lidar_range_noise": 0.0, "reflector_range_noise": 0.0, "reflector_bearing_noise": 0.0}
@@ -81,7 +82,7 @@ def test_front_beam_and_reflector_returns_match_the_geometry() -> None:
     landmarks = env.unwrapped.world.reflector_positions
     x, y, th = info["true_pose"]
     expected = sorted(
-        (math.hypot(px - x, py - y), math.remainder(math.atan2(py - y, px - x) - th, 2 * math.pi))
+        (math.hypot(px - x, py - y), wrap_angle(math.atan2(py - y, px - x) - th))
         for px, py in landmarks
     )
     measured = sorted(map(tuple, obs["reflectors"][:n].astype(float)))
@@ -113,7 +114,7 @@ def test_odometry_without_noise_tracks_the_true_motion_exactly() -> None:
     x, y, th = info["true_pose"]
     c, s = math.cos(start[2]), math.sin(start[2])
     dx, dy = x - start[0], y - start[1]
-    expected = np.array([c * dx + s * dy, -s * dx + c * dy, math.remainder(th - start[2], 2 * math.pi)])
+    expected = np.array([c * dx + s * dy, -s * dx + c * dy, wrap_angle(th - start[2])])
     np.testing.assert_allclose(obs["odometry"], expected, atol=2e-5)
 
 

@@ -14,6 +14,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv
 import mobimanip  # noqa: F401
 from mobimanip import policies
 from mobimanip.classical.navigation import GoToPoseController
+from mobimanip.geometry import wrap_angle
 from mobimanip.training.evaluate import evaluate
 
 QUIET = {"initial_pose_std": (0, 0, 0), "odometry_alphas": (0, 0, 0, 0), "slip_std": (0, 0)}
@@ -40,7 +41,7 @@ def test_go_to_pose_controller_reaches_a_pose_on_a_perfect_unicycle() -> None:
             break
     assert ctrl.phase == "done"
     assert np.hypot(*(pose[:2] - target[:2])) < 0.004
-    assert abs(np.remainder(pose[2] - target[2] + np.pi, 2 * np.pi) - np.pi) < np.radians(0.3)
+    assert abs(wrap_angle(pose[2] - target[2])) < np.radians(0.3)
     assert np.array_equal(ctrl.command(pose, target), np.zeros(2))  # stays stopped
 
 

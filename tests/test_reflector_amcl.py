@@ -15,6 +15,7 @@ from mobimanip.classical.reflector_amcl import (
     orientation_weight,
     position_weight,
 )
+from mobimanip.geometry import wrap_angle
 
 C3 = (2 * math.pi) ** -1.5  # Eq. 3's constant, 0.0635
 
@@ -68,7 +69,7 @@ def test_eq7_generated_particles_follow_the_scaled_normal() -> None:
     scale = np.array([0.004, 0.002, 0.003])
     new = generate_particles(mu, scale, np.random.default_rng(0).standard_normal((20000, 3)))
     offset = new - mu
-    offset[:, 2] = (offset[:, 2] + math.pi) % (2 * math.pi) - math.pi  # theta wraps near pi
+    offset[:, 2] = wrap_angle(offset[:, 2])  # theta wraps near pi
     np.testing.assert_allclose(offset.mean(0), 0.0, atol=4 * scale.max() / math.sqrt(20000))
     np.testing.assert_allclose(offset.std(0), scale, rtol=0.03)
     assert np.all(new[:, 2] >= -math.pi) and np.all(new[:, 2] < math.pi)

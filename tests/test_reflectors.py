@@ -17,6 +17,7 @@ from mobimanip.classical.reflectors import (
     returns_to_points,
     trilaterate,
 )
+from mobimanip.geometry import wrap_angle
 from mobimanip.maps import Landmarks, load_landmarks, packaged_map_dir
 
 RANGE_STD, BEARING_STD = 0.004, math.radians(0.1)  # the simulated NAV350 (mobimanip.sim.sensors)
@@ -48,7 +49,7 @@ def _observe(xy: np.ndarray, pose: np.ndarray, rng: np.random.Generator | None =
     if rng is not None:
         ranges = ranges + rng.normal(0.0, RANGE_STD, len(idx))
         bearings = bearings + rng.normal(0.0, BEARING_STD, len(idx))
-    bearings = (bearings + np.pi) % (2 * np.pi) - np.pi
+    bearings = wrap_angle(bearings)
     order = np.argsort(bearings)
     return ranges[order], bearings[order], idx[order]
 
@@ -253,7 +254,7 @@ def test_trilateration_noise_free_is_exact(lobby: Landmarks) -> None:
         ranges, bearings, seen = _observe(lobby.positions[rows], pose, range_min=0.0)
         result = trilaterate(lobby.positions[rows][seen], ranges, bearings)
         np.testing.assert_allclose(result.pose[:2], pose[:2], atol=1e-9)
-        assert abs(math.remainder(result.pose[2] - pose[2], 2 * math.pi)) < 1e-9
+        assert abs(wrap_angle(result.pose[2] - pose[2])) < 1e-9
         assert result.rms_residual < 1e-9
         np.testing.assert_allclose(linear_trilateration(lobby.positions[rows][seen], ranges), pose[:2], atol=1e-9)
 
@@ -265,7 +266,7 @@ def test_trilateration_is_efficient_and_its_covariance_honest(lobby: Landmarks) 
     for _ in range(500):
         ranges, bearings, rows = _observe(lobby.positions, pose, rng)
         result = trilaterate(lobby.positions[rows], ranges, bearings, RANGE_STD, BEARING_STD)
-        errors.append([*(result.pose[:2] - pose[:2]), math.remainder(result.pose[2] - pose[2], 2 * math.pi)])
+        errors.append([*(result.pose[:2] - pose[:2]), wrap_angle(result.pose[2] - pose[2])])
         linear_errors.append(linear_trilateration(lobby.positions[rows], ranges) - pose[:2])
         covs.append(result.cov)
         assert result.rms_residual < 0.03

@@ -12,13 +12,13 @@ import itertools
 import numpy as np
 import pytest
 
-from mobimanip.classical.geometry import compose, inverse, wrap_angle
 from mobimanip.classical.scan_matching import (
     HectorMatcher,
     HectorPoseTracker,
     MultiResolutionMap,
     occupancy_probability,
 )
+from mobimanip.geometry import compose, inverse, wrap_angle
 from mobimanip.maps import FREE, OCCUPIED, UNKNOWN, OccupancyMap, load_occupancy_map, packaged_map_dir
 
 RANGE_MAX = 30.0

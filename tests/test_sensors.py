@@ -16,6 +16,7 @@ from collections.abc import Iterator
 import numpy as np
 import pytest
 
+from mobimanip.geometry import back_project, wrap_angle
 from mobimanip.sim import SimClient
 from mobimanip.sim.client import ALL_GROUPS, RAY_GROUP, ROBOT_GROUP
 from mobimanip.sim.robot import MobileManipulator
@@ -27,7 +28,6 @@ from mobimanip.sim.sensors import (
     ReflectorSensor,
     WheelOdometry,
     WristCamera,
-    wrap_angle,
 )
 from mobimanip.sim.world import POST_SIDES, World
 
@@ -536,8 +536,7 @@ def test_wrist_camera_pixels_back_project_onto_the_floor(room, axis):
     position, rotation = np.array([5.0, 5.0, CAM_HEIGHT]), _tilted(axis, math.radians(35))
     frame = cam.capture(position, rotation, np.random.default_rng(0))
     u, v = np.meshgrid(np.arange(W, dtype=float), np.arange(H, dtype=float))
-    rays = np.stack([(u - cam.K[0, 2]) / cam.K[0, 0], (v - cam.K[1, 2]) / cam.K[1, 1], np.ones_like(u)], -1)
-    points = position + (rays * frame.depth[..., None].astype(float)) @ rotation.T
+    points = position + back_project(np.stack([u, v], -1), frame.depth.astype(float), cam.K) @ rotation.T
     assert frame.depth.max() < 3.0  # every pixel sees the floor
     assert np.abs(points[..., 2]).max() < 1e-3
 

@@ -31,7 +31,7 @@ FORBIDDEN = {
 }
 
 #: The leaves that everyone may import, and all they may import themselves besides the standard library.
-LEAVES = {"robot_model": ("mobimanip.robot_model",)}
+LEAVES = {"robot_model": ("mobimanip.robot_model",), "geometry.py": ("numpy",)}
 
 
 def _imports(path: Path) -> list[tuple[int, str]]:
@@ -67,7 +67,7 @@ def test_a_layer_imports_nothing_above_or_beside_it(layer: str) -> None:
 
 @pytest.mark.parametrize("leaf", sorted(LEAVES))
 def test_a_leaf_imports_only_the_standard_library(leaf: str) -> None:
-    """robot_model/ imports neither sim nor classical (nor anything but the standard library)."""
+    """robot_model/ and geometry.py import neither sim nor classical (nor anything but the stdlib and numpy)."""
     allowed, files = LEAVES[leaf], _files(leaf)
     assert files
     bad = [f"{path.relative_to(REPO)}:{line} imports {module}" for path in files

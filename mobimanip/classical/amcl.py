@@ -35,9 +35,9 @@ from typing import Any
 
 import numpy as np
 
-from mobimanip.classical.geometry import wrap_angle
 from mobimanip.classical.likelihood_field import LikelihoodField
 from mobimanip.classical.motion_model import sample_diff_drive
+from mobimanip.geometry import wrap_angle
 from mobimanip.maps.io import FREE, OCCUPIED, OccupancyMap
 
 _INT_FIELDS = frozenset({"min_particles", "max_particles", "max_beams", "resample_interval"})

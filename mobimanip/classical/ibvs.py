@@ -19,7 +19,9 @@ velocity, both in camera axes (REP-103 optical: x right, y down, z forward along
 Jacobians come from :class:`~mobimanip.classical.kinematics.ArmKinematics` (pinocchio, LOCAL_WORLD_ALIGNED at
 the frame origin, ``base_link`` axes, linear rows first).
 
-This module imports numpy (and pinocchio through :mod:`mobimanip.classical.kinematics`) only.
+Pixel projection and back-projection are :func:`mobimanip.geometry.project` and
+:func:`mobimanip.geometry.back_project`. This module imports numpy (and pinocchio through
+:mod:`mobimanip.classical.kinematics`) only.
 """
 
 from __future__ import annotations
@@ -44,7 +46,6 @@ __all__ = [
     "manipulability",
     "manipulability_gradient",
     "nullspace_projector",
-    "project_points",
     "scale_to_velocity_limit",
     "twist_to_base",
 ]
@@ -132,25 +133,6 @@ def _as_vector(x: np.ndarray, n: int, name: str) -> np.ndarray:
 
 
 # -------------------------------------------------------------------------------------- camera model
-def project_points(points_cam: np.ndarray, K: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Pinhole projection of 3-D points given in the camera optical frame.
-
-    Args:
-        points_cam: Points in the camera optical frame (x right, y down, z forward) [m], shape (N, 3).
-        K: Intrinsics ``[[fx, 0, cx], [0, fy, cy], [0, 0, 1]]`` [px].
-
-    Returns:
-        ``(points_px, depth)``: pixel coordinates ``(u, v)`` of shape (N, 2) [px] and depths ``Z`` of
-        shape (N,) [m]. Points behind the camera (``Z <= 0``) are projected as well; check ``depth``.
-    """
-    p = np.asarray(points_cam, dtype=float).reshape(-1, 3)
-    fx, fy, cx, cy = _as_intrinsics(K)
-    z = p[:, 2]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        uv = np.stack([fx * p[:, 0] / z + cx, fy * p[:, 1] / z + cy], axis=1)
-    return uv, z.copy()
-
-
 def interaction_matrix(points_px: np.ndarray, depth: np.ndarray, K: np.ndarray) -> np.ndarray:
     """Point-feature interaction matrix (image Jacobian) in pixel coordinates.
 

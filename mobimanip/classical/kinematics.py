@@ -8,8 +8,8 @@ Two independent models are provided:
   (wheels and fingers locked at 0). Poses and Jacobians are expressed in the ``base_link`` frame, the URDF
   root (on the ground at the middle of the drive-wheel axle, x forward, y left, z up).
 
-This module deliberately imports neither pybullet nor gymnasium, nor :mod:`mobimanip.sim`: the URDF and joint
-names come from :mod:`mobimanip.robot_model`.
+This module deliberately imports neither pybullet nor gymnasium, nor :mod:`mobimanip.sim`: the URDF, joint names
+and DH constants come from :mod:`mobimanip.robot_model`.
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from mobimanip.robot_model import ARM_JOINTS, ROBOT_URDF
+from mobimanip.robot_model import ARM_JOINTS, ROBOT_URDF, UR5E_DH_A, UR5E_DH_ALPHA, UR5E_DH_D
 
 __all__ = [
     "DEFAULT_URDF",
@@ -71,13 +71,9 @@ class DHParameters:
         return len(self.d)
 
 
-UR5E_DH: DHParameters = DHParameters(
-    d=(0.1625, 0.0, 0.0, 0.1333, 0.0997, 0.0996),
-    a=(0.0, -0.425, -0.3922, 0.0, 0.0, 0.0),
-    alpha=(math.pi / 2.0, 0.0, 0.0, math.pi / 2.0, -math.pi / 2.0, 0.0),
-)
+UR5E_DH: DHParameters = DHParameters(d=UR5E_DH_D, a=UR5E_DH_A, alpha=UR5E_DH_ALPHA)
 """Universal Robots' published standard DH parameters of the UR5e (base frame = ``ur5e_base_link``,
-last frame = tool ``flange``)."""
+last frame = tool ``flange``), as :mod:`mobimanip.robot_model` holds them (the URDF is built from the same)."""
 
 
 def _dh_transform(theta: float, d: float, a: float, alpha: float) -> np.ndarray:

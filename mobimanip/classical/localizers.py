@@ -23,10 +23,10 @@ from typing import Any
 import numpy as np
 
 from mobimanip.classical.amcl import AMCL, AMCLParams
-from mobimanip.classical.geometry import wrap_angle
 from mobimanip.classical.reflector_amcl import ReflectorAMCL, ReflectorAMCLParams
 from mobimanip.classical.reflectors import TriangleLibrary, Trilateration, locate
 from mobimanip.classical.scan_matching import HectorPoseTracker
+from mobimanip.geometry import wrap_angle
 from mobimanip.maps import Landmarks, OccupancyMap
 
 #: Default uncertainty of the start-pose guess (m, m, rad): what an operator's "2D pose estimate" gives.

@@ -17,7 +17,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from mobimanip.classical.geometry import wrap_angle
+from mobimanip.geometry import wrap_angle
 
 #: Below this translation (m) nav2 sets ``rot1 = 0``.
 MIN_TRANSLATION_FOR_BEARING = 0.01

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mobimanip.classical.geometry import wrap_angle
+from mobimanip.geometry import wrap_angle
 
 
 @dataclass

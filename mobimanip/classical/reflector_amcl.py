@@ -47,8 +47,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from mobimanip.classical.amcl import AMCL, AMCLParams
-from mobimanip.classical.geometry import wrap_angle
 from mobimanip.classical.reflectors import TriangleLibrary, locate
+from mobimanip.geometry import wrap_angle
 from mobimanip.maps import Landmarks, OccupancyMap
 
 #: ``(2 pi)^(-3/2)``, the constant of Eq. 3.

@@ -31,16 +31,12 @@ from functools import lru_cache
 
 import numpy as np
 
+from mobimanip.geometry import wrap_angle
 from mobimanip.maps.io import Landmarks
 
 #: The six vertex permutations of a triangle and their parities (+1 even, -1 odd = mirror).
 _PERMS = np.array(list(itertools.permutations(range(3))), dtype=int)
 _PERM_SIGN = np.array([1, -1, -1, 1, 1, -1], dtype=int)  # parity of each row of _PERMS, in order
-
-
-def _wrap(angle: np.ndarray | float) -> np.ndarray:
-    """Wrap radians to ``[-pi, pi)``."""
-    return (np.asarray(angle, dtype=float) + np.pi) % (2 * np.pi) - np.pi
 
 
 @lru_cache(maxsize=64)
@@ -521,7 +517,7 @@ def _measurement_jacobian(landmarks_xy: np.ndarray, pose: np.ndarray) -> tuple[n
     delta = landmarks_xy - pose[:2]
     r2 = np.sum(delta**2, axis=1)
     r = np.sqrt(r2)
-    phi = _wrap(np.arctan2(delta[:, 1], delta[:, 0]) - pose[2])
+    phi = wrap_angle(np.arctan2(delta[:, 1], delta[:, 0]) - pose[2])
     jac = np.zeros((len(delta), 2, 3))
     jac[:, 0, 0], jac[:, 0, 1] = -delta[:, 0] / r, -delta[:, 1] / r
     jac[:, 1, 0], jac[:, 1, 1], jac[:, 1, 2] = delta[:, 1] / r2, -delta[:, 0] / r2, -1.0
@@ -620,7 +616,7 @@ def trilaterate(landmarks_xy: np.ndarray, ranges: np.ndarray, bearings: np.ndarr
     for _ in range(10):  # Gauss-Newton; converges in 2-4 iterations from the linear solution
         r_hat, phi_hat, jac = _measurement_jacobian(xy, pose)
         a = (jac * sqrt_w[None, :, None]).reshape(-1, 3)  # whitened Jacobian, W^(1/2) J
-        e = (np.stack([r - r_hat, _wrap(phi - phi_hat)], axis=1) * sqrt_w).reshape(-1)
+        e = (np.stack([r - r_hat, wrap_angle(phi - phi_hat)], axis=1) * sqrt_w).reshape(-1)
         step = np.linalg.solve(a.T @ a, a.T @ e)
         pose = pose + step
         if np.abs(step).max() < 1e-8:  # 10 nm / 10 nrad: far below the noise

@@ -42,7 +42,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from mobimanip.classical.geometry import compose, inverse, wrap_angle
+from mobimanip.geometry import compose, inverse, wrap_angle
 from mobimanip.maps.io import FREE, OCCUPIED, OccupancyMap
 
 __all__ = [

@@ -11,8 +11,9 @@ import numpy as np
 from gymnasium import spaces
 
 from mobimanip.envs.base import MobimanipEnv, validate_action
+from mobimanip.geometry import wrap_angle, yaw_quaternion
 from mobimanip.sim.scenario import Region
-from mobimanip.sim.sensors import Blackout, Lidar, ReflectorSensor, WheelOdometry, wrap_angle
+from mobimanip.sim.sensors import Blackout, Lidar, ReflectorSensor, WheelOdometry
 
 
 class LocalizationEnv(MobimanipEnv):
@@ -297,7 +298,6 @@ class LocalizationEnv(MobimanipEnv):
         pose would keep the same BVH nodes in cache); the default is the current pose.
         """
         from mobimanip.sim.client import RAY_GROUP
-        from mobimanip.sim.robot import yaw_quaternion
 
         poses = np.atleast_2d(self.robot.pose if poses is None else np.asarray(poses, float))
         saved = self.robot.pose.copy()
@@ -321,7 +321,7 @@ class LocalizationEnv(MobimanipEnv):
         """True ``(position error m, heading error rad)`` of the robot against the target."""
         x, y, th = self.robot.pose.tolist()
         tx, ty, tth = self.target.tolist()
-        return math.hypot(x - tx, y - ty), abs(math.remainder(th - tth, 2 * math.pi))
+        return math.hypot(x - tx, y - ty), abs(wrap_angle(th - tth))
 
     def _observe(self) -> dict[str, np.ndarray]:
         pose = self.robot.pose

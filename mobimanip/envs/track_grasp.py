@@ -13,6 +13,7 @@ from gymnasium import spaces
 from mobimanip import robot_model
 from mobimanip.camera_info import CameraInfo, write_camera_info
 from mobimanip.envs.base import MobimanipEnv, validate_action
+from mobimanip.geometry import project
 from mobimanip.sim.robot import ARM_DESK_VIEW
 from mobimanip.sim.sensors import LIGHTING, WristCamera, detect_from_mask
 
@@ -359,7 +360,7 @@ class TrackGraspEnv(MobimanipEnv):
         in_cam = self._target_cam
         K = self.camera.K
         if in_cam[2] > 1e-3:
-            u, v = K[0, 0] * in_cam[0] / in_cam[2] + K[0, 2], K[1, 1] * in_cam[1] / in_cam[2] + K[1, 2]
+            u, v = project(in_cam, K)
             inside = 0 <= u < self.camera.width and 0 <= v < self.camera.height
             error_px = float(math.hypot(u - K[0, 2], v - K[1, 2])) if inside else float("nan")
         else:

@@ -28,6 +28,7 @@ import numpy as np
 
 from mobimanip.camera_info import read_camera_info
 from mobimanip.classical.kinematics import ArmKinematics
+from mobimanip.geometry import back_project, parse_detection, unicycle_step
 from mobimanip.policies.base import Policy
 
 BASE_AGENT = "base"
@@ -45,27 +46,8 @@ def _detection(observation: dict[str, np.ndarray]) -> tuple[np.ndarray, float] |
     Raises:
         ValueError: if the row has the wrong size or a NaN/inf.
     """
-    row = np.asarray(observation["detection"], float).reshape(-1)
-    if row.shape != (6,):
-        raise ValueError(f"detection must have 6 entries (u, v, w, h, depth, valid), got shape {row.shape}")
-    if not np.isfinite(row).all():
-        raise ValueError(f"detection contains NaN or inf at index {int(np.flatnonzero(~np.isfinite(row))[0])}")
-    if row[5] < 0.5 or row[4] <= 0.0:
-        return None
-    return row[:2].copy(), float(row[4])
-
-
-def back_project(pixel: np.ndarray, depth: float, K: np.ndarray, T_base_camera: np.ndarray) -> np.ndarray:
-    """The point seen at ``pixel`` (px) at ``depth`` (m, along the optical axis), in base_link (m).
-
-    Args:
-        pixel: ``(u, v)``, px.
-        depth: ``Z`` along the optical axis, m.
-        K: pinhole intrinsics, px.
-        T_base_camera: pose of the optical frame in base_link, 4x4.
-    """
-    ray = np.array([(pixel[0] - K[0, 2]) / K[0, 0], (pixel[1] - K[1, 2]) / K[1, 1], 1.0])
-    return T_base_camera[:3, :3] @ (depth * ray) + T_base_camera[:3, 3]
+    row = parse_detection(observation["detection"])
+    return None if row is None else (row[:2].copy(), float(row[4]))
 
 
 def carry_by_odometry(point: np.ndarray, twist: np.ndarray, dt: float) -> np.ndarray:
@@ -79,12 +61,8 @@ def carry_by_odometry(point: np.ndarray, twist: np.ndarray, dt: float) -> np.nda
     Returns:
         The point in the new base_link (exact for a constant twist along the unicycle arc), m.
     """
-    v, w = float(twist[0]), float(twist[1])
-    dth = w * dt
-    if abs(w) < 1e-9:
-        dx, dy = v * dt, 0.0
-    else:
-        dx, dy = v / w * math.sin(dth), v / w * (1.0 - math.cos(dth))
+    dx, dy, _ = unicycle_step((0.0, 0.0, 0.0), twist, dt)  # the base's motion, in the old base_link
+    dth = float(twist[1]) * dt
     c, s = math.cos(dth), math.sin(dth)
     x, y = point[0] - dx, point[1] - dy
     return np.array([c * x + s * y, -s * x + c * y, point[2]])
@@ -282,10 +260,8 @@ class CentringArmPolicy(Policy):
         action[6] = 1.0
         detection = _detection(observation)
         if detection is not None:
-            (u, v), depth = detection
-            K = self.camera.K
-            error_cam = np.array([depth * (u - K[0, 2]) / K[0, 0], depth * (v - K[1, 2]) / K[1, 1],
-                                  depth - self.standoff])
+            pixel, depth = detection
+            error_cam = back_project(pixel, depth, self.camera.K) - np.array([0.0, 0.0, self.standoff])
             T_bc = self.kinematics.forward(np.asarray(observation["joint_pos"], float), self.camera.frame_id)
             action[:3] = self.gain * T_bc[:3, :3] @ error_cam
         return np.clip(action, self.action_space.low, self.action_space.high).astype(self.action_space.dtype)
@@ -358,4 +334,4 @@ def make_base_arm(env: Any, arm: str | Any = "ibvs", base_params: BaseParams | N
 
 
 __all__ = ["ARM_CHOICES", "UR5E_REACH", "BaseArmReferencePolicy", "BaseParams", "BaseState", "CentringArmPolicy",
-           "ManipulabilityBasePolicy", "Workspace", "back_project", "carry_by_odometry", "make_base_arm"]
+           "ManipulabilityBasePolicy", "Workspace", "carry_by_odometry", "make_base_arm"]

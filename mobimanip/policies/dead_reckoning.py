@@ -13,8 +13,8 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from mobimanip.classical.geometry import compose
 from mobimanip.classical.navigation import GoToPoseController
+from mobimanip.geometry import compose
 from mobimanip.policies.base import Policy
 
 

@@ -34,6 +34,7 @@ from mobimanip.camera_info import read_camera_info
 from mobimanip.classical.ibvs import IBVSController, IBVSParams, scale_to_velocity_limit
 from mobimanip.classical.kinematics import ArmKinematics
 from mobimanip.classical.prediction import ConstantVelocityKalman
+from mobimanip.geometry import back_project, parse_detection, project
 from mobimanip.policies.base import Policy
 
 #: Phases of one grasp attempt, in order (after a missed grasp ``retreat`` leads back to ``track``, through
@@ -242,15 +243,8 @@ class IBVSGraspPolicy(Policy):
 
     # -- helpers ---------------------------------------------------------------------------------
     def _detection(self, observation: dict[str, np.ndarray]) -> tuple[np.ndarray, float] | None:
-        row = np.asarray(observation["detection"], float).reshape(-1)
-        if row.shape != (6,):
-            raise ValueError(f"detection must have 6 entries (u, v, w, h, depth, valid), got shape {row.shape}")
-        bad = np.flatnonzero(~np.isfinite(row))
-        if bad.size:
-            raise ValueError(f"detection contains NaN or inf at index {int(bad[0])}: {row.tolist()}")
-        if row[5] < 0.5 or row[4] <= 0.0:
-            return None
-        return self.top_centre(row), float(row[4])
+        row = parse_detection(observation["detection"])
+        return None if row is None else (self.top_centre(row), float(row[4]))
 
     def top_centre(self, row: np.ndarray) -> np.ndarray:
         """The image point of the target's top face centre [px], from its box ``u, v, w, h``.
@@ -283,8 +277,7 @@ class IBVSGraspPolicy(Policy):
         below_tcp = self.kinematics.forward(q, "tcp")[:3, 3].copy()
         below_tcp[2] = seen[2]
         in_cam = T_bc[:3, :3].T @ (below_tcp - T_bc[:3, 3])
-        z = max(float(in_cam[2]), 1e-3)
-        return np.array([K[0, 0] * in_cam[0] / z + K[0, 2], K[1, 1] * in_cam[1] / z + K[1, 2]])
+        return project(np.array([in_cam[0], in_cam[1], max(float(in_cam[2]), 1e-3)]), K)
 
     def _camera_twist_for(self, T_bc: np.ndarray, velocity_base: np.ndarray, state: GraspState) -> np.ndarray:
         """Camera twist (camera axes) translating at ``velocity_base`` and turning the optical axis down."""
@@ -306,9 +299,7 @@ class IBVSGraspPolicy(Policy):
         return np.r_[command, gripper].astype(self.action_space.dtype)
 
     def _target_in_base(self, T_bc: np.ndarray, pixel: np.ndarray, depth: float) -> np.ndarray:
-        K = self.camera.K
-        ray = np.array([(pixel[0] - K[0, 2]) / K[0, 0], (pixel[1] - K[1, 2]) / K[1, 1], 1.0])
-        return T_bc[:3, :3] @ (depth * ray) + T_bc[:3, 3]
+        return back_project(pixel, depth, self.camera.K, T_bc)
 
     def _set_phase(self, state: GraspState, phase: str) -> None:
         state.phase, state.phase_time, state.aligned_steps = phase, 0.0, 0
@@ -462,9 +453,7 @@ class IBVSGraspPolicy(Policy):
         in_cam = T_bc[:3, :3].T @ (position - T_bc[:3, 3])
         if in_cam[2] <= 0.05:
             return None
-        K = self.camera.K
-        pixel = np.array([K[0, 0] * in_cam[0] / in_cam[2] + K[0, 2], K[1, 1] * in_cam[1] / in_cam[2] + K[1, 2]])
-        return pixel, float(in_cam[2])
+        return project(in_cam, self.camera.K), float(in_cam[2])
 
     def _remember_motion(self, state: GraspState, T_bc: np.ndarray, pixel: np.ndarray, depth: float,
                          target_velocity: np.ndarray) -> None:

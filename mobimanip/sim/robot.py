@@ -17,6 +17,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from mobimanip import robot_model
+from mobimanip.geometry import quaternion_to_matrix, unicycle_step, yaw_from_quaternion, yaw_quaternion
 from mobimanip.sim.client import ALL_GROUPS, ROBOT_GROUP, SimClient
 
 #: Arm configuration used while driving (radians): folded over the chassis, camera looking ahead.
@@ -51,21 +52,6 @@ FINGER_COUPLING_ERP = 0.8
 
 #: Slowest closing speed ``command_gripper`` accepts, m/s (the 2F-85's 20 mm/s).
 FINGER_MIN_SPEED = 0.02
-
-
-def yaw_quaternion(theta: float) -> tuple[float, float, float, float]:
-    """Quaternion ``(x, y, z, w)`` of a rotation by ``theta`` radians about z."""
-    return (0.0, 0.0, math.sin(theta / 2), math.cos(theta / 2))
-
-
-def quaternion_to_matrix(q: Sequence[float]) -> np.ndarray:
-    """Rotation matrix of a unit quaternion ``(x, y, z, w)``."""
-    x, y, z, w = q
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-    ])
 
 
 class MobileManipulator:
@@ -180,14 +166,8 @@ class MobileManipulator:
             if self.slip_std[0] or self.slip_std[1]:
                 slip = rng.normal(0.0, 1.0, 2) * self.slip_std
                 v, w = v * (1.0 + slip[0]), w * (1.0 + slip[1])
+            self.pose = unicycle_step(self.pose, (v, w), dt)
             x, y, th = self.pose
-            if abs(w) < 1e-9:  # straight line
-                x, y = x + v * dt * math.cos(th), y + v * dt * math.sin(th)
-            else:  # exact arc of the unicycle
-                x += v / w * (math.sin(th + w * dt) - math.sin(th))
-                y -= v / w * (math.cos(th + w * dt) - math.cos(th))
-            th = (th + w * dt + math.pi) % (2 * math.pi) - math.pi
-            self.pose = np.array([x, y, th])
             self.sim.set_base_pose("robot", (x, y, 0.0), yaw_quaternion(th))
         else:
             v, w = self.twist
@@ -196,8 +176,7 @@ class MobileManipulator:
             self.sim.velocity_control("robot", self.wheel_joints, wheel, [WHEEL_TORQUE] * 2)
             self.sim.step(max(1, round(dt / self.sim.time_step)))
             pos, quat = self.sim.base_pose("robot")
-            yaw = math.atan2(2 * (quat[3] * quat[2] + quat[0] * quat[1]), 1 - 2 * (quat[1] ** 2 + quat[2] ** 2))
-            self.pose = np.array([pos[0], pos[1], yaw])
+            self.pose = np.array([pos[0], pos[1], yaw_from_quaternion(quat)])
         return self.pose.copy()
 
     # -- arm and gripper ------------------------------------------------------------------------

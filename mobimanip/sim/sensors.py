@@ -16,13 +16,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from mobimanip.geometry import wrap_angle
 from mobimanip.sim.client import RAY_GROUP, SimClient
-
-
-def wrap_angle(angle: np.ndarray | float) -> np.ndarray | float:
-    """Wrap radians to ``[-pi, pi)``."""
-    angle = np.asarray(angle)
-    return angle - 2 * np.pi * np.floor((angle + np.pi) / (2 * np.pi))
 
 
 class Lidar:
@@ -226,22 +221,20 @@ class WheelOdometry:
         a1, a2, a3, a4 = self.alphas
         dx, dy = true_after[0] - true_before[0], true_after[1] - true_before[1]
         trans = math.hypot(dx, dy)
-        tau = 2 * math.pi
-        rot1 = math.remainder(math.atan2(dy, dx) - true_before[2], tau) if trans > 1e-6 else 0.0
+        rot1 = wrap_angle(math.atan2(dy, dx) - true_before[2]) if trans > 1e-6 else 0.0
         backwards = abs(rot1) > math.pi / 2
         if backwards:  # driving backwards: measure the angle to the reversed direction of travel
-            rot1 = math.remainder(rot1 + math.pi, tau)
+            rot1 = wrap_angle(rot1 + math.pi)
             trans = -trans
-        rot2 = math.remainder(true_after[2] - true_before[2] - rot1, tau)
+        rot2 = wrap_angle(true_after[2] - true_before[2] - rot1)
         if any(self.alphas):
             std = np.sqrt([a1 * rot1**2 + a2 * trans**2, a3 * trans**2 + a4 * (rot1**2 + rot2**2),
                            a1 * rot2**2 + a2 * trans**2])
             noise = rng.normal(0.0, 1.0, 3) * std
             rot1, trans, rot2 = rot1 + noise[0], trans + noise[1], rot2 + noise[2]
         x, y, th = self.pose
-        heading = math.remainder(th + rot1 + rot2, tau)
         self.pose = np.array([x + trans * math.cos(th + rot1), y + trans * math.sin(th + rot1),
-                              heading if heading < math.pi else -math.pi])
+                              wrap_angle(th + rot1 + rot2)])
         return self.pose.copy()
 
 

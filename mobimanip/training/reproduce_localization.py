@@ -30,6 +30,7 @@ from tqdm.auto import tqdm
 import mobimanip
 from mobimanip import policies
 from mobimanip.classical.reflectors import TriangleLibrary, crlb_position_rms, locate
+from mobimanip.geometry import wrap_angle
 from mobimanip.maps import load_landmarks
 
 ENV_ID = "mobimanip/Localization-v0"
@@ -58,7 +59,7 @@ class Trace:
         """Position (m) and yaw (rad) error of the estimate at every step."""
         truth, est = np.array(self.true_pose), np.array(self.estimate)
         pos = np.hypot(*(est[:, :2] - truth[:, :2]).T)
-        yaw = np.abs((est[:, 2] - truth[:, 2] + np.pi) % (2 * np.pi) - np.pi)
+        yaw = np.abs(wrap_angle(est[:, 2] - truth[:, 2]))
         return pos, yaw
 
     def time_under(self, threshold: float, after: float) -> float | None:

@@ -22,7 +22,8 @@ from pettingzoo import ParallelEnv
 from mobimanip import robot_model
 from mobimanip.envs.base import validate_action
 from mobimanip.envs.track_grasp import TrackGraspEnv
-from mobimanip.sim.robot import WHEEL_TORQUE, yaw_quaternion
+from mobimanip.geometry import unicycle_step, yaw_from_quaternion, yaw_quaternion
+from mobimanip.sim.robot import WHEEL_TORQUE
 
 BASE_AGENT = "base"
 ARM_AGENT = "arm"
@@ -36,28 +37,6 @@ ODOMETRY_MARGIN = 2.0
 
 #: Upper bound of the ``manipulability`` observation (the UR5e's sqrt(det(J J^T)) stays below 0.1).
 MANIPULABILITY_HIGH = 1.0
-
-
-def unicycle_step(pose: Sequence[float], twist: Sequence[float], dt: float) -> np.ndarray:
-    """Integrate the unicycle model exactly (a straight line or a circular arc).
-
-    Args:
-        pose: ``(x, y, theta)`` in the map frame (m, rad).
-        twist: ``(v, omega)`` in the base frame (m/s, rad/s), constant over the step.
-        dt: duration, s.
-
-    Returns:
-        The new ``(x, y, theta)``, theta wrapped to ``[-pi, pi)``.
-    """
-    x, y, th = (float(p) for p in pose)
-    v, w = float(twist[0]), float(twist[1])
-    if abs(w) < 1e-9:
-        x, y = x + v * dt * math.cos(th), y + v * dt * math.sin(th)
-    else:
-        x += v / w * (math.sin(th + w * dt) - math.sin(th))
-        y -= v / w * (math.cos(th + w * dt) - math.cos(th))
-    th = (th + w * dt + math.pi) % (2 * math.pi) - math.pi
-    return np.array([x, y, th])
 
 
 def wheel_odometry(wheel_rates: Sequence[float], radius: float = robot_model.WHEEL_RADIUS,
@@ -168,9 +147,8 @@ class MobileTrackGraspEnv(TrackGraspEnv):
     def _info(self, success: bool) -> dict[str, Any]:
         info = super()._info(success)
         position, quaternion = self.sim.base_pose("robot")  # the welded base lags its reference by ~v * 20 ms
-        qx, qy, qz, qw = quaternion
-        yaw = math.atan2(2 * (qw * qz + qx * qy), 1 - 2 * (qy * qy + qz * qz))
-        info["true_pose"] = info["base_pose"] = (float(position[0]), float(position[1]), float(yaw))
+        info["true_pose"] = info["base_pose"] = (float(position[0]), float(position[1]),
+                                                 yaw_from_quaternion(quaternion))
         info["base_twist"] = (float(self.robot.twist[0]), float(self.robot.twist[1]))
         info["base_blocked"] = bool(self.base_blocked)
         return info
@@ -395,4 +373,4 @@ def env(**kwargs: Any) -> Any:
 raw_env = BaseArmParallelEnv
 
 __all__ = ["AGENTS", "ARM_AGENT", "BASE_AGENT", "BaseArmParallelEnv", "MobileTrackGraspEnv", "env", "parallel_env",
-           "raw_env", "unicycle_step", "wheel_odometry"]
+           "raw_env", "wheel_odometry"]
