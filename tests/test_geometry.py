@@ -1,4 +1,4 @@
-"""The shared geometry (:mod:`mobimanip.geometry`): one home for each piece, correct at its boundaries."""
+"""The shared geometry (:mod:`mobimanip.geometry`) and the IBVS feed-forward's rotations, at their singular cases."""
 
 from __future__ import annotations
 
@@ -11,6 +11,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 import mobimanip
+from mobimanip.classical.ibvs import pointing_down, rotation_vector
 from mobimanip.geometry import (
     back_project,
     compose,
@@ -28,6 +29,7 @@ PI = math.pi
 BELOW_PI = float(np.nextafter(PI, 0.0))  # the largest float below pi
 BELOW_MINUS_PI = float(np.nextafter(-PI, -4.0))  # the largest-magnitude float just below -pi
 K = np.array([[615.0, 0.0, 320.5], [0.0, 610.0, 239.5], [0.0, 0.0, 1.0]])
+DOWN = np.array([0.0, 0.0, -1.0])
 
 
 # ------------------------------------------------------------------------------------------- wrap_angle
@@ -145,6 +147,56 @@ def test_parse_detection_names_what_is_wrong() -> None:
     bad[4] = np.nan
     with pytest.raises(ValueError, match=r"NaN or inf at index 4 \(depth\)"):
         parse_detection(bad)
+
+
+# ------------------------------------------------------------------------------ rotations (IBVS, Eq. 11)
+@pytest.mark.parametrize("angle", [0.0, 1e-12, 1e-6, 0.5, 2.0, PI - 0.05, PI - 1e-3, PI - 1e-6, PI - 1e-9])
+def test_rotation_vector_is_exact_up_to_pi(angle: float) -> None:
+    axis = np.array([1.0, -2.0, 3.0]) / math.sqrt(14.0)
+    R = Rotation.from_rotvec(angle * axis).as_matrix()
+    # The hand-written theta / (2 sin theta) (R - R^T)^vee was 1.4e-4 rad off at pi - 1e-6, 0.94 rad at pi and
+    # unbounded in between (sin theta of the rounded acos is 1e-16).
+    np.testing.assert_allclose(rotation_vector(R), angle * axis, atol=1e-9)
+
+
+def test_rotation_vector_at_exactly_pi_gives_the_axis_up_to_its_sign() -> None:
+    for axis in (np.array([1.0, 0.0, 0.0]), np.array([0.0, 0.6, 0.8]), np.array([1.0, 2.0, 2.0]) / 3.0):
+        R = 2.0 * np.outer(axis, axis) - np.eye(3)  # the half turn about axis
+        vector = rotation_vector(R)
+        assert abs(np.linalg.norm(vector) - PI) < 1e-9
+        assert min(np.linalg.norm(vector - PI * axis), np.linalg.norm(vector + PI * axis)) < 1e-7
+    with pytest.raises(ValueError, match=r"\(3, 3\)"):
+        rotation_vector(np.eye(4))
+
+
+def _tilted(tilt: float, heading: float = 0.4) -> np.ndarray:
+    """A camera rotation whose optical axis is ``tilt`` rad away from straight down (base_link)."""
+    return (Rotation.from_rotvec([0.0, 0.0, heading]) * Rotation.from_rotvec([tilt, 0.0, 0.0])
+            * Rotation.from_rotvec([PI, 0.0, 0.0])).as_matrix()
+
+
+@pytest.mark.parametrize("tilt", [0.0, 1e-9, 0.25, 1.5, 2.5, PI - 1e-3, PI - 1e-7, PI - 1e-12, PI])
+def test_pointing_down_is_the_nearest_rotation_with_the_axis_down(tilt: float) -> None:
+    R = _tilted(tilt)
+    assert abs(math.acos(np.clip(R[:, 2] @ DOWN, -1, 1)) - tilt) < 1e-6
+    down = pointing_down(R)
+    np.testing.assert_allclose(down[:, 2], DOWN, atol=1e-9)  # an upward axis (tilt pi) is turned down too
+    np.testing.assert_allclose(down @ down.T, np.eye(3), atol=1e-12)
+    assert np.linalg.det(down) > 0.0
+    # Nearest: the turn from R to the result is no larger than the angle between the axis and straight down.
+    assert np.linalg.norm(rotation_vector(down @ R.T)) <= tilt + 1e-6
+
+
+def test_pointing_down_keeps_the_camera_x_axis_of_an_upward_camera() -> None:
+    up = _tilted(PI, heading=1.1)
+    np.testing.assert_allclose(up[:, 2], [0.0, 0.0, 1.0], atol=1e-15)
+    down = pointing_down(up)
+    np.testing.assert_allclose(down[:, 0], up[:, 0], atol=1e-15)  # the half turn about the camera's own x axis
+    np.testing.assert_allclose(down[:, 2], DOWN, atol=1e-15)
+    untouched = _tilted(0.0)
+    np.testing.assert_array_equal(pointing_down(untouched), untouched)
+    with pytest.raises(ValueError, match=r"\(3, 3\)"):
+        pointing_down(np.eye(2))
 
 
 # -------------------------------------------------------------------------------------- one home each

@@ -8,8 +8,8 @@ import pytest
 
 import mobimanip  # noqa: F401
 from mobimanip import policies
+from mobimanip.classical.ibvs import pointing_down
 from mobimanip.geometry import back_project
-from mobimanip.policies.ibvs import pointing_down
 
 
 @pytest.fixture(scope="module")

@@ -20,15 +20,16 @@ Jacobians come from :class:`~mobimanip.classical.kinematics.ArmKinematics` (pino
 the frame origin, ``base_link`` axes, linear rows first).
 
 Pixel projection and back-projection are :func:`mobimanip.geometry.project` and
-:func:`mobimanip.geometry.back_project`. This module imports numpy (and pinocchio through
-:mod:`mobimanip.classical.kinematics`) only.
+:func:`mobimanip.geometry.back_project`. This module imports numpy and pinocchio only.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
+import pinocchio as pin
 
 from mobimanip.classical.kinematics import ArmKinematics
 
@@ -46,6 +47,8 @@ __all__ = [
     "manipulability",
     "manipulability_gradient",
     "nullspace_projector",
+    "pointing_down",
+    "rotation_vector",
     "scale_to_velocity_limit",
     "twist_to_base",
 ]
@@ -304,6 +307,62 @@ def jacobian_in_camera(J_base: np.ndarray, T_bc: np.ndarray) -> np.ndarray:
         of :func:`interaction_matrix`), shape (6, n).
     """
     return _rotation_6(np.asarray(T_bc, dtype=float)[:3, :3].T) @ np.asarray(J_base, dtype=float)
+
+
+def rotation_vector(R: np.ndarray) -> np.ndarray:
+    """The axis-angle vector ``theta u`` of a rotation matrix (rad, ``theta`` in ``[0, pi]``): SO(3)'s log map.
+
+    Pinocchio's ``log3``, exact through the singular angles: near ``theta = 0`` (a Taylor expansion) and near
+    ``theta = pi``, where ``theta / (2 sin theta) (R - R^T)^vee`` loses the axis (sin theta and the skew part
+    both vanish) and the axis is read from the symmetric part of ``R`` instead. At exactly ``pi`` either sign
+    of the axis is a valid answer.
+
+    Args:
+        R: ``(3, 3)`` rotation matrix.
+
+    Raises:
+        ValueError: for a matrix that is not a finite ``(3, 3)``.
+    """
+    R = np.asarray(R, dtype=float)
+    if R.shape != (3, 3) or not np.isfinite(R).all():
+        raise ValueError(f"R must be a finite (3, 3) rotation matrix, got shape {R.shape}")
+    return np.asarray(pin.log3(R))
+
+
+#: Below this length of ``z x down`` an upward optical axis counts as straight up in :func:`pointing_down`.
+_ANTIPARALLEL_TOL = 1e-6
+
+
+def pointing_down(R: np.ndarray) -> np.ndarray:
+    """The orientation nearest to ``R`` (base_link) whose optical axis (column z) points straight down.
+
+    Nearest on SO(3): the smallest rotation that turns the axis ``z`` onto ``(0, 0, -1)``, a turn by their angle
+    about ``z x down``, applied on the left (Rodrigues, with that angle's sine and cosine taken from the cross and
+    dot products). For an axis pointing straight up every half turn about a horizontal axis is nearest and
+    ``z x down`` vanishes; the half turn about the camera's own x axis is used, so x is kept and y, z flip.
+
+    Args:
+        R: ``(3, 3)`` rotation matrix of the camera in base_link.
+
+    Raises:
+        ValueError: for a matrix that is not a finite ``(3, 3)``.
+    """
+    R = np.asarray(R, dtype=float)
+    if R.shape != (3, 3) or not np.isfinite(R).all():
+        raise ValueError(f"R must be a finite (3, 3) rotation matrix, got shape {R.shape}")
+    down = np.array([0.0, 0.0, -1.0])
+    z = R[:, 2]
+    if z[2] > 0.0 and math.hypot(z[0], z[1]) < _ANTIPARALLEL_TOL:  # straight up: half turn about own x
+        R = R * np.array([1.0, -1.0, -1.0])
+        z = R[:, 2]
+    axis = np.cross(z, down)
+    s, c = np.linalg.norm(axis), float(np.dot(z, down))
+    if s < 1e-12:
+        return R.copy()
+    k = axis / s
+    Kx = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
+    rotation = np.eye(3) + s * Kx + (1.0 - c) * Kx @ Kx  # Rodrigues: sin = s, cos = c
+    return rotation @ R
 
 
 # ------------------------------------------------------------------------------------------- limits

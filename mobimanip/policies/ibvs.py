@@ -31,7 +31,7 @@ import gymnasium as gym
 import numpy as np
 
 from mobimanip.camera_info import read_camera_info
-from mobimanip.classical.ibvs import IBVSController, IBVSParams, scale_to_velocity_limit
+from mobimanip.classical.ibvs import IBVSController, IBVSParams, pointing_down, rotation_vector, scale_to_velocity_limit
 from mobimanip.classical.kinematics import ArmKinematics
 from mobimanip.classical.prediction import ConstantVelocityKalman
 from mobimanip.geometry import back_project, parse_detection, project
@@ -159,29 +159,6 @@ class GraspState:
     history: dict[str, list] = field(default_factory=lambda: {"phase": [], "error_px": [], "manipulability": []})
 
 
-def _rotation_log(R: np.ndarray) -> np.ndarray:
-    """``theta * u`` of a rotation matrix (its axis-angle vector) [rad]."""
-    cos = np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0)
-    angle = math.acos(cos)
-    w = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
-    if angle < 1e-9:
-        return 0.5 * w
-    return angle / (2.0 * math.sin(angle)) * w
-
-
-def pointing_down(R: np.ndarray) -> np.ndarray:
-    """The orientation nearest to ``R`` (base_link) whose optical axis (column z) points straight down."""
-    z, down = R[:, 2], np.array([0.0, 0.0, -1.0])
-    axis = np.cross(z, down)
-    s, c = np.linalg.norm(axis), float(np.dot(z, down))
-    if s < 1e-12:
-        return R.copy()
-    k = axis / s
-    Kx = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
-    rotation = np.eye(3) + s * Kx + (1.0 - c) * Kx @ Kx  # Rodrigues
-    return rotation @ R
-
-
 class IBVSGraspPolicy(Policy):
     """Track the detected target with IBVS, approach along the optical axis, close, lift (Sec. 3.2.2).
 
@@ -282,7 +259,7 @@ class IBVSGraspPolicy(Policy):
     def _camera_twist_for(self, T_bc: np.ndarray, velocity_base: np.ndarray, state: GraspState) -> np.ndarray:
         """Camera twist (camera axes) translating at ``velocity_base`` and turning the optical axis down."""
         R = T_bc[:3, :3]
-        omega = -self.params.orientation_gain * _rotation_log(state.R_down.T @ R)
+        omega = -self.params.orientation_gain * rotation_vector(state.R_down.T @ R)
         return np.r_[R.T @ velocity_base, omega]
 
     def _joint_velocities(self, q: np.ndarray, twist_cam: np.ndarray) -> np.ndarray:
@@ -545,5 +522,4 @@ def make_ibvs_predictive(env: gym.Env, **kwargs: Any) -> IBVSGraspPolicy:
     return _make(env, True, **kwargs)
 
 
-__all__ = ["PHASES", "GraspParams", "GraspState", "IBVSGraspPolicy", "make_ibvs", "make_ibvs_predictive",
-           "pointing_down"]
+__all__ = ["PHASES", "GraspParams", "GraspState", "IBVSGraspPolicy", "make_ibvs", "make_ibvs_predictive"]
