@@ -40,9 +40,9 @@ from scipy.sparse import coo_array
 from scipy.sparse.csgraph import connected_components
 from scipy.stats import chi2
 
-from mobimanip.classical.geometry import wrap_angle
 from mobimanip.classical.likelihood_field import LikelihoodField
 from mobimanip.classical.motion_model import sample_diff_drive
+from mobimanip.geometry import wrap_angle
 from mobimanip.maps.io import FREE, OCCUPIED, OccupancyMap
 
 _INT_FIELDS = frozenset({"min_particles", "max_particles", "max_beams", "resample_interval"})

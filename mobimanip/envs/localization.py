@@ -11,6 +11,7 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 
+from mobimanip import robot_model
 from mobimanip.envs.base import MobimanipEnv, validate_action
 from mobimanip.envs.config import (
     BaseConfig,
@@ -25,10 +26,10 @@ from mobimanip.envs.config import (
     document_kwargs,
     fail,
 )
+from mobimanip.geometry import wrap_angle, yaw_quaternion
 from mobimanip.lidar_info import LidarInfo, write_lidar_info
-from mobimanip.sim import assets
 from mobimanip.sim.scenario import Region
-from mobimanip.sim.sensors import Lidar, ReflectorSensor, WheelOdometry, wrap_angle
+from mobimanip.sim.sensors import Lidar, ReflectorSensor, WheelOdometry
 
 
 @dataclass(frozen=True)
@@ -258,7 +259,7 @@ class LocalizationEnv(MobimanipEnv):
         """The scanner's geometry as a real robot's driver publishes it (beams, range, mounting in base_link)."""
         lidar = self.lidar
         return LidarInfo(lidar.num_beams, lidar.angle_min, lidar.angle_increment, lidar.range_min, lidar.range_max,
-                         self.control_dt, tuple(float(v) for v in self.robot.lidar_offset), 0.0, assets.LIDAR_LINK)
+                         self.control_dt, tuple(float(v) for v in self.robot.lidar_offset), 0.0, robot_model.LIDAR_LINK)
 
     def prior_knowledge(self) -> dict[str, Path]:
         """The base class's files plus ``lidar``: the scanner's published geometry (:mod:`mobimanip.lidar_info`)."""
@@ -356,7 +357,6 @@ class LocalizationEnv(MobimanipEnv):
         pose would keep the same BVH nodes in cache); the default is the current pose.
         """
         from mobimanip.sim.client import RAY_GROUP
-        from mobimanip.sim.robot import yaw_quaternion
 
         poses = np.atleast_2d(self.robot.pose if poses is None else np.asarray(poses, float))
         inputs = []
@@ -377,7 +377,7 @@ class LocalizationEnv(MobimanipEnv):
         """True ``(position error m, heading error rad)`` of the robot against the target."""
         x, y, th = self.robot.pose.tolist()
         tx, ty, tth = self.target.tolist()
-        return math.hypot(x - tx, y - ty), abs(math.remainder(th - tth, 2 * math.pi))
+        return math.hypot(x - tx, y - ty), abs(wrap_angle(th - tth))
 
     def _observe(self) -> dict[str, np.ndarray]:
         pose = self.robot.pose

@@ -31,9 +31,10 @@ import gymnasium as gym
 import numpy as np
 
 from mobimanip.camera_info import read_camera_info
-from mobimanip.classical.ibvs import IBVSController, IBVSParams, scale_to_velocity_limit
+from mobimanip.classical.ibvs import IBVSController, IBVSParams, pointing_down, rotation_vector, scale_to_velocity_limit
 from mobimanip.classical.kinematics import ArmKinematics
 from mobimanip.classical.prediction import ConstantVelocityKalman
+from mobimanip.geometry import back_project, parse_detection, project
 from mobimanip.policies.base import Policy
 
 #: Phases of one grasp attempt, in order (after a missed grasp ``retreat`` leads back to ``track``, through
@@ -158,29 +159,6 @@ class GraspState:
     history: dict[str, list] = field(default_factory=lambda: {"phase": [], "error_px": [], "manipulability": []})
 
 
-def _rotation_log(R: np.ndarray) -> np.ndarray:
-    """``theta * u`` of a rotation matrix (its axis-angle vector) [rad]."""
-    cos = np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0)
-    angle = math.acos(cos)
-    w = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
-    if angle < 1e-9:
-        return 0.5 * w
-    return angle / (2.0 * math.sin(angle)) * w
-
-
-def pointing_down(R: np.ndarray) -> np.ndarray:
-    """The orientation nearest to ``R`` (base_link) whose optical axis (column z) points straight down."""
-    z, down = R[:, 2], np.array([0.0, 0.0, -1.0])
-    axis = np.cross(z, down)
-    s, c = np.linalg.norm(axis), float(np.dot(z, down))
-    if s < 1e-12:
-        return R.copy()
-    k = axis / s
-    Kx = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
-    rotation = np.eye(3) + s * Kx + (1.0 - c) * Kx @ Kx  # Rodrigues
-    return rotation @ R
-
-
 class IBVSGraspPolicy(Policy):
     """Track the detected target with IBVS, approach along the optical axis, close, lift (Sec. 3.2.2).
 
@@ -242,15 +220,8 @@ class IBVSGraspPolicy(Policy):
 
     # -- helpers ---------------------------------------------------------------------------------
     def _detection(self, observation: dict[str, np.ndarray]) -> tuple[np.ndarray, float] | None:
-        row = np.asarray(observation["detection"], float).reshape(-1)
-        if row.shape != (6,):
-            raise ValueError(f"detection must have 6 entries (u, v, w, h, depth, valid), got shape {row.shape}")
-        bad = np.flatnonzero(~np.isfinite(row))
-        if bad.size:
-            raise ValueError(f"detection contains NaN or inf at index {int(bad[0])}: {row.tolist()}")
-        if row[5] < 0.5 or row[4] <= 0.0:
-            return None
-        return self.top_centre(row), float(row[4])
+        row = parse_detection(observation["detection"])
+        return None if row is None else (self.top_centre(row), float(row[4]))
 
     def top_centre(self, row: np.ndarray) -> np.ndarray:
         """The image point of the target's top face centre [px], from its box ``u, v, w, h``.
@@ -283,13 +254,12 @@ class IBVSGraspPolicy(Policy):
         below_tcp = self.kinematics.forward(q, "tcp")[:3, 3].copy()
         below_tcp[2] = seen[2]
         in_cam = T_bc[:3, :3].T @ (below_tcp - T_bc[:3, 3])
-        z = max(float(in_cam[2]), 1e-3)
-        return np.array([K[0, 0] * in_cam[0] / z + K[0, 2], K[1, 1] * in_cam[1] / z + K[1, 2]])
+        return project(np.array([in_cam[0], in_cam[1], max(float(in_cam[2]), 1e-3)]), K)
 
     def _camera_twist_for(self, T_bc: np.ndarray, velocity_base: np.ndarray, state: GraspState) -> np.ndarray:
         """Camera twist (camera axes) translating at ``velocity_base`` and turning the optical axis down."""
         R = T_bc[:3, :3]
-        omega = -self.params.orientation_gain * _rotation_log(state.R_down.T @ R)
+        omega = -self.params.orientation_gain * rotation_vector(state.R_down.T @ R)
         return np.r_[R.T @ velocity_base, omega]
 
     def _joint_velocities(self, q: np.ndarray, twist_cam: np.ndarray) -> np.ndarray:
@@ -306,9 +276,7 @@ class IBVSGraspPolicy(Policy):
         return np.r_[command, gripper].astype(self.action_space.dtype)
 
     def _target_in_base(self, T_bc: np.ndarray, pixel: np.ndarray, depth: float) -> np.ndarray:
-        K = self.camera.K
-        ray = np.array([(pixel[0] - K[0, 2]) / K[0, 0], (pixel[1] - K[1, 2]) / K[1, 1], 1.0])
-        return T_bc[:3, :3] @ (depth * ray) + T_bc[:3, 3]
+        return back_project(pixel, depth, self.camera.K, T_bc)
 
     def _set_phase(self, state: GraspState, phase: str) -> None:
         state.phase, state.phase_time, state.aligned_steps = phase, 0.0, 0
@@ -462,9 +430,7 @@ class IBVSGraspPolicy(Policy):
         in_cam = T_bc[:3, :3].T @ (position - T_bc[:3, 3])
         if in_cam[2] <= 0.05:
             return None
-        K = self.camera.K
-        pixel = np.array([K[0, 0] * in_cam[0] / in_cam[2] + K[0, 2], K[1, 1] * in_cam[1] / in_cam[2] + K[1, 2]])
-        return pixel, float(in_cam[2])
+        return project(in_cam, self.camera.K), float(in_cam[2])
 
     def _remember_motion(self, state: GraspState, T_bc: np.ndarray, pixel: np.ndarray, depth: float,
                          target_velocity: np.ndarray) -> None:
@@ -556,5 +522,4 @@ def make_ibvs_predictive(env: gym.Env, **kwargs: Any) -> IBVSGraspPolicy:
     return _make(env, True, **kwargs)
 
 
-__all__ = ["PHASES", "GraspParams", "GraspState", "IBVSGraspPolicy", "make_ibvs", "make_ibvs_predictive",
-           "pointing_down"]
+__all__ = ["PHASES", "GraspParams", "GraspState", "IBVSGraspPolicy", "make_ibvs", "make_ibvs_predictive"]

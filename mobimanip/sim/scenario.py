@@ -20,7 +20,7 @@ from typing import Any
 
 import yaml
 
-from mobimanip.sim import assets
+from mobimanip import robot_model
 
 DEFAULT_SCENARIO = Path(__file__).resolve().parent.parent / "scenarios" / "paper_lobby.yaml"
 
@@ -35,7 +35,7 @@ MAX_WALL_THICKNESS = 1.0
 MAX_WALL_HEIGHT = 10.0
 #: Height of the lidar's scan plane above the floor [m]: walls and reflector posts must reach it, or the lidar
 #: never sees them (and the exported map, cut at this height, has no walls).
-SCAN_HEIGHT = assets.LIDAR_XYZ[2]
+SCAN_HEIGHT = robot_model.LIDAR_XYZ[2]
 #: A reflector is a post (the paper's are 80 mm in diameter), not a pillar: radius at most 0.25 m [m].
 MAX_REFLECTOR_RADIUS = 0.25
 #: The desk's top is at most 0.9 m above the floor (desks are 0.35-0.75 m, counters 0.9 m): with an object of
@@ -44,7 +44,7 @@ MAX_REFLECTOR_RADIUS = 0.25
 MAX_DESK_HEIGHT = 0.9
 #: The widest object the 2F-85 closes around: its 85 mm stroke (cylinder and sphere diameter, a box's
 #: narrower horizontal side) [m].
-MAX_GRIP_WIDTH = 2 * assets.FINGER_STROKE
+MAX_GRIP_WIDTH = 2 * robot_model.FINGER_STROKE
 #: The 2F-85 grasps a desk object from above by its top: hand-sized objects at most 0.5 m tall (Fig. 11's
 #: tallest, the water bottle, is 0.21 m), whose top stays within the arm's top-down reach on any desk [m].
 MAX_OBJECT_HEIGHT = 0.5

@@ -20,11 +20,12 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
+from mobimanip import robot_model
 from mobimanip.envs.base import validate_action
 from mobimanip.envs.track_grasp import KWARGS as TRACK_GRASP_KWARGS
 from mobimanip.envs.track_grasp import TrackGraspEnv
-from mobimanip.sim import assets
-from mobimanip.sim.robot import WHEEL_TORQUE, yaw_quaternion
+from mobimanip.geometry import unicycle_step, yaw_from_quaternion, yaw_quaternion
+from mobimanip.sim.robot import WHEEL_TORQUE
 
 BASE_AGENT = "base"
 ARM_AGENT = "arm"
@@ -47,30 +48,8 @@ OWN_KWARGS = ("render_mode", "scenario", "max_cycles", "max_base_speed", "max_ba
 KWARGS = dataclasses.replace(TRACK_GRASP_KWARGS, env_name="base_arm_v0")
 
 
-def unicycle_step(pose: Sequence[float], twist: Sequence[float], dt: float) -> np.ndarray:
-    """Integrate the unicycle model exactly (a straight line or a circular arc).
-
-    Args:
-        pose: ``(x, y, theta)`` in the map frame (m, rad).
-        twist: ``(v, omega)`` in the base frame (m/s, rad/s), constant over the step.
-        dt: duration, s.
-
-    Returns:
-        The new ``(x, y, theta)``, theta wrapped to ``[-pi, pi)``.
-    """
-    x, y, th = (float(p) for p in pose)
-    v, w = float(twist[0]), float(twist[1])
-    if abs(w) < 1e-9:
-        x, y = x + v * dt * math.cos(th), y + v * dt * math.sin(th)
-    else:
-        x += v / w * (math.sin(th + w * dt) - math.sin(th))
-        y -= v / w * (math.cos(th + w * dt) - math.cos(th))
-    th = (th + w * dt + math.pi) % (2 * math.pi) - math.pi
-    return np.array([x, y, th])
-
-
-def wheel_odometry(wheel_rates: Sequence[float], radius: float = assets.WHEEL_RADIUS,
-                   separation: float = assets.WHEEL_SEPARATION) -> np.ndarray:
+def wheel_odometry(wheel_rates: Sequence[float], radius: float = robot_model.WHEEL_RADIUS,
+                   separation: float = robot_model.WHEEL_SEPARATION) -> np.ndarray:
     """Base twist of a differential drive from its wheel rates.
 
     Args:
@@ -154,8 +133,9 @@ class MobileTrackGraspEnv(TrackGraspEnv):
             self.base_blocked = True
         robot.set_base_state(pose, executed)
         self.sim.move_constraint(self._weld, (pose[0], pose[1], 0.0), yaw_quaternion(pose[2]), BASE_WELD_FORCE)
-        half = assets.WHEEL_SEPARATION / 2
-        rates = np.array([executed[0] - executed[1] * half, executed[0] + executed[1] * half]) / assets.WHEEL_RADIUS
+        half = robot_model.WHEEL_SEPARATION / 2
+        rates = (np.array([executed[0] - executed[1] * half, executed[0] + executed[1] * half])
+                 / robot_model.WHEEL_RADIUS)
         self.sim.velocity_control("robot", robot.wheel_joints, rates, [WHEEL_TORQUE] * 2)
         self._wheel_rates = rates
 
@@ -175,9 +155,8 @@ class MobileTrackGraspEnv(TrackGraspEnv):
     def _info(self, success: bool) -> dict[str, Any]:
         info = super()._info(success)
         position, quaternion = self.sim.base_pose("robot")  # the welded base lags its reference by ~v * 20 ms
-        qx, qy, qz, qw = quaternion
-        yaw = math.atan2(2 * (qw * qz + qx * qy), 1 - 2 * (qy * qy + qz * qz))
-        info["true_pose"] = info["base_pose"] = (float(position[0]), float(position[1]), float(yaw))
+        info["true_pose"] = info["base_pose"] = (float(position[0]), float(position[1]),
+                                                 yaw_from_quaternion(quaternion))
         info["base_twist"] = (float(self.robot.twist[0]), float(self.robot.twist[1]))
         info["base_blocked"] = bool(self.base_blocked)
         return info
@@ -405,4 +384,4 @@ def env(**kwargs: Any) -> Any:
 raw_env = BaseArmParallelEnv
 
 __all__ = ["AGENTS", "ARM_AGENT", "BASE_AGENT", "BaseArmParallelEnv", "MobileTrackGraspEnv", "env", "parallel_env",
-           "raw_env", "unicycle_step", "wheel_odometry"]
+           "raw_env", "wheel_odometry"]
