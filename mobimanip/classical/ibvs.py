@@ -24,6 +24,7 @@ This module imports numpy (and pinocchio through :mod:`mobimanip.classical.kinem
 
 from __future__ import annotations
 
+from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -52,6 +53,9 @@ __all__ = [
 STATUS_RUNNING = "running"
 STATUS_CONVERGED = "converged"
 STATUS_FAILED = "failed"
+
+#: Steps that :attr:`IBVSController.history` keeps by default (500 s at 20 Hz: several whole episodes).
+HISTORY_LENGTH = 10_000
 
 _RCOND = 1e-12  # relative singular-value cut-off of the undamped pseudo-inverse
 
@@ -459,8 +463,8 @@ class IBVSController:
         K: Camera intrinsics [px], (3, 3).
         params: Controller parameters.
         camera_frame: Camera optical frame name in the URDF.
-        history: Per-step logs: "error" ((2N,) arrays [px]), "error_norm" [px], "condition" (of ``J_t``),
-            "manipulability" and "status".
+        history: Per-step logs of the last ``history_length`` steps since :meth:`reset`: "error" ((2N,) arrays
+            [px]), "error_norm" [px], "condition" (of ``J_t``), "manipulability" and "status" (deques).
     """
 
     def __init__(
@@ -469,6 +473,7 @@ class IBVSController:
         K: np.ndarray,
         params: IBVSParams | None = None,
         camera_frame: str = "camera_optical_frame",
+        history_length: int = HISTORY_LENGTH,
     ) -> None:
         """Validates the arguments and clears the history.
 
@@ -477,9 +482,10 @@ class IBVSController:
             K: Camera intrinsics ``[[fx, 0, cx], [0, fy, cy], [0, 0, 1]]`` [px].
             params: Controller parameters (defaults of :class:`IBVSParams` if None).
             camera_frame: Camera optical frame (REP-103 optical) in the URDF.
+            history_length: Steps that :attr:`history` keeps (the oldest are dropped first).
 
         Raises:
-            ValueError: On bad intrinsics or an unknown camera frame.
+            ValueError: On bad intrinsics, an unknown camera frame or a history length below 1.
         """
         self.kinematics = kinematics
         self.K = np.asarray(K, dtype=float).copy()
@@ -488,12 +494,16 @@ class IBVSController:
         if not kinematics.has_frame(camera_frame):
             raise ValueError(f"frame {camera_frame!r} not in the kinematic model")
         self.camera_frame = camera_frame
-        self.history: dict[str, list] = {}
+        if isinstance(history_length, bool) or int(history_length) != history_length or history_length < 1:
+            raise ValueError(f"history_length must be a whole number of steps >= 1, got {history_length!r}")
+        self.history_length = int(history_length)
+        self.history: dict[str, deque] = {}
         self.reset()
 
     def reset(self) -> None:
         """Clears the history."""
-        self.history = {"error": [], "error_norm": [], "condition": [], "manipulability": [], "status": []}
+        self.history = {key: deque(maxlen=self.history_length)
+                        for key in ("error", "error_norm", "condition", "manipulability", "status")}
 
     def _log(self, error: np.ndarray, condition: float, omega: float, status: str) -> None:
         """Appends one step to :attr:`history`."""
