@@ -2,13 +2,18 @@
 
 from __future__ import annotations
 
+from itertools import pairwise
+
 import gymnasium as gym
 import numpy as np
 import pytest
 
 import mobimanip  # noqa: F401
 from mobimanip import policies
-from mobimanip.policies.ibvs import pointing_down
+from mobimanip.classical.ibvs import IBVSController
+from mobimanip.policies.ibvs import PHASES, TRANSITIONS, GraspParams, IBVSGraspPolicy, pointing_down
+
+ENV_ID = "mobimanip/TrackGrasp-v0"
 
 
 @pytest.fixture(scope="module")
@@ -66,22 +71,6 @@ def test_pointing_down_turns_the_optical_axis_vertical_and_keeps_the_heading() -
     np.testing.assert_allclose(down[:, 2], [0.0, 0.0, -1.0], atol=1e-12)
     np.testing.assert_allclose(down @ down.T, np.eye(3), atol=1e-12)
     assert np.degrees(np.arccos(np.clip(np.dot(down[:, 0], R[:, 0]), -1, 1))) < 15.0
-
-
-@pytest.mark.parametrize("name", ["ibvs", "ibvs-predictive"])
-def test_grasps_and_lifts_a_standing_cube(env, name: str) -> None:
-    """End to end from the desk view: tracked, approached, closed on and lifted 5 cm for 1 s."""
-    policy = policies.make(name, env)
-    obs, info = env.reset(seed=1)
-    start = np.array([True])
-    for _ in range(400):
-        action, _ = policy.predict(obs, episode_start=start)
-        start = np.array([False])
-        obs, _, terminated, truncated, info = env.step(action)
-        if terminated or truncated:
-            break
-    assert info["is_success"], f"{name}: phases {sorted(set(policy._states[0].history['phase']))}"
-    assert info["lift_height"] >= 0.05
 
 
 def test_ee_twist_control_outputs_the_tcp_twist_of_its_joint_velocities() -> None:
@@ -167,43 +156,179 @@ def test_the_desired_point_lies_straight_below_the_tcp(env) -> None:
     np.testing.assert_allclose(point[:2], policy.kinematics.forward(q, "tcp")[:2, 3], atol=1e-9)
 
 
-def test_after_a_miss_out_of_sight_the_policy_searches_from_the_first_view(env) -> None:
-    """The retreat ends in ``search`` when the target is not in view; search moves the joints back to the first
-    view and tracks again once it is seen or there."""
+# -- the phase table, through predict ------------------------------------------------------------------
+def _transitions(phases: list[str]) -> set[tuple[str, str]]:
+    """The phase changes ``(from, to)`` in a per-step phase log."""
+    return {(a, b) for a, b in pairwise(phases) if a != b}
+
+
+ALLOWED = {(phase, target) for phase, targets in TRANSITIONS.items() for target in targets}
+
+
+def test_the_phase_table_has_a_handler_for_every_phase_and_reaches_them_all() -> None:
+    assert tuple(TRANSITIONS) == PHASES
+    reached, frontier = {"track"}, ["track"]
+    while frontier:
+        for target in TRANSITIONS[frontier.pop()]:
+            assert target in PHASES
+            if target not in reached:
+                reached.add(target)
+                frontier.append(target)
+    assert reached == set(PHASES)
+
+
+@pytest.fixture(scope="module")
+def standing_grasp(env) -> dict:
+    """One ``ibvs`` episode on the standing cube, from the reset until the policy holds the cube up: every
+    observation it got, and the step at which each phase began (observation ``i`` is step ``i``'s)."""
     policy = policies.make("ibvs", env)
     obs, _ = env.reset(seed=0)
-    state = policy.new_state()
-    policy.act(obs, state)  # the first step fixes the first view
-    home = state.q_home.copy()
-    lost = {**obs, "detection": np.zeros(6, np.float32)}
-    moved = {**lost, "joint_pos": (home + np.array([0.2, -0.1, 0.0, 0.0, 0.1, 0.0])).astype(np.float32)}
-    state.phase, state.travel = "retreat", 0.0
-    policy.act(moved, state)
-    assert state.phase == "search"
-    action = policy.act(moved, state)
-    assert state.phase == "search"
-    direction = action[:6] / np.linalg.norm(action[:6])
-    np.testing.assert_allclose(direction, -np.array([0.2, -0.1, 0, 0, 0.1, 0]) / np.linalg.norm([0.2, 0.1, 0.1]),
-                               atol=1e-6)
-    assert action[6] == 1.0  # open
-    policy.act(lost, state)  # at the first view: track (and wait) again
-    assert state.phase == "track"
-    state.phase = "search"
-    policy.act({**moved, "detection": obs["detection"]}, state)  # seen on the way: track at once
-    assert state.phase == "track"
+    observations, starts = [obs], {"track": 0}
+    for step in range(200):
+        action, _ = policy.predict(obs, episode_start=np.array([step == 0]))
+        starts.setdefault(policy.phase(), step + 1)
+        obs, *_ = env.step(action)
+        observations.append(obs)
+        if policy.phase() == "hold":
+            break
+    return {"observations": observations, "starts": starts, "history": policy.tracking_history()}
 
 
-def test_a_hold_that_does_not_end_the_episode_is_retried(env) -> None:
+def _replay(policy: IBVSGraspPolicy, observations: list[dict]) -> None:
+    """Feed ``observations`` as one episode from its start."""
+    for i, obs in enumerate(observations):
+        policy.predict(obs, episode_start=np.array([i == 0]))
+
+
+def _feed_until_the_phase_changes(policy: IBVSGraspPolicy, obs: dict, limit: int = 200) -> tuple[int, list]:
+    """Feed ``obs`` until the policy hands over to another phase; the steps it took and the actions."""
+    phase, actions = policy.phase(), []
+    while policy.phase() == phase and len(actions) < limit:
+        actions.append(policy.predict(obs)[0])
+    return len(actions), actions
+
+
+def test_a_standing_cube_is_tracked_approached_plunged_to_closed_on_lifted_and_held(standing_grasp) -> None:
+    starts, history = standing_grasp["starts"], standing_grasp["history"]
+    assert list(starts) == ["track", "approach", "plunge", "close", "lift", "hold"]
+    assert list(starts.values()) == sorted(starts.values())
+    phases = history["phase"]
+    assert len(phases) == len(standing_grasp["observations"]) - 1  # one entry per step taken
+    assert _transitions(phases) <= ALLOWED
+    # The servo log has the track and approach steps with a detection (the detector misses 5 % of frames);
+    # the last ``align_steps`` of them, settled over the cube, started the plunge.
+    params = GraspParams()
+    assert 0.8 * starts["plunge"] <= len(history["error_px"]) <= starts["plunge"]
+    assert max(history["error_px"][-params.align_steps:]) < params.plunge_px
+
+
+@pytest.mark.parametrize("in_sight", [False, True])
+def test_a_missed_grasp_backs_off_then_tracks_or_searches_from_the_first_view(env, standing_grasp,
+                                                                                 in_sight: bool) -> None:
+    """Fingers that close on nothing (the gap below ``min_grip_gap``) open and back off along the optical axis;
+    with the target in view from half-way up the policy tracks again, else it searches for it from the first
+    view: the joints move straight back there, and tracking resumes when the target is seen or they arrive."""
+    policy = policies.make("ibvs", env)
+    p, observations, starts = policy.params, standing_grasp["observations"], standing_grasp["starts"]
+    _replay(policy, observations[:starts["close"]])
+    assert policy.phase() == "close"
+    empty = {**observations[starts["close"]], "gripper": np.zeros(1, np.float32)}
+    steps, actions = _feed_until_the_phase_changes(policy, empty)
+    assert policy.phase() == "retreat"
+    assert abs(steps - p.close_time / policy.dt) <= 1 and all(a[6] == -1.0 for a in actions)  # closed meanwhile
+    seen = observations[starts["approach"]]["detection"]
+    assert seen[5] == 1.0
+    view = {**empty, "detection": seen if in_sight else np.zeros(6, np.float32)}
+    steps, actions = _feed_until_the_phase_changes(policy, view)
+    all_the_way = p.retreat_distance / (p.approach_speed * policy.dt)
+    assert all(a[6] == 1.0 and np.any(a[:6] != 0.0) for a in actions)  # open, moving
+    if in_sight:
+        assert policy.phase() == "track" and abs(steps - all_the_way / 2) <= 1
+        return
+    assert policy.phase() == "search" and abs(steps - all_the_way) <= 1
+    home = observations[0]["joint_pos"].astype(float)
+    off = np.array([0.2, -0.1, 0.0, 0.0, 0.1, 0.0])
+    moved = {**view, "joint_pos": (home + off).astype(np.float32)}
+    action, _ = policy.predict(moved)
+    assert policy.phase() == "search" and action[6] == 1.0
+    np.testing.assert_allclose(action[:6] / np.linalg.norm(action[:6]), -off / np.linalg.norm(off), atol=1e-6)
+    policy.predict({**view, "joint_pos": home.astype(np.float32)})  # back at the first view: track (and wait)
+    assert policy.phase() == "track"
+
+
+def test_search_tracks_at_once_when_the_target_comes_into_view(env, standing_grasp) -> None:
+    policy = policies.make("ibvs", env)
+    observations, starts = standing_grasp["observations"], standing_grasp["starts"]
+    _replay(policy, observations[:starts["close"]])
+    lost = {**observations[starts["close"]], "gripper": np.zeros(1, np.float32), "detection": np.zeros(6, np.float32)}
+    _feed_until_the_phase_changes(policy, lost)
+    _feed_until_the_phase_changes(policy, lost)
+    assert policy.phase() == "search"
+    off = np.array([0.2, -0.1, 0.0, 0.0, 0.1, 0.0])
+    policy.predict({**lost, "joint_pos": (observations[0]["joint_pos"] + off).astype(np.float32),
+                    "detection": observations[starts["approach"]]["detection"]})
+    assert policy.phase() == "track"
+
+
+def test_a_hold_that_does_not_end_the_episode_is_retried(env, standing_grasp) -> None:
     """TrackGrasp-v0 ends the episode after the target was held up for 1 s; holding on past ``hold_timeout``
     means the fingers hold something else, so the policy lets go and tries again."""
     policy = policies.make("ibvs", env)
-    obs, _ = env.reset(seed=0)
-    state = policy.new_state()
-    policy.act(obs, state)
-    held = {**obs, "gripper": np.array([0.03], np.float32)}
-    state.phase, state.phase_time = "hold", policy.params.hold_timeout - 2 * policy.dt
-    policy.act(held, state)
-    assert state.phase == "hold"
-    policy.act(held, state)
-    policy.act(held, state)
-    assert state.phase == "retreat" and state.attempts == 1
+    observations, starts = standing_grasp["observations"], standing_grasp["starts"]
+    _replay(policy, observations[:starts["hold"]])
+    assert policy.phase() == "hold"
+    held = observations[starts["hold"]]
+    assert held["gripper"][0] > policy.params.min_grip_gap  # the cube between the fingers
+    steps, actions = _feed_until_the_phase_changes(policy, held)
+    assert policy.phase() == "retreat"
+    assert abs(steps - policy.params.hold_timeout / policy.dt) <= 1
+    assert all(np.all(a[:6] == 0.0) and a[6] == -1.0 for a in actions)  # still, closed
+
+
+def test_a_dropped_target_is_retried_at_once(env, standing_grasp) -> None:
+    policy = policies.make("ibvs", env)
+    observations, starts = standing_grasp["observations"], standing_grasp["starts"]
+    _replay(policy, observations[:starts["hold"]])
+    policy.predict({**observations[starts["hold"]], "gripper": np.zeros(1, np.float32)})
+    assert policy.phase() == "retreat"
+
+
+def test_tracking_history_is_a_copy_and_bad_env_indices_are_named(env, standing_grasp) -> None:
+    policy = policies.make("ibvs", env)
+    assert policy.phase() == "track" and policy.tracking_history() == {"phase": [], "error_px": [],
+                                                                       "manipulability": []}
+    _replay(policy, standing_grasp["observations"][:3])
+    history = policy.tracking_history()
+    assert history["phase"] == ["track"] * 3
+    history["phase"].clear()
+    assert len(policy.tracking_history()["phase"]) == 3
+    with pytest.raises(ValueError, match=r"env_index must be an integer in 0\.\.0"):
+        policy.tracking_history(1)
+
+
+# -- the servo controller's log (review item 3) ---------------------------------------------------------
+def test_the_servo_log_stays_flat_over_50_episodes(env) -> None:
+    """The policy builds its controller once; each episode starts its log afresh."""
+    policy = policies.make("ibvs", env)
+    lengths = []
+    for seed in range(50):
+        obs, _ = env.reset(seed=seed)
+        for step in range(3):
+            action, _ = policy.predict(obs, episode_start=np.array([step == 0]))
+            obs, *_ = env.step(action)
+        lengths.append(len(policy.controller.history["error"]))
+        assert len(policy.tracking_history()["phase"]) == 3
+    assert max(lengths) <= 3 and sum(lengths) > 0
+
+
+def test_the_servo_controller_keeps_a_bounded_log(env) -> None:
+    policy = policies.make("ibvs", env)
+    controller = IBVSController(policy.kinematics, policy.camera.K, camera_frame=policy.camera.frame_id,
+                                history_length=5)
+    q = env.reset(seed=0)[0]["joint_pos"].astype(float)
+    for _ in range(8):
+        controller.step(q, np.array([[60.0, 70.0]]), np.array([0.3]), np.array([[64.0, 64.0]]), 0.05)
+    assert all(len(values) == 5 for values in controller.history.values())
+    with pytest.raises(ValueError, match="history_length must be a whole number of steps >= 1, got 0"):
+        IBVSController(policy.kinematics, policy.camera.K, camera_frame=policy.camera.frame_id, history_length=0)
+

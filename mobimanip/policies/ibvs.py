@@ -24,6 +24,7 @@ y down, z forward) for image quantities and camera twists.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -39,6 +40,19 @@ from mobimanip.policies.base import Policy
 #: Phases of one grasp attempt, in order (after a missed grasp ``retreat`` leads back to ``track``, through
 #: ``search`` when the target is out of view by then).
 PHASES = ("track", "approach", "plunge", "close", "lift", "hold", "retreat", "search")
+
+#: The phase table's transitions: the phases each phase may hand over to. Each phase has one handler
+#: (``IBVSGraspPolicy._track`` for ``track``, ...) that returns the step's action and the next phase.
+TRANSITIONS: dict[str, tuple[str, ...]] = {
+    "track": ("approach",),  # aligned for ``align_steps`` steps
+    "approach": ("plunge",),  # settled at the lowest depth over the target
+    "plunge": ("close",),  # at the grasp height, or stalled
+    "close": ("lift", "retreat"),  # closed on the target, or missed it
+    "lift": ("hold",),  # lifted by ``lift_distance``
+    "hold": ("retreat",),  # dropped, or held past ``hold_timeout``
+    "retreat": ("track", "search"),  # backed off: the target in view, or not
+    "search": ("track",),  # the target seen, or back at the first view
+}
 
 #: The plunge (lift) ends when the TCP is this close above (below) the height it goes to [m].
 HEIGHT_TOLERANCE = 0.005
@@ -158,6 +172,62 @@ class GraspState:
     history: dict[str, list] = field(default_factory=lambda: {"phase": [], "error_px": [], "manipulability": []})
 
 
+@dataclass(frozen=True)
+class Sensed:
+    """What one observation gives the phase handlers (base_link for positions, the optical frame for pixels).
+
+    Attributes:
+        q: the arm joints [rad], shape (6,).
+        gap: the finger gap [m].
+        row: the detection row ``u, v, w, h, depth, valid`` [px, m].
+        measured: the target's top centre [px] and depth [m] as the camera sees it now, whole or cut by the
+            image border; None when it is not detected.
+        detection: what the servo steers on: ``measured``, or (ours) the tracker's prediction while the target
+            is missing or cut by the border; None when there is neither.
+        trusted: ``detection`` may start the approach or the plunge (a box inside the image, or predicted).
+        T_bc: the camera (optical) frame's pose in base_link, 4x4.
+        target_velocity: the feed-forward target velocity [m/s] (ours; zero for the paper's law).
+    """
+
+    q: np.ndarray
+    gap: float
+    row: np.ndarray
+    measured: tuple[np.ndarray, float] | None
+    detection: tuple[np.ndarray, float] | None
+    trusted: bool
+    T_bc: np.ndarray
+    target_velocity: np.ndarray
+
+    @property
+    def axis(self) -> np.ndarray:
+        """The optical axis in base_link (pointing down while the policy holds the camera vertical)."""
+        return self.T_bc[:3, :3][:, 2]
+
+
+@dataclass(frozen=True)
+class Aim:
+    """The servo's image quantities for one step: the seen point ``pixel`` [px] at ``depth`` [m], the point
+    ``desired`` [px] where it would appear straight below the TCP, and the error ``|pixel - desired|`` [px]."""
+
+    pixel: np.ndarray
+    depth: float
+    desired: np.ndarray
+    error: float
+
+
+@dataclass(frozen=True)
+class Transition:
+    """A phase handler's decision for one step.
+
+    Attributes:
+        action: the env action (joint velocities or TCP twist, then the gripper command).
+        next_phase: the phase the next step runs in (one of ``TRANSITIONS[phase]``), or None to stay.
+    """
+
+    action: np.ndarray
+    next_phase: str | None = None
+
+
 def _rotation_log(R: np.ndarray) -> np.ndarray:
     """``theta * u`` of a rotation matrix (its axis-angle vector) [rad]."""
     cos = np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0)
@@ -187,6 +257,10 @@ class IBVSGraspPolicy(Policy):
     Observations: TrackGrasp-v0's ``detection`` mode (``joint_pos``, ``gripper`` and the ``detection`` row
     ``u, v, w, h, depth, valid``). Actions: ``joint_velocity`` (rad/s) or ``ee_twist`` (the TCP twist that
     the joint velocities give, base_link), then the gripper command.
+
+    A phase table: each step perceives (:class:`Sensed`), then the handler of the current phase (one per
+    phase of :data:`PHASES`) returns the action and the phase the next step runs in (a :class:`Transition`
+    along :data:`TRANSITIONS`). :meth:`phase` and :meth:`tracking_history` show where an episode stands.
 
     Args:
         observation_space: the env's observation space.
@@ -233,12 +307,45 @@ class IBVSGraspPolicy(Policy):
         #: The TCP's position in the camera frame [m]: lateral offset and distance along the optical axis.
         self.tcp_in_camera = T_ct[:3, 3].copy()
         self.name = "ibvs-predictive" if self.params.predictive else "ibvs"
+        #: The phase table: one handler per phase of :data:`PHASES`, ``(sensed, state) -> Transition``.
+        self._handlers: dict[str, Callable[[Sensed, GraspState], Transition]] = {
+            "track": self._track, "approach": self._approach, "plunge": self._plunge, "close": self._close,
+            "lift": self._lift, "hold": self._hold, "retreat": self._retreat, "search": self._search}
 
     def new_state(self) -> GraspState:
+        """A fresh grasp for one env; the servo controller's own log (:attr:`IBVSController.history`) starts
+        afresh with it, so that it covers the episode under way."""
         p = self.params
         tracker = ConstantVelocityKalman(dim=3, accel_std=p.accel_std, measurement_std=p.measurement_std,
                                          max_coast=p.max_coast) if p.predictive else None
+        self.controller.reset()
         return GraspState(desired_depth=p.track_depth, tracker=tracker)
+
+    def _state(self, env_index: int) -> GraspState | None:
+        """The grasp state of env ``env_index``, or None before the policy's first step."""
+        if not self._states:
+            return None
+        if int(env_index) != env_index or not 0 <= env_index < len(self._states):
+            raise ValueError(f"env_index must be an integer in 0..{len(self._states) - 1} (the envs this policy "
+                             f"acts for), got {env_index!r}")
+        return self._states[int(env_index)]
+
+    def phase(self, env_index: int = 0) -> str:
+        """The phase (one of :data:`PHASES`) that the next step of env ``env_index`` runs in."""
+        state = self._state(env_index)
+        return PHASES[0] if state is None else state.phase
+
+    def tracking_history(self, env_index: int = 0) -> dict[str, list]:
+        """The per-step log of env ``env_index``'s current (or last) episode, copied.
+
+        Returns:
+            ``{"phase": [...], "error_px": [...], "manipulability": [...]}``: the phase of every step, and for
+            the servoed steps (``track`` and ``approach`` with a detection or prediction) the image error [px]
+            and the manipulability ``Omega`` of Eq. 14. Empty lists before the first step.
+        """
+        state = self._state(env_index)
+        history = GraspState().history if state is None else state.history
+        return {key: list(values) for key, values in history.items()}
 
     # -- helpers ---------------------------------------------------------------------------------
     def _detection(self, observation: dict[str, np.ndarray]) -> tuple[np.ndarray, float] | None:
@@ -310,10 +417,6 @@ class IBVSGraspPolicy(Policy):
         ray = np.array([(pixel[0] - K[0, 2]) / K[0, 0], (pixel[1] - K[1, 2]) / K[1, 1], 1.0])
         return T_bc[:3, :3] @ (depth * ray) + T_bc[:3, 3]
 
-    def _set_phase(self, state: GraspState, phase: str) -> None:
-        state.phase, state.phase_time, state.aligned_steps = phase, 0.0, 0
-
-    # -- the policy --------------------------------------------------------------------------------
     def _usable(self, detection: tuple[np.ndarray, float] | None, row: np.ndarray) -> bool:
         """A detection whose box lies inside the image (a box cut by the border has a biased centre)."""
         if detection is None:
@@ -322,15 +425,31 @@ class IBVSGraspPolicy(Policy):
         W, H = self.camera.width, self.camera.height
         return u - w / 2 > 0.5 and v - h / 2 > 0.5 and u + w / 2 < W - 0.5 and v + h / 2 < H - 0.5
 
+    # -- the policy: one step is perception, then the current phase's handler ------------------------
     def act(self, observation: dict[str, np.ndarray], state: GraspState) -> np.ndarray:
-        p = self.params
+        """One step: perceive, run the handler of ``state.phase``, enter the phase it hands over to."""
+        sensed = self._perceive(observation, state)
+        state.phase_time += self.dt
+        state.clock += self.dt
+        state.history["phase"].append(state.phase)
+        transition = self._handlers[state.phase](sensed, state)
+        if transition.next_phase is not None:
+            self._enter(state, transition.next_phase)
+        return transition.action
+
+    def _perceive(self, observation: dict[str, np.ndarray], state: GraspState) -> Sensed:
+        """What every phase handler needs of one observation; steps the tracker (ours) on the way.
+
+        The first step of an episode also fixes the orientation to hold and the first view (``search``'s).
+        """
         q = np.asarray(observation["joint_pos"], float)
         gap = float(np.asarray(observation["gripper"]).reshape(-1)[0])
         detection = self._detection(observation)
         measured = detection  # what the camera sees now, whole or cut by the border
+        row = np.asarray(observation["detection"], float).reshape(-1)
         # A box cut by the image border still shows where the target went, but its centre is biased: it may
         # steer the tracking, not start the approach or the plunge, nor feed the tracker.
-        trusted = self._usable(detection, np.asarray(observation["detection"], float).reshape(-1))
+        trusted = self._usable(detection, row)
         T_bc = self.kinematics.forward(q, self.camera.frame_id)
         if state.R_down is None:
             state.R_down = pointing_down(T_bc[:3, :3])
@@ -349,97 +468,160 @@ class IBVSGraspPolicy(Policy):
                     predicted = self._predicted_detection(T_bc, tracked[0])
                     if predicted is not None:
                         detection, trusted = predicted, True
-        state.phase_time += self.dt
-        state.clock += self.dt
-        state.history["phase"].append(state.phase)
-        axis = T_bc[:3, :3][:, 2]  # the optical axis in base_link (pointing down)
+        return Sensed(q, gap, row, measured, detection, trusted, T_bc, target_velocity)
 
-        if state.phase in ("track", "approach"):
-            if detection is None:  # the paper: stop and wait for the target to reappear
-                state.aligned_steps = 0
-                return self._action(q, np.zeros(6), OPEN)
-            pixel, depth = detection
-            desired = self._desired_point(q, T_bc, pixel, depth)
-            error = float(np.linalg.norm(pixel - desired))
-            if state.phase == "track":
-                state.aligned_steps = state.aligned_steps + 1 if trusted and error < p.align_px else 0
-                if state.aligned_steps >= p.align_steps:
-                    self._set_phase(state, "approach")
-            elif not trusted:  # cut by the border: follow it, but neither descend nor count as aligned
-                state.aligned_steps = 0
-            elif error < 2.0 * p.align_px:  # descend while aligned, pause otherwise
-                floor = self._lowest_depth(np.asarray(observation["detection"], float), desired, depth)
-                state.desired_depth = max(floor, state.desired_depth - p.approach_speed * self.dt)
-                at_depth = state.desired_depth <= floor + 1e-9 and depth < floor + 0.02
-                state.aligned_steps = state.aligned_steps + 1 if at_depth and error < p.plunge_px else 0
-                if state.aligned_steps >= p.align_steps:  # settled over the target: the final approach
-                    travel = depth + p.grasp_below_top - self.tcp_in_camera[2]
-                    state.grasp_height = self.kinematics.forward(q, "tcp")[2, 3] - travel
-                    state.travel = travel
-                    self._start_blind(state, q, T_bc, pixel, desired, depth)
-                    self._set_phase(state, "plunge")
-            feed_forward = self._camera_twist_for(T_bc, target_velocity, state)
-            command = self.controller.step(q, pixel[None], np.array([depth]), desired[None], self.dt,
-                                           velocity_ff_cam=feed_forward, desired_depth=state.desired_depth)
-            if trusted and error < p.align_px:  # remember how the target moves while the law keeps up with it
-                self._remember_motion(state, T_bc, pixel, depth, target_velocity)
-            else:
-                state.sightings.clear()
-            state.history["error_px"].append(error)
-            state.history["manipulability"].append(command.manipulability)
-            return self._action(q, command.q_dot, OPEN)
+    def _enter(self, state: GraspState, phase: str) -> None:
+        """Hand over from ``state.phase`` to ``phase`` (one of :data:`TRANSITIONS`); tracking starts afresh
+        at ``track_depth``."""
+        if phase not in TRANSITIONS[state.phase]:
+            raise RuntimeError(f"no transition {state.phase!r} -> {phase!r}; {state.phase!r} leads to "
+                               f"{TRANSITIONS[state.phase]}")
+        state.phase, state.phase_time, state.aligned_steps = phase, 0.0, 0
+        if phase == "track":
+            state.desired_depth = self.params.track_depth
 
-        if state.phase in ("plunge", "close"):
-            descent = 0.0
-            if state.phase == "plunge":
-                # Steer by the measured TCP height: an arm that lags its command must not stop short.
-                # It also ends where the hand stalls (a finger on the object or the desk: pushing on would
-                # topple the object).
-                remaining = self.kinematics.forward(q, "tcp")[2, 3] - state.grasp_height
-                descent = float(np.clip(remaining / (2.0 * self.dt), 0.0, p.plunge_speed))
-                stalled = state.phase_time > 2 * self.dt and state.travel - remaining < PLUNGE_STALL * self.dt
-                state.travel = remaining
-                if remaining < HEIGHT_TOLERANCE or stalled:
-                    self._set_phase(state, "close")
-            elif state.phase_time >= p.close_time:
-                missed = gap < p.min_grip_gap
-                state.travel = p.retreat_distance if missed else p.lift_distance
-                state.attempts += int(missed)
-                state.grasp_height = self.kinematics.forward(q, "tcp")[2, 3]  # the lift is measured from here
-                self._set_phase(state, "retreat" if missed else "lift")
-            q_dot = self._follow(q, T_bc, state, axis * descent)
-            return self._action(q, q_dot, OPEN if state.phase == "plunge" else CLOSE)
-        if state.phase == "lift":  # by the measured TCP height, like the plunge (a loaded arm lags more)
-            state.travel = state.grasp_height + p.lift_distance - self.kinematics.forward(q, "tcp")[2, 3]
-            rise = float(np.clip(state.travel / (2.0 * self.dt), 0.0, p.lift_speed))
-            if state.travel < HEIGHT_TOLERANCE:
-                self._set_phase(state, "hold")
-            twist = self._camera_twist_for(T_bc, np.array([0.0, 0.0, rise]), state)
-            return self._action(q, self._joint_velocities(q, twist), CLOSE)
-        if state.phase == "hold":
-            if gap < p.min_grip_gap or state.phase_time > p.hold_timeout:  # dropped it: back off, try again
-                state.travel = p.retreat_distance
-                state.attempts += 1
-                self._set_phase(state, "retreat")
-            return self._action(q, np.zeros(6), CLOSE)
-        if state.phase == "search":  # back to the first view, wide over the desk, until the target is seen
-            to_home = state.q_home - q
-            if measured is not None or np.max(np.abs(to_home)) < SEARCH_TOLERANCE:
-                state.desired_depth = p.track_depth
-                self._set_phase(state, "track")
-            q_dot = scale_to_velocity_limit(SEARCH_GAIN * to_home, 0.5 * self.kinematics.v_max)
-            return self._action(q, q_dot, OPEN)
-        # retreat: open, back off along the optical axis, then track again (as soon as the target is seen from
-        # half-way up: it may be leaving the view), or search for it
-        step = min(state.travel, p.approach_speed * self.dt)
-        state.travel -= step
-        if measured is not None and state.travel <= p.retreat_distance / 2:
-            state.desired_depth = p.track_depth
-            self._set_phase(state, "track")
+    # -- phase handlers: (sensed, state) -> Transition ------------------------------------------------
+    def _track(self, sensed: Sensed, state: GraspState) -> Transition:
+        """Servo the target under the TCP at ``track_depth``; approach once aligned ``align_steps`` steps."""
+        if sensed.detection is None:
+            return self._wait(sensed, state)
+        p = self.params
+        aim = self._aim(sensed)
+        state.aligned_steps = state.aligned_steps + 1 if sensed.trusted and aim.error < p.align_px else 0
+        next_phase = "approach" if state.aligned_steps >= p.align_steps else None
+        return Transition(self._servo(sensed, state, aim), next_phase)
+
+    def _approach(self, sensed: Sensed, state: GraspState) -> Transition:
+        """Descend along the optical axis while aligned, to the lowest depth that keeps the box whole in view;
+        settled there for ``align_steps`` steps within ``plunge_px``: the plunge."""
+        if sensed.detection is None:
+            return self._wait(sensed, state)
+        p = self.params
+        aim = self._aim(sensed)
+        next_phase = None
+        if not sensed.trusted:  # cut by the border: follow it, but neither descend nor count as aligned
+            state.aligned_steps = 0
+        elif aim.error < 2.0 * p.align_px:  # descend while aligned, pause otherwise
+            floor = self._lowest_depth(sensed.row, aim.desired, aim.depth)
+            state.desired_depth = max(floor, state.desired_depth - p.approach_speed * self.dt)
+            at_depth = state.desired_depth <= floor + 1e-9 and aim.depth < floor + 0.02
+            state.aligned_steps = state.aligned_steps + 1 if at_depth and aim.error < p.plunge_px else 0
+            if state.aligned_steps >= p.align_steps:  # settled over the target: the final approach
+                self._aim_the_plunge(sensed, state, aim)
+                next_phase = "plunge"
+        return Transition(self._servo(sensed, state, aim), next_phase)
+
+    def _plunge(self, sensed: Sensed, state: GraspState) -> Transition:
+        """The partly blind descent to the grasp height, steering over the target estimate; close at the
+        height, or where the hand stalls."""
+        # Steer by the measured TCP height: an arm that lags its command must not stop short. It also ends
+        # where the hand stalls (a finger on the object or the desk: pushing on would topple the object).
+        p = self.params
+        remaining = self._tcp_height(sensed.q) - state.grasp_height
+        descent = float(np.clip(remaining / (2.0 * self.dt), 0.0, p.plunge_speed))
+        stalled = state.phase_time > 2 * self.dt and state.travel - remaining < PLUNGE_STALL * self.dt
+        state.travel = remaining
+        there = remaining < HEIGHT_TOLERANCE or stalled
+        action = self._action(sensed.q, self._follow_down(sensed, state, descent), CLOSE if there else OPEN)
+        return Transition(action, "close" if there else None)
+
+    def _close(self, sensed: Sensed, state: GraspState) -> Transition:
+        """Close the fingers for ``close_time`` while following the target; then lift, or retreat from a miss
+        (a finger gap below ``min_grip_gap``)."""
+        p = self.params
+        next_phase = None
+        if state.phase_time >= p.close_time:
+            missed = sensed.gap < p.min_grip_gap
+            state.travel = p.retreat_distance if missed else p.lift_distance
+            state.attempts += int(missed)
+            state.grasp_height = self._tcp_height(sensed.q)  # the lift is measured from here
+            next_phase = "retreat" if missed else "lift"
+        return Transition(self._action(sensed.q, self._follow_down(sensed, state, 0.0), CLOSE), next_phase)
+
+    def _lift(self, sensed: Sensed, state: GraspState) -> Transition:
+        """Lift straight up by ``lift_distance``, by the measured TCP height like the plunge (a loaded arm
+        lags more); then hold."""
+        p = self.params
+        state.travel = state.grasp_height + p.lift_distance - self._tcp_height(sensed.q)
+        rise = float(np.clip(state.travel / (2.0 * self.dt), 0.0, p.lift_speed))
+        twist = self._camera_twist_for(sensed.T_bc, np.array([0.0, 0.0, rise]), state)
+        action = self._action(sensed.q, self._joint_velocities(sensed.q, twist), CLOSE)
+        return Transition(action, "hold" if state.travel < HEIGHT_TOLERANCE else None)
+
+    def _hold(self, sensed: Sensed, state: GraspState) -> Transition:
+        """Hold still with the fingers closed; dropped (the gap below ``min_grip_gap``) or held past
+        ``hold_timeout``: back off and try again."""
+        p = self.params
+        next_phase = None
+        if sensed.gap < p.min_grip_gap or state.phase_time > p.hold_timeout:
+            state.travel = p.retreat_distance
+            state.attempts += 1
+            next_phase = "retreat"
+        return Transition(self._action(sensed.q, np.zeros(6), CLOSE), next_phase)
+
+    def _retreat(self, sensed: Sensed, state: GraspState) -> Transition:
+        """Open and back off along the optical axis by ``retreat_distance``; track again as soon as the target
+        is seen from half-way up (it may be leaving the view), or search for it."""
+        p = self.params
+        back = min(state.travel, p.approach_speed * self.dt)
+        state.travel -= back
+        next_phase = None
+        if sensed.measured is not None and state.travel <= p.retreat_distance / 2:
+            next_phase = "track"
         elif state.travel <= 1e-6:
-            self._set_phase(state, "search")
-        twist = self._camera_twist_for(T_bc, -axis * step / self.dt, state)
-        return self._action(q, self._joint_velocities(q, twist), OPEN)
+            next_phase = "search"
+        twist = self._camera_twist_for(sensed.T_bc, -sensed.axis * back / self.dt, state)
+        return Transition(self._action(sensed.q, self._joint_velocities(sensed.q, twist), OPEN), next_phase)
+
+    def _search(self, sensed: Sensed, state: GraspState) -> Transition:
+        """Move the joints back to the first view, wide over the desk, until the target is seen or it is there;
+        then track."""
+        to_home = state.q_home - sensed.q
+        done = sensed.measured is not None or np.max(np.abs(to_home)) < SEARCH_TOLERANCE
+        q_dot = scale_to_velocity_limit(SEARCH_GAIN * to_home, 0.5 * self.kinematics.v_max)
+        return Transition(self._action(sensed.q, q_dot, OPEN), "track" if done else None)
+
+    # -- what the handlers share --------------------------------------------------------------------
+    def _wait(self, sensed: Sensed, state: GraspState) -> Transition:
+        """The paper: with the target lost, stop and wait for it to reappear."""
+        state.aligned_steps = 0
+        return Transition(self._action(sensed.q, np.zeros(6), OPEN))
+
+    def _aim(self, sensed: Sensed) -> Aim:
+        """The servoed point, its depth, the desired point below the TCP and the image error between them."""
+        pixel, depth = sensed.detection
+        desired = self._desired_point(sensed.q, sensed.T_bc, pixel, depth)
+        return Aim(pixel, depth, desired, float(np.linalg.norm(pixel - desired)))
+
+    def _servo(self, sensed: Sensed, state: GraspState, aim: Aim) -> np.ndarray:
+        """The tracking law's action (Eq. 10-14, point and log-depth to ``desired_depth``, the target's velocity
+        fed forward); remembers the target's motion while aligned, and logs the step."""
+        feed_forward = self._camera_twist_for(sensed.T_bc, sensed.target_velocity, state)
+        command = self.controller.step(sensed.q, aim.pixel[None], np.array([aim.depth]), aim.desired[None],
+                                       self.dt, velocity_ff_cam=feed_forward, desired_depth=state.desired_depth)
+        if sensed.trusted and aim.error < self.params.align_px:  # how the target moves while the law keeps up
+            self._remember_motion(state, sensed.T_bc, aim.pixel, aim.depth, sensed.target_velocity)
+        else:
+            state.sightings.clear()
+        state.history["error_px"].append(aim.error)
+        state.history["manipulability"].append(command.manipulability)
+        return self._action(sensed.q, command.q_dot, OPEN)
+
+    def _aim_the_plunge(self, sensed: Sensed, state: GraspState, aim: Aim) -> None:
+        """The grasp height (``grasp_below_top`` below the seen top) and the blind part's target offset."""
+        travel = aim.depth + self.params.grasp_below_top - self.tcp_in_camera[2]
+        state.grasp_height = self._tcp_height(sensed.q) - travel
+        state.travel = travel
+        self._start_blind(state, sensed.q, sensed.T_bc, aim.pixel, aim.desired, aim.depth)
+
+    def _follow_down(self, sensed: Sensed, state: GraspState, descent: float) -> np.ndarray:
+        """Joint velocities that follow the target estimate while descending at ``descent`` [m/s] along the
+        optical axis (:meth:`_follow`)."""
+        return self._follow(sensed.q, sensed.T_bc, state, sensed.axis * descent)
+
+    def _tcp_height(self, q: np.ndarray) -> float:
+        """The TCP's height (base_link z) at the joints ``q`` [m]."""
+        return self.kinematics.forward(q, "tcp")[2, 3]
 
     def _lowest_depth(self, row: np.ndarray, desired: np.ndarray, depth: float) -> float:
         """The depth the approach may descend to [m]: ``approach_depth``, or higher where the target's box,
@@ -538,12 +720,29 @@ class IBVSGraspPolicy(Policy):
         return self._joint_velocities(q, twist)
 
 
+def make_grasp_policy(observation_space: gym.Space, action_space: gym.Space, prior_knowledge: Mapping[str, Any],
+                      control_dt: float, control: str, predictive: bool = False, **kwargs: Any) -> IBVSGraspPolicy:
+    """The IBVS grasp for anything that gives TrackGrasp's arm observation and takes its action: a
+    TrackGrasp-v0 env (:func:`make_ibvs` reads these from it), or ``base_arm_v0``'s ``arm`` agent.
+
+    Args:
+        observation_space: the arm's observation space (``obs_mode="detection"``).
+        action_space: the arm's action space.
+        prior_knowledge: the env's ``prior_knowledge()`` (``camera_info`` and ``robot_urdf`` are read).
+        control_dt: the env's control period [s].
+        control: the env's arm control, ``"joint_velocity"`` or ``"ee_twist"``.
+        predictive: ``ibvs-predictive`` (ours) rather than the paper's ``ibvs``.
+        **kwargs: :class:`GraspParams`.
+    """
+    params = GraspParams(predictive=predictive, **kwargs)
+    return IBVSGraspPolicy(observation_space, action_space, prior_knowledge["camera_info"],
+                           prior_knowledge["robot_urdf"], control_dt, control, params)
+
+
 def _make(env: gym.Env, predictive: bool, **kwargs: Any) -> IBVSGraspPolicy:
     unwrapped = env.unwrapped
-    files = unwrapped.prior_knowledge()
-    params = GraspParams(predictive=predictive, **kwargs)
-    return IBVSGraspPolicy(env.observation_space, env.action_space, files["camera_info"], files["robot_urdf"],
-                           unwrapped.control_dt, unwrapped.control, params)
+    return make_grasp_policy(env.observation_space, env.action_space, unwrapped.prior_knowledge(),
+                             unwrapped.control_dt, unwrapped.control, predictive, **kwargs)
 
 
 def make_ibvs(env: gym.Env, **kwargs: Any) -> IBVSGraspPolicy:
@@ -556,5 +755,5 @@ def make_ibvs_predictive(env: gym.Env, **kwargs: Any) -> IBVSGraspPolicy:
     return _make(env, True, **kwargs)
 
 
-__all__ = ["PHASES", "GraspParams", "GraspState", "IBVSGraspPolicy", "make_ibvs", "make_ibvs_predictive",
-           "pointing_down"]
+__all__ = ["PHASES", "TRANSITIONS", "Aim", "GraspParams", "GraspState", "IBVSGraspPolicy", "Sensed", "Transition",
+           "make_grasp_policy", "make_ibvs", "make_ibvs_predictive", "pointing_down"]

@@ -156,7 +156,7 @@ def run_grasp_demo(policy_name: str, seed: int, out: Path, env_kwargs: dict[str,
         record = run_episode(env, policy, seed, on_step)
         bar.close()
         views.append((record["length"] * env.unwrapped.control_dt, env.render()))
-        phases = policy._states[0].history["phase"] if getattr(policy, "_states", None) else []
+        phases = policy.tracking_history()["phase"] if hasattr(policy, "tracking_history") else []
         target, dt, lift_height = env.unwrapped.target_name, env.unwrapped.control_dt, env.unwrapped.lift_height
     finally:
         env.close()
