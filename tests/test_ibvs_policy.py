@@ -7,11 +7,14 @@ from itertools import pairwise
 import gymnasium as gym
 import numpy as np
 import pytest
+from scipy.stats import binom, binomtest
 
 import mobimanip  # noqa: F401
 from mobimanip import policies
 from mobimanip.classical.ibvs import IBVSController
 from mobimanip.policies.ibvs import PHASES, TRANSITIONS, GraspParams, IBVSGraspPolicy, pointing_down
+from mobimanip.protocol import seed_block, test_seeds
+from mobimanip.training.evaluate import run_episode
 
 ENV_ID = "mobimanip/TrackGrasp-v0"
 
@@ -332,3 +335,63 @@ def test_the_servo_controller_keeps_a_bounded_log(env) -> None:
     with pytest.raises(ValueError, match="history_length must be a whole number of steps >= 1, got 0"):
         IBVSController(policy.kinematics, policy.camera.K, camera_frame=policy.camera.frame_id, history_length=0)
 
+
+# -- success rates over test seeds (review item 13) -----------------------------------------------------
+#: The development block the known rates come from: seeds that tuned nothing (the gains were chosen on 0-39).
+DEV_BLOCK = seed_block(40, 40)
+
+#: Successes of each (policy, target speed m/s) over :data:`DEV_BLOCK`: TrackGrasp-v0, obs_mode="detection",
+#: control="joint_velocity", linear motion, a random object each episode; measured once as the velocity sweep
+#: runs them (``reproduce_tracking.run_trials``), at commit 70b9d79 (the phase table changed no action).
+DEV_SUCCESSES = {("ibvs", 0.0): 40, ("ibvs", 0.1): 36, ("ibvs-predictive", 0.2): 33}
+
+RATE_CASES = list(DEV_SUCCESSES)
+
+#: The default run checks the moving targets (a few seconds of CPU per episode); the standing cube's grasp is
+#: checked step by step above, and its rate with the rest under ``-m slow``.
+DEFAULT_RATE_CASES = [("ibvs", 0.1), ("ibvs-predictive", 0.2)]
+
+
+def lowest_passing(dev_successes: int, dev_episodes: int, episodes: int) -> int:
+    """The fewest successes in ``episodes`` that a policy as good as the development block showed still reaches
+    with 97.5 % probability: the 2.5th percentile of ``Binomial(episodes, p0)``, ``p0`` the lower end of the
+    95 % Clopper-Pearson interval of the development rate. Fewer means the policy really got worse."""
+    p0 = binomtest(dev_successes, dev_episodes).proportion_ci(0.95, "exact").low
+    return int(binom.ppf(0.025, episodes, p0))
+
+
+def _outcomes(name: str, speed: float, seeds: range) -> list[bool]:
+    """Success of each episode ``reset(seed=s)``, as the velocity sweep runs them; every episode's phases
+    change along :data:`TRANSITIONS` only."""
+    env = gym.make(ENV_ID, obs_mode="detection", control="joint_velocity", object_speed=speed, motion="linear")
+    try:
+        policy = policies.make(name, env)
+        outcomes = []
+        for seed in seeds:
+            record = run_episode(env, policy, seed)
+            phases = policy.tracking_history()["phase"]
+            assert len(phases) == record["length"] and _transitions(phases) <= ALLOWED, f"seed {seed}"
+            outcomes.append(bool(record["is_success"]))
+    finally:
+        env.close()
+    return outcomes
+
+
+def _check_rate(name: str, speed: float, seeds: range) -> None:
+    outcomes = _outcomes(name, speed, seeds)
+    bound = lowest_passing(DEV_SUCCESSES[name, speed], len(DEV_BLOCK), len(seeds))
+    failed = [seed for seed, ok in zip(seeds, outcomes, strict=True) if not ok]
+    assert sum(outcomes) >= bound, (f"{name} at {speed} m/s grasped {sum(outcomes)} of {len(seeds)} (test seeds "
+                                    f"{seeds[0]}..{seeds[-1]}; failed: {failed}); a policy as good as on the "
+                                    f"development block grasps >= {bound}")
+
+
+@pytest.mark.parametrize("name, speed", DEFAULT_RATE_CASES)
+def test_grasp_success_rate_over_a_block_of_test_seeds(name: str, speed: float) -> None:
+    _check_rate(name, speed, test_seeds(6))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name, speed", RATE_CASES)
+def test_grasp_success_rate_over_40_test_seeds(name: str, speed: float) -> None:
+    _check_rate(name, speed, test_seeds(40))
