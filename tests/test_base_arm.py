@@ -13,6 +13,7 @@ from pettingzoo.test import api_test, parallel_api_test, parallel_seed_test
 from mobimanip.envs.multi import base_arm_v0
 from mobimanip.envs.multi.base_arm import BaseArmParallelEnv, unicycle_step, wheel_odometry
 from mobimanip.policies.base_arm import (
+    ARM_CHOICES,
     UR5E_REACH,
     BaseArmReferencePolicy,
     CentringArmPolicy,
@@ -322,3 +323,42 @@ def test_joint_policy_with_the_default_and_a_plugged_in_arm(env: BaseArmParallel
         plugged.act({"arm": obs["arm"]})
     with pytest.raises(TypeError, match="predict"):
         BaseArmReferencePolicy(default.base_policy, object())
+
+
+def test_joint_policy_predict_is_the_policy_interface(env: BaseArmParallelEnv) -> None:
+    """``predict(agent observations, state, episode_start) -> (agent actions, state)`` as every policy has it;
+    :meth:`act` after ``reset`` is the same without the flags."""
+    via_act, via_predict, fresh = make_base_arm(env), make_base_arm(env), make_base_arm(env)
+    obs, _ = env.reset(seed=3)
+    via_act.reset()
+    sentinel = object()
+    for step in range(10):
+        expected = via_act.act(obs)
+        actions, state = via_predict.predict(obs, state=sentinel, episode_start=np.array([step == 0]))
+        assert state is sentinel and _equal(actions, expected)
+        obs, *_ = env.step(actions)
+    restarted, _ = via_predict.predict(obs, episode_start=True)  # a new episode: as a fresh policy's first step
+    first, _ = fresh.predict(obs)  # no flags at the first call: an episode starts
+    assert _equal(restarted, first)
+    with pytest.raises(ValueError, match="episode_start must be one flag"):
+        via_predict.predict(obs, episode_start=np.array([True, False]))
+    with pytest.raises(KeyError, match="lack the agents"):
+        via_predict.predict({"arm": obs["arm"]})
+
+
+class _PublicFace:
+    """Only the public interface of ``base_arm_v0`` that a policy may read (no ``track_env``)."""
+
+    def __init__(self, env: BaseArmParallelEnv) -> None:
+        self.observation_space, self.action_space = env.observation_space, env.action_space
+        self.prior_knowledge = env.prior_knowledge
+        self.control_dt, self.control = env.control_dt, env.control
+
+
+def test_make_base_arm_reads_only_the_envs_public_interface(env: BaseArmParallelEnv) -> None:
+    face = _PublicFace(env)
+    for arm in ARM_CHOICES:
+        assert make_base_arm(face, arm=arm).arm_policy.action_space is env.action_space("arm")
+    ibvs = make_base_arm(face, arm="ibvs-predictive").arm_policy
+    assert ibvs.name == "ibvs-predictive" and ibvs.control == env.control == "ee_twist"
+    assert ibvs.dt == env.control_dt and ibvs.observation_space is env.observation_space("arm")

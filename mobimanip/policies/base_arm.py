@@ -293,7 +293,11 @@ class CentringArmPolicy(Policy):
 
 # ------------------------------------------------------------------------------------------ the joint one
 class BaseArmReferencePolicy:
-    """Both agents of ``base_arm_v0``: ``act({"base": obs, "arm": obs}) -> {"base": action, "arm": action}``.
+    """Both agents of ``base_arm_v0``, behind the policy interface of :class:`~mobimanip.policies.base.Policy`.
+
+    ``predict({"base": obs, "arm": obs}, episode_start=...) -> ({"base": action, "arm": action}, state)``: a
+    PettingZoo parallel env's dict of agent observations in, its dict of actions out (one env, not a batch).
+    :meth:`act` is the same without the flags, for a plain PettingZoo loop.
 
     Args:
         base_policy: the base part (e.g. :class:`ManipulabilityBasePolicy`).
@@ -308,23 +312,52 @@ class BaseArmReferencePolicy:
         self._episode_start = True
 
     def reset(self) -> None:
-        """Start a new episode: the next :meth:`act` resets both parts' internal state."""
+        """Start a new episode: the next step (:meth:`predict` without flags, or :meth:`act`) resets both parts'
+        internal state."""
         self._episode_start = True
 
+    def predict(self, observation: dict[str, Any], state: Any = None, episode_start: Any = None,
+                deterministic: bool = True) -> tuple[dict[str, np.ndarray], Any]:
+        """Actions of both agents for one step of one env.
+
+        Args:
+            observation: ``{"base": ..., "arm": ...}``, each agent's observation (as the parallel env gives them).
+            state: ignored (each part keeps its own internal state); returned unchanged, as SB3 does.
+            episode_start: one flag (a bool or a shape ``(1,)`` array); true resets both parts' internal state.
+                None starts an episode at the first step after construction or :meth:`reset`, and continues it
+                otherwise.
+            deterministic: passed on to both parts.
+
+        Returns:
+            ``({"base": action, "arm": action}, state)``.
+
+        Raises:
+            KeyError: if an agent's observation is missing.
+            ValueError: if ``episode_start`` is not one flag.
+        """
+        missing = [agent for agent in (BASE_AGENT, ARM_AGENT) if agent not in observation]
+        if missing:
+            raise KeyError(f"observations lack the agents {missing}; got {sorted(observation)}")
+        if episode_start is None:
+            start = np.array([self._episode_start])
+        else:
+            start = np.asarray(episode_start, bool).reshape(-1)
+            if start.shape != (1,):
+                raise ValueError("episode_start must be one flag (the parallel env is one env), got shape "
+                                 f"{np.shape(episode_start)}")
+        self._episode_start = False
+        base, _ = self.base_policy.predict(observation[BASE_AGENT], episode_start=start, deterministic=deterministic)
+        arm, _ = self.arm_policy.predict(observation[ARM_AGENT], episode_start=start, deterministic=deterministic)
+        return {BASE_AGENT: np.asarray(base), ARM_AGENT: np.asarray(arm)}, state
+
     def act(self, observations: dict[str, Any]) -> dict[str, np.ndarray]:
-        """Actions of both agents for one step (the first call after :meth:`reset` starts an episode).
+        """Actions of both agents for one step (the first call after :meth:`reset` starts an episode):
+        :meth:`predict` without flags.
 
         Raises:
             KeyError: if an agent's observation is missing.
         """
-        missing = [agent for agent in (BASE_AGENT, ARM_AGENT) if agent not in observations]
-        if missing:
-            raise KeyError(f"observations lack the agents {missing}; got {sorted(observations)}")
-        start = np.array([self._episode_start])
-        self._episode_start = False
-        base, _ = self.base_policy.predict(observations[BASE_AGENT], episode_start=start)
-        arm, _ = self.arm_policy.predict(observations[ARM_AGENT], episode_start=start)
-        return {BASE_AGENT: np.asarray(base), ARM_AGENT: np.asarray(arm)}
+        return self.predict(observations)[0]
 
 
 def make_base_arm(env: Any, arm: str | Any = "ibvs", base_params: BaseParams | None = None,
@@ -333,7 +366,7 @@ def make_base_arm(env: Any, arm: str | Any = "ibvs", base_params: BaseParams | N
 
     Args:
         env: a :class:`~mobimanip.envs.multi.base_arm.BaseArmParallelEnv` (``obs_mode="detection"``); the policies
-            read its prior knowledge (camera_info, URDF) and spaces, nothing else.
+            read its prior knowledge (camera_info, URDF), spaces, ``control_dt`` and ``control``, nothing else.
         arm: ``"ibvs"`` (the paper's IBVS grasp, :func:`mobimanip.policies.ibvs.make_ibvs`), ``"ibvs-predictive"``,
             ``"centring"`` (:class:`CentringArmPolicy`), or an arm policy object with ``predict``.
         base_params: settings of :class:`ManipulabilityBasePolicy`.
@@ -348,10 +381,10 @@ def make_base_arm(env: Any, arm: str | Any = "ibvs", base_params: BaseParams | N
         arm_policy = CentringArmPolicy(env.observation_space(ARM_AGENT), env.action_space(ARM_AGENT),
                                        files["camera_info"], files["robot_urdf"], **arm_kwargs)
     elif arm in ("ibvs", "ibvs-predictive"):
-        from mobimanip.policies.ibvs import make_ibvs, make_ibvs_predictive
+        from mobimanip.policies.ibvs import make_grasp_policy
 
-        # The IBVS factories take a TrackGrasp-like gym env; the parallel env's inner one is exactly that.
-        arm_policy = (make_ibvs if arm == "ibvs" else make_ibvs_predictive)(env.track_env, **arm_kwargs)
+        arm_policy = make_grasp_policy(env.observation_space(ARM_AGENT), env.action_space(ARM_AGENT), files,
+                                       env.control_dt, env.control, arm == "ibvs-predictive", **arm_kwargs)
     else:
         raise ValueError(f"arm must be one of {ARM_CHOICES} or a policy object, got {arm!r}")
     return BaseArmReferencePolicy(base, arm_policy)

@@ -313,6 +313,11 @@ class BaseArmParallelEnv(ParallelEnv):
         """Duration of one step, s."""
         return self.track_env.control_dt
 
+    @property
+    def control(self) -> str:
+        """The arm agent's control mode, ``"ee_twist"`` or ``"joint_velocity"`` (the ``control`` argument)."""
+        return self.track_env.control
+
     # -- PettingZoo API -------------------------------------------------------------------------
     def reset(self, seed: int | None = None, options: dict[str, Any] | None = None
               ) -> tuple[dict[str, dict[str, np.ndarray]], dict[str, dict[str, Any]]]:
