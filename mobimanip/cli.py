@@ -188,14 +188,16 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--resume", action="store_true",
                     help="continue the interrupted run in --out (same arguments): run only its missing seeds")
     _add_env_kwargs_options(ev)
-    ev.add_argument("--policy-kwargs", default=None, help="configs/ YAML keyed by env id (e.g. configs/amcl.yml)")
+    ev.add_argument("--policy-kwargs", default=None,
+                    help="YAML keyed by env id: a path, or a packaged config by name (e.g. amcl)")
     ev.add_argument("--quiet", action="store_true", help="no progress bar")
     ev.set_defaults(func=_cmd_eval)
 
-    tr = command("train", "train an SB3 agent from a configs/ YAML; model, log and curve into --out")
+    tr = command("train", "train an SB3 agent from a packaged or given config; model, log and curve into --out")
     tr.add_argument("--algo", default="sac", help="sac, td3 or ppo")
     tr.add_argument("--env", required=True)
-    tr.add_argument("--config", default=None, help="YAML keyed by env id (default: configs/<algo>.yml)")
+    tr.add_argument("--config", default=None,
+                    help="YAML keyed by env id: a path, or a packaged config by name (default: packaged <algo>.yml)")
     tr.add_argument("--variant", default=None, help="entry under the env id, e.g. state or detection")
     tr.add_argument("--out", required=True, help="run directory")
     tr.add_argument("--seed", type=int, default=0, help="seed of the agent and the env")
