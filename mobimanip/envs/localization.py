@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -11,8 +12,12 @@ import numpy as np
 from gymnasium import spaces
 
 from mobimanip.envs.base import MobimanipEnv, validate_action
+from mobimanip.maps.clearance import ClearanceMap
 from mobimanip.sim.scenario import Region
 from mobimanip.sim.sensors import Blackout, Lidar, ReflectorSensor, WheelOdometry, wrap_angle
+
+#: Clearance kept around the chassis' turning circle at the start and the target of random tasks, metres.
+TURN_MARGIN = 0.10
 
 
 class LocalizationEnv(MobimanipEnv):
@@ -47,8 +52,9 @@ class LocalizationEnv(MobimanipEnv):
 
     ## Starting State
     Target uniform in the scenario's ``work_area`` with uniform heading; start uniform in its
-    ``start_region`` with uniform heading, 1.5-8 m from the target, with a collision-free straight path
-    and room to turn at both ends. Both can be fixed with ``start`` / ``target``.
+    ``start_region`` with uniform heading, 1.5-8 m from the target, with room to turn on the spot at both
+    ends (the chassis' circumscribed circle plus 0.1 m free of obstacles) and a straight corridor of the
+    chassis' width between. Both can be fixed with ``start`` / ``target``.
 
     ## Episode End
     Terminated when the robot has been still (commanded ``|v| <= 0.002`` m/s and ``|omega| <= 0.005``
@@ -215,23 +221,31 @@ class LocalizationEnv(MobimanipEnv):
         lo, hi = np.array(region.low), np.array(region.high)
         return np.r_[self.np_random.uniform(lo, hi), self.np_random.uniform(-np.pi, np.pi)]
 
+    @functools.cached_property
+    def _world_clearance(self) -> ClearanceMap:
+        """Clearance on the ground-truth collision grid (the one that decides ``info["collision"]``)."""
+        return ClearanceMap(self.world.collision_grid)
+
+    def _chassis_extent(self) -> tuple[float, float]:
+        """``(circumscribed radius, half width)`` of the chassis outline, metres, from the robot's footprint."""
+        outline = self.robot.footprint(np.zeros(3))
+        return float(np.hypot(outline[:, 0], outline[:, 1]).max()), float(np.abs(outline[:, 1]).max())
+
     def _clear_disc(self, xy: np.ndarray, radius: float) -> bool:
-        ang = np.linspace(0, 2 * np.pi, 48, endpoint=False)
-        ring = np.concatenate([xy + r * np.c_[np.cos(ang), np.sin(ang)] for r in (radius, radius * 0.5)])
-        return not self.world.footprint_collides(np.vstack([ring, xy]))
+        """Whether the whole disc of ``radius`` (metres) around map-frame ``xy`` is free of obstacles."""
+        return bool(self._world_clearance.clearance(np.asarray(xy, float)[:2]) >= radius)
 
     def _path_is_clear(self, start: np.ndarray, target: np.ndarray) -> bool:
-        """Room to turn on the spot at both ends and a straight corridor of the robot's width between."""
-        turn_radius = 0.5 * math.hypot(0.810, 0.493) + 0.10
+        """Room to turn on the spot at both ends and a straight corridor of the robot's width between.
+
+        Turning on the spot sweeps the disc of the chassis' circumscribed radius (not its footprint), kept
+        with a margin of :data:`TURN_MARGIN`; driving straight sweeps a corridor of its half width.
+        """
+        radius, half_width = self._chassis_extent()
+        turn_radius = radius + TURN_MARGIN
         if not (self._clear_disc(start[:2], turn_radius) and self._clear_disc(target[:2], turn_radius)):
             return False
-        delta = target[:2] - start[:2]
-        heading = math.atan2(delta[1], delta[0])
-        for s in np.arange(0.0, 1.0, 0.1 / max(np.linalg.norm(delta), 0.1)):
-            pose = np.r_[start[:2] + s * delta, heading]
-            if self.world.footprint_collides(self.robot.footprint(pose)):
-                return False
-        return True
+        return self._world_clearance.segment_clearance(start[:2], target[:2]) >= half_width
 
     def _sample_task(self) -> tuple[np.ndarray, np.ndarray]:
         sc = self.scenario

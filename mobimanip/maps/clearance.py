@@ -1,0 +1,67 @@
+"""Clearance on an occupancy map: how far a point or a straight segment stays from every obstacle.
+
+One home for the question "does a disc or a corridor of this radius touch an obstacle?", asked by the
+env's start sampler (on the simulator's ground-truth grid) and by the docking planner (on the map the
+robot loads). Obstacles are the cells that are not :data:`~mobimanip.maps.io.FREE` (occupied and
+unknown) and everything outside the grid. Pure numpy + scipy.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy import ndimage
+
+from mobimanip.maps.io import FREE, OccupancyMap
+
+
+class ClearanceMap:
+    """The distance from every cell of an occupancy map to the nearest obstacle cell.
+
+    :meth:`clearance` is a LOWER bound on the distance from a map-frame point to the nearest obstacle
+    cell (the whole square of the cell, not its centre): the distance transform between cell centres
+    minus one cell diagonal (half a diagonal from the point to its cell's centre, half from the obstacle
+    cell's centre to its nearest corner). A disc of radius ``r`` centred on ``xy`` is therefore free of
+    obstacle cells whenever ``clearance(xy) >= r``; the bound errs on the safe side by at most
+    ``sqrt(2) * resolution``.
+
+    Args:
+        occupancy: the map.
+    """
+
+    def __init__(self, occupancy: OccupancyMap) -> None:
+        self.occupancy = occupancy
+        # One ring of obstacle cells around the grid: outside the map counts as an obstacle.
+        free = np.pad(occupancy.grid == FREE, 1, constant_values=False)
+        self.centre_distance = ndimage.distance_transform_edt(free)[1:-1, 1:-1] * occupancy.resolution
+        """``(rows, cols)`` distance from each cell centre to the nearest obstacle cell centre, metres."""
+        self.slack = math.sqrt(2.0) * occupancy.resolution
+        """How much :meth:`clearance` may underestimate the true distance, metres."""
+
+    def clearance(self, xy: np.ndarray) -> np.ndarray:
+        """Lower bound on the distance from map-frame points ``(..., 2)`` to any obstacle, metres.
+
+        Points outside the grid get ``-slack`` (they are in an obstacle).
+        """
+        cells = self.occupancy.world_to_cell(xy)
+        rows, cols = self.occupancy.shape
+        inside = (cells[..., 0] >= 0) & (cells[..., 0] < rows) & (cells[..., 1] >= 0) & (cells[..., 1] < cols)
+        row, col = np.where(inside, cells[..., 0], 0), np.where(inside, cells[..., 1], 0)
+        return np.where(inside, self.centre_distance[row, col], 0.0) - self.slack
+
+    def segment_clearance(self, a: np.ndarray, b: np.ndarray) -> float:
+        """Lower bound on the distance from the segment ``a -> b`` (map-frame ``(x, y)``, metres) to any obstacle.
+
+        The segment is sampled every half cell; a point between two samples is at most a quarter cell
+        from one, which the bound subtracts.
+        """
+        a, b = np.asarray(a, float)[:2], np.asarray(b, float)[:2]
+        step = 0.5 * self.occupancy.resolution
+        length = float(np.hypot(*(b - a)))
+        n = max(math.ceil(length / step), 1)
+        s = np.linspace(0.0, 1.0, n + 1)[:, None]
+        return float(self.clearance(a + s * (b - a)).min()) - (0.5 * length / n)
+
+
+__all__ = ["ClearanceMap"]
