@@ -24,7 +24,7 @@ from mobimanip.classical.localizers import (
     TrilaterationLocalizer,
 )
 from mobimanip.classical.reflector_amcl import ReflectorAMCLParams
-from mobimanip.maps import load_landmarks, load_occupancy_map
+from mobimanip.maps import OccupancyMap, load_landmarks, load_occupancy_map
 from mobimanip.policies.dead_reckoning import DeadReckoningNavigator, NavigatorState
 
 #: AMCL settings of the localization policies, where they differ from nav2's defaults: filter updates
@@ -52,13 +52,15 @@ class LocalizingNavigator(DeadReckoningNavigator):
         name: the registered name.
         seed: seeds the localizers' generators (with the episode's first observation).
         control_dt: the env step, seconds.
+        occupancy: the robot's map, to route round its obstacles (see :class:`DeadReckoningNavigator`).
         controller_kwargs: :class:`~mobimanip.classical.navigation.GoToPoseController` arguments.
     """
 
     def __init__(self, observation_space: gym.Space, action_space: gym.spaces.Box,
                  make_localizer: Callable[[np.random.Generator], Localizer], name: str, seed: int = 0,
-                 control_dt: float = 0.125, **controller_kwargs: Any) -> None:
-        super().__init__(observation_space, action_space, control_dt, **{**DOCKING_CONTROLLER, **controller_kwargs})
+                 control_dt: float = 0.125, occupancy: OccupancyMap | None = None, **controller_kwargs: Any) -> None:
+        super().__init__(observation_space, action_space, control_dt, occupancy,
+                         **{**DOCKING_CONTROLLER, **controller_kwargs})
         self.make_localizer = make_localizer
         self.name = name
         self.seed = int(seed)
@@ -86,7 +88,9 @@ def _prior(env: gym.Env):
 def _navigator(env: gym.Env, name: str, make: Callable[[np.random.Generator], Localizer], seed: int,
                controller: dict[str, Any] | None) -> LocalizingNavigator:
     dt = getattr(env.unwrapped, "control_dt", 0.125)
-    return LocalizingNavigator(env.observation_space, env.action_space, make, name, seed, dt, **(controller or {}))
+    occupancy, _ = _prior(env)  # the map the docking controller routes on
+    return LocalizingNavigator(env.observation_space, env.action_space, make, name, seed, dt, occupancy,
+                               **(controller or {}))
 
 
 def _amcl_params(overrides: dict[str, Any] | None) -> AMCLParams:
