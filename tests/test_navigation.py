@@ -146,6 +146,8 @@ def test_bad_planner_arguments_name_the_value() -> None:
         RoutePlanner(clearance, 0.3, 0.4)
     with pytest.raises(ValueError, match="margin must be a non-negative number of metres, got nan"):
         RoutePlanner(clearance, 0.5, 0.2, float("nan"))
+    with pytest.raises(ValueError, match=re.escape("waypoint_tolerance must be a positive number of metres, got 0.0")):
+        DockingController(_planner(), waypoint_tolerance=0.0)
 
 
 # -- the docking controller ----------------------------------------------------------------------

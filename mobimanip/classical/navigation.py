@@ -7,15 +7,15 @@ when the chassis has room to turn at both ends (its circumscribed radius plus a 
 leg between keeps its half width plus the margin from every obstacle, the robot drives exactly as without
 a map; otherwise :class:`RoutePlanner` finds waypoints around the obstacles (Dijkstra on the map inflated
 by the turning radius, then line-of-sight shortcuts) and the robot turns, drives and turns between them,
-or, when no such path exists, it refuses and stands still. Nothing here reads ground truth: the pose it gets is the
-localizer's estimate. Pure numpy + scipy.
+or, when no such path exists, it refuses and stands still. Nothing here reads ground truth: the pose it
+gets is the localizer's estimate. Pure numpy + scipy.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 from scipy import ndimage
@@ -160,6 +160,7 @@ class RoutePlanner:
         """Clearance (lower bound) kept along every straight leg, metres."""
         self._graph = None
         self._nearest: np.ndarray | None = None
+        self._centres: tuple[np.ndarray, np.ndarray] | None = None
 
     # -- checks -----------------------------------------------------------------------------------
     def can_turn_at(self, xy: np.ndarray) -> bool:
@@ -210,9 +211,10 @@ class RoutePlanner:
         return self._nearest[:, int(np.clip(cell[0], 0, rows - 1)), int(np.clip(cell[1], 0, cols - 1))]
 
     def _cell_centre(self, cell: np.ndarray) -> np.ndarray:
-        occ = self.clearance.occupancy
-        return np.array([occ.origin[0] + (cell[1] + 0.5) * occ.resolution,
-                         occ.origin[1] + (cell[0] + 0.5) * occ.resolution])
+        """Map-frame centre ``(x, y)`` of the cell ``(row, col)``, metres."""
+        if self._centres is None:
+            self._centres = self.clearance.occupancy.cell_centers()
+        return np.array([self._centres[0][cell[0], cell[1]], self._centres[1][cell[0], cell[1]]])
 
     def _cell_path(self, start_cell: np.ndarray, goal_cell: np.ndarray) -> list[np.ndarray] | None:
         """Shortest traversable cell path ``[(row, col), ...]`` from one cell to another, or None."""
@@ -313,9 +315,11 @@ class DockingController:
 
     At the first command of an episode it plans from the (estimated) pose with ``planner``. A direct
     route is driven by one :class:`GoToPoseController` exactly as without a map. On a detour, each
-    intermediate waypoint is approached by a fresh controller (turn on the spot, drive) until within
-    ``waypoint_tolerance``; the next leg then starts with a turn on the spot, and the last leg docks at
-    the target with the target heading. A refused route commands zero twist for the whole episode.
+    intermediate waypoint is approached by a fresh controller (turn on the spot, drive; a waypoint
+    straight ahead or just behind, as the way out of a start without room to turn, is reached without
+    turning) until within ``waypoint_tolerance``; the next leg then starts with a turn on the spot, and
+    the last leg docks at the target with the target heading. A refused route commands zero twist for
+    the whole episode.
 
     Args:
         planner: the route planner on the robot's map.
@@ -325,9 +329,11 @@ class DockingController:
 
     planner: RoutePlanner
     waypoint_tolerance: float = 0.02
-    controller_kwargs: dict = field(default_factory=dict)
+    controller_kwargs: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
+        if not (math.isfinite(self.waypoint_tolerance) and self.waypoint_tolerance > 0):
+            raise ValueError(f"waypoint_tolerance must be a positive number of metres, got {self.waypoint_tolerance!r}")
         GoToPoseController(**self.controller_kwargs)  # validate now, not mid-episode
         self.reset()
 
