@@ -57,6 +57,7 @@ class LocalizingNavigator(DeadReckoningNavigator):
             every scan.
         control_dt: the env step, seconds.
         seed: seeds the localizers' generators (with the episode's first observation).
+        occupancy: the robot's map, to route round its obstacles (see :class:`DeadReckoningNavigator`).
         controller_kwargs: :class:`~mobimanip.classical.navigation.GoToPoseController` arguments.
 
     Raises:
@@ -65,8 +66,10 @@ class LocalizingNavigator(DeadReckoningNavigator):
 
     def __init__(self, observation_space: gym.Space, action_space: gym.spaces.Box,
                  make_localizer: Callable[[np.random.Generator], Localizer], name: str, *, lidar: LidarInfo,
-                 control_dt: float, seed: int = 0, **controller_kwargs: Any) -> None:
-        super().__init__(observation_space, action_space, control_dt, **{**DOCKING_CONTROLLER, **controller_kwargs})
+                 control_dt: float, seed: int = 0, occupancy: OccupancyMap | None = None,
+                 **controller_kwargs: Any) -> None:
+        super().__init__(observation_space, action_space, control_dt, occupancy,
+                         **{**DOCKING_CONTROLLER, **controller_kwargs})
         beams = observation_space["lidar"].shape[0]
         if lidar.num_beams != beams:
             raise ValueError(f"the published lidar has {lidar.num_beams} beams, the lidar observation {beams}")
@@ -102,8 +105,10 @@ def _scanner(lidar: LidarInfo) -> dict[str, Any]:
 
 def _navigator(env: gym.Env, name: str, make: Callable[[np.random.Generator], Localizer], seed: int,
                controller: dict[str, Any] | None, lidar: LidarInfo) -> LocalizingNavigator:
+    occupancy = _prior(env)[0]  # the map the docking controller routes on
     return LocalizingNavigator(env.observation_space, env.action_space, make, name, lidar=lidar,
-                               control_dt=env.unwrapped.control_dt, seed=seed, **(controller or {}))
+                               control_dt=env.unwrapped.control_dt, seed=seed, occupancy=occupancy,
+                               **(controller or {}))
 
 
 def _amcl_params(overrides: dict[str, Any] | None) -> AMCLParams:
