@@ -59,7 +59,7 @@ def _polyline(points: np.ndarray, step: float = 0.005) -> np.ndarray:
 @settings(max_examples=60, deadline=None)
 @given(st.lists(st.tuples(st.integers(0, 39), st.integers(0, 39)), min_size=1, max_size=6),
        st.floats(0.3, 1.7), st.floats(0.3, 1.7))
-def test_clearance_is_a_lower_bound_within_one_cell_diagonal(cells, x, y) -> None:
+def test_clearance_is_a_lower_bound_within_one_and_a_half_cell_diagonals(cells, x, y) -> None:
     grid = np.full((40, 40), FREE, np.int8)
     for r, c in cells:
         grid[r, c] = OCCUPIED
@@ -72,8 +72,8 @@ def test_clearance_is_a_lower_bound_within_one_cell_diagonal(cells, x, y) -> Non
     truth = min(float(np.hypot(dx, dy).min()), x, y, 2.0 - x, 2.0 - y)
     bound = float(clearance.clearance(np.array([x, y])))
     assert bound <= truth + 1e-9
-    if truth > 0:
-        assert bound >= truth - 2 * clearance.slack
+    # It errs by one diagonal by construction, plus at most half a diagonal from the point to its cell's centre.
+    assert bound >= truth - 1.5 * clearance.slack - 1e-9
 
 
 def test_a_thin_post_between_the_old_test_rings_is_seen() -> None:

@@ -23,8 +23,8 @@ class ClearanceMap:
     cell (the whole square of the cell, not its centre): the distance transform between cell centres
     minus one cell diagonal (half a diagonal from the point to its cell's centre, half from the obstacle
     cell's centre to its nearest corner). A disc of radius ``r`` centred on ``xy`` is therefore free of
-    obstacle cells whenever ``clearance(xy) >= r``; the bound errs on the safe side by at most
-    ``sqrt(2) * resolution``.
+    obstacle cells whenever ``clearance(xy) >= r``; the bound errs on the safe side by at most one and a
+    half cell diagonals (``1.5 * slack``).
 
     Args:
         occupancy: the map.
@@ -37,7 +37,7 @@ class ClearanceMap:
         self.centre_distance = ndimage.distance_transform_edt(free)[1:-1, 1:-1] * occupancy.resolution
         """``(rows, cols)`` distance from each cell centre to the nearest obstacle cell centre, metres."""
         self.slack = math.sqrt(2.0) * occupancy.resolution
-        """How much :meth:`clearance` may underestimate the true distance, metres."""
+        """One cell diagonal, metres: what :meth:`clearance` subtracts from the centre distance."""
 
     def clearance(self, xy: np.ndarray) -> np.ndarray:
         """Lower bound on the distance from map-frame points ``(..., 2)`` to any obstacle, metres.
