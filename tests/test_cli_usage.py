@@ -3,7 +3,6 @@
 
 from __future__ import annotations
 
-import inspect
 import json
 from pathlib import Path
 
@@ -168,11 +167,10 @@ def test_each_packaged_env_kwargs_example_loads_builds_its_env_and_changes_only_
     assert env_id in mobimanip.ENV_IDS, f"{name}: the file name must start with an env name, e.g. TrackGrasp-v0_"
     kwargs = load_env_kwargs(name)
     assert kwargs
-    creator = gym.envs.registration.load_env_creator(gym.spec(env_id).entry_point)
-    defaults = inspect.signature(creator).parameters
+    table = gym.envs.registration.load_env_creator(gym.spec(env_id).entry_point).kwargs_table
     for key, value in kwargs.items():
         assert key in accepted_env_kwargs(env_id)
-        default = defaults[key].default
+        default = table.default(key)
         assert value != (list(default) if isinstance(default, tuple) else default), f"{key} repeats the default"
     env = make_env(env_id, kwargs)
     try:

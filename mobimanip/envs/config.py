@@ -390,6 +390,15 @@ class KwargTable(Generic[C]):
             if not hasattr(getattr(default, part, None), name):
                 raise TypeError(f"{self.env_name}: keyword {key!r} maps onto {part}.{name}, which does not exist")
 
+    def default(self, keyword: str) -> Any:
+        """The default value of a flat ``keyword`` (from the config dataclasses, its only home).
+
+        Raises:
+            KeyError: when ``keyword`` is not a flat keyword of this table.
+        """
+        part, name = self.flat[keyword]
+        return getattr(getattr(self.config_type(), part), name)
+
     @property
     def parts(self) -> tuple[str, ...]:
         """The parts' names, which are keywords too (a whole dataclass, or a mapping of its fields)."""

@@ -7,7 +7,7 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 from gymnasium import spaces
@@ -187,6 +187,9 @@ class LocalizationEnv(MobimanipEnv):
     * v0: initial release.
     """
 
+    #: The keyword table: every flat kwarg and config part this env takes, by name.
+    kwargs_table: ClassVar[KwargTable] = KWARGS
+
     def __init__(self, render_mode: str | None = None, scenario: str | Path | None = None, **kwargs: Any) -> None:
         """
         Args:
@@ -198,7 +201,7 @@ class LocalizationEnv(MobimanipEnv):
             ValueError: for an unknown keyword (naming the closest valid one) or a bad value (naming the keyword,
                 its config field, the value and what was expected).
         """
-        self.config: LocalizationConfig = KWARGS.build(kwargs)
+        self.config: LocalizationConfig = self.kwargs_table.build(kwargs)
         super().__init__(render_mode, scenario, self.config.base, self.config.render)
         try:
             self._configure(self.config)

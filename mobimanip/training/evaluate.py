@@ -127,13 +127,17 @@ def check_env_id(env_id: str) -> None:
 
 
 def accepted_env_kwargs(env_id: str) -> tuple[str, ...] | None:
-    """The keyword arguments the env's constructor takes, or None when it takes ``**kwargs``."""
+    """The keyword arguments the env takes: its constructor's named ones plus, for an env built on config
+    dataclasses, every name of its ``kwargs_table``; None when it takes ``**kwargs`` and has no table."""
     entry_point = gym.spec(env_id).entry_point
     creator = gym.envs.registration.load_env_creator(entry_point) if isinstance(entry_point, str) else entry_point
     parameters = inspect.signature(creator).parameters.values()
-    if any(p.kind is inspect.Parameter.VAR_KEYWORD for p in parameters):
-        return None
     names = [p.name for p in parameters if p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY)]
+    table = getattr(creator, "kwargs_table", None)
+    if table is not None:
+        names += [name for name in table.names() if name not in names]
+    elif any(p.kind is inspect.Parameter.VAR_KEYWORD for p in parameters):
+        return None
     return (*names, *_MAKE_KWARGS)
 
 
