@@ -104,8 +104,8 @@ def _scanner(lidar: LidarInfo) -> dict[str, Any]:
 
 
 def _navigator(env: gym.Env, name: str, make: Callable[[np.random.Generator], Localizer], seed: int,
-               controller: dict[str, Any] | None, lidar: LidarInfo) -> LocalizingNavigator:
-    occupancy = _prior(env)[0]  # the map the docking controller routes on
+               controller: dict[str, Any] | None, occupancy: OccupancyMap, lidar: LidarInfo) -> LocalizingNavigator:
+    """The navigator around a localizer factory; ``occupancy`` is the map its docking controller routes on."""
     return LocalizingNavigator(env.observation_space, env.action_space, make, name, lidar=lidar,
                                control_dt=env.unwrapped.control_dt, seed=seed, occupancy=occupancy,
                                **(controller or {}))
@@ -121,7 +121,7 @@ def make_amcl(env: gym.Env, seed: int = 0, amcl: dict[str, Any] | None = None,
     occupancy, _, lidar = _prior(env)
     params = _amcl_params(amcl)
     return _navigator(env, "amcl", lambda rng: AMCLLocalizer(occupancy, params, rng, **_scanner(lidar)), seed,
-                      controller, lidar)
+                      controller, occupancy, lidar)
 
 
 def make_reflector_amcl(env: gym.Env, seed: int = 0, amcl: dict[str, Any] | None = None,
@@ -132,7 +132,7 @@ def make_reflector_amcl(env: gym.Env, seed: int = 0, amcl: dict[str, Any] | None
     params, rparams = _amcl_params(amcl), ReflectorAMCLParams(**(reflector or {}))
     return _navigator(env, "reflector-amcl",
                       lambda rng: ReflectorAMCLLocalizer(occupancy, landmarks, params, rparams, rng, **_scanner(lidar)),
-                      seed, controller, lidar)
+                      seed, controller, occupancy, lidar)
 
 
 def make_t_amcl(env: gym.Env, seed: int = 0, amcl: dict[str, Any] | None = None,
@@ -141,14 +141,15 @@ def make_t_amcl(env: gym.Env, seed: int = 0, amcl: dict[str, Any] | None = None,
     occupancy, landmarks, lidar = _prior(env)
     params = _amcl_params(amcl)
     return _navigator(env, "t-amcl", lambda rng: TAMCLLocalizer(occupancy, landmarks, params, rng, **_scanner(lidar)),
-                      seed, controller, lidar)
+                      seed, controller, occupancy, lidar)
 
 
 def make_trilateration(env: gym.Env, seed: int = 0, controller: dict[str, Any] | None = None
                        ) -> LocalizingNavigator:
     """Reflector trilateration only (Eq. 1-2)."""
-    _, landmarks, lidar = _prior(env)
-    return _navigator(env, "trilateration", lambda rng: TrilaterationLocalizer(landmarks), seed, controller, lidar)
+    occupancy, landmarks, lidar = _prior(env)
+    return _navigator(env, "trilateration", lambda rng: TrilaterationLocalizer(landmarks), seed, controller,
+                      occupancy, lidar)
 
 
 def make_scan_matching(env: gym.Env, seed: int = 0, matcher: dict[str, Any] | None = None,
@@ -157,7 +158,7 @@ def make_scan_matching(env: gym.Env, seed: int = 0, matcher: dict[str, Any] | No
     occupancy, _, lidar = _prior(env)
     return _navigator(env, "scan-matching",
                       lambda rng: ScanMatchingLocalizer(occupancy, range_max=lidar.range_max, **(matcher or {})),
-                      seed, controller, lidar)
+                      seed, controller, occupancy, lidar)
 
 
 LOCALIZATION_POLICIES = {
