@@ -89,21 +89,6 @@ def required_env_kwargs(name: str) -> dict[str, Any]:
     return {} if is_model_path(name) else dict(get_spec(name).env_kwargs)
 
 
-def _check_observation_keys(policy: Any, env: gym.Env, name: str) -> None:
-    """A saved model's Dict observation keys must be the env's (else SB3 fails with a bare ``KeyError``)."""
-    model_space = getattr(getattr(policy, "model", None), "observation_space", None)
-    env_space = env.observation_space
-    if not (isinstance(model_space, gym.spaces.Dict) and isinstance(env_space, gym.spaces.Dict)):
-        return
-    wanted, given = sorted(model_space.spaces), sorted(env_space.spaces)
-    if wanted != given:
-        record = getattr(policy, "training", {}) or {}
-        trained = record.get("env_kwargs")
-        hint = f"; it was trained with env kwargs {trained}" if trained else ""
-        raise ValueError(f"{name} takes observations with the keys {wanted}, but the env gives {given}{hint} "
-                         "(set the env kwargs it was trained with, e.g. its obs_mode)")
-
-
 def make(name: str, env: gym.Env, **kwargs: Any) -> Any:
     """Build a policy for ``env`` by registered name, or load an SB3 model when ``name`` is a ``.zip`` path.
 
@@ -114,9 +99,7 @@ def make(name: str, env: gym.Env, **kwargs: Any) -> Any:
     if is_model_path(name):
         from mobimanip.policies.sb3 import SB3Policy
 
-        policy = SB3Policy.for_env(name, env, **kwargs)
-        _check_observation_keys(policy, env, name)
-        return policy
+        return SB3Policy.for_env(name, env, **kwargs)
     spec = get_spec(name)
     if env.spec is not None:
         check_fits(name, env.spec.id)
