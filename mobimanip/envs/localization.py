@@ -12,8 +12,8 @@ from typing import Any, ClassVar
 import numpy as np
 from gymnasium import spaces
 
-from mobimanip import robot_model
 from mobimanip.envs.base import MobimanipEnv, validate_action
+from mobimanip.envs.base_sensing import BaseSensing, chassis_extent, clear_disc, uniform_pose
 from mobimanip.envs.config import (
     BaseConfig,
     KwargTable,
@@ -30,8 +30,6 @@ from mobimanip.envs.config import (
 from mobimanip.geometry import wrap_angle, yaw_quaternion
 from mobimanip.lidar_info import LidarInfo, write_lidar_info
 from mobimanip.maps.clearance import ClearanceMap
-from mobimanip.sim.scenario import Region
-from mobimanip.sim.sensors import Lidar, ReflectorSensor, WheelOdometry
 
 
 @dataclass(frozen=True)
@@ -210,17 +208,12 @@ class LocalizationEnv(MobimanipEnv):
             raise
 
     def _configure(self, config: LocalizationConfig) -> None:
-        task, lidar, reflectors = config.task, config.lidar, config.reflectors
+        task = config.task
         self.control_dt = task.control_dt
-        self.lidar = Lidar(self.sim, num_beams=lidar.num_beams, range_max=lidar.range_max,
-                           range_noise_std=lidar.range_noise_std, rate_hz=1.0 / task.control_dt,
-                           num_threads=lidar.num_threads)
-        sc = self.scenario
-        self.reflector_sensor = ReflectorSensor(
-            self.world.reflector_positions, sc.reflector_radius, sc.reflector_height, range_max=lidar.range_max,
-            range_std=reflectors.range_noise_std, bearing_std=reflectors.bearing_noise_std,
-            dropout_prob=reflectors.dropout, blackouts=reflectors.blackouts)
-        self.odometry = WheelOdometry(config.odometry.alphas)
+        self.sensing = BaseSensing(self.sim, self.scenario, self.robot, self.world.reflector_positions, config.lidar,
+                                   config.reflectors, config.odometry, task.control_dt)
+        self.lidar, self.reflector_sensor, self.odometry = (self.sensing.lidar, self.sensing.reflector_sensor,
+                                                            self.sensing.odometry)
         self.initial_pose_std = np.asarray(task.initial_pose_std, dtype=float)
         self.position_tolerance, self.heading_tolerance = task.position_tolerance, task.heading_tolerance
         self.settle_steps = task.settle_steps
@@ -228,31 +221,12 @@ class LocalizationEnv(MobimanipEnv):
         self.fixed_target = self._pose_or_none(task.target)
         self.distance_range = task.distance_range
         self.kidnap = task.kidnap
-        self.lidar.set_extra_targets(self.reflector_sensor.targets(float(self.robot.lidar_offset[2])))
 
         v_max, w_max = self.robot.max_linear_speed, self.robot.max_angular_speed
         self.action_space = spaces.Box(np.array([-v_max, -w_max], np.float32),
                                        np.array([v_max, w_max], np.float32), dtype=np.float32)
-        n_ref = self.reflector_sensor.max_returns
-        # Finite pose bounds: the building's extent (map frame) and, for odometry, twice its size either way.
-        seg = np.asarray(sc.wall_segments)
-        lo = np.minimum(seg[:, :2].min(0), seg[:, 2:].min(0)) - 1.0
-        hi = np.maximum(seg[:, :2].max(0), seg[:, 2:].max(0)) + 1.0
-        span = float((hi - lo).max()) * 2
-        pose_box = spaces.Box(np.r_[lo, -np.pi].astype(np.float32), np.r_[hi, np.pi].astype(np.float32),
-                              dtype=np.float32)
-        odom_box = spaces.Box(np.array([-span, -span, -np.pi], np.float32), np.array([span, span, np.pi], np.float32),
-                              dtype=np.float32)
-        self.observation_space = spaces.Dict({
-            "lidar": spaces.Box(0.0, self.lidar.range_max, (self.lidar.num_beams,), np.float32),
-            "reflectors": spaces.Box(np.tile(np.array([0.0, -np.pi], np.float32), (n_ref, 1)),
-                                     np.tile(np.array([self.lidar.range_max + 1.0, np.pi], np.float32), (n_ref, 1)),
-                                     dtype=np.float32),
-            "reflector_mask": spaces.MultiBinary(n_ref),
-            "odometry": odom_box,
-            "initial_pose": pose_box,
-            "target": pose_box,
-        })
+        sensors, pose_box = self.sensing.observation_spaces(self.scenario)
+        self.observation_space = spaces.Dict({**sensors, "initial_pose": pose_box, "target": pose_box})
         self._snapshot()
         self.target = np.zeros(3)
         self.initial_pose_guess = np.zeros(3)
@@ -266,9 +240,7 @@ class LocalizationEnv(MobimanipEnv):
 
     def lidar_info(self) -> LidarInfo:
         """The scanner's geometry as a real robot's driver publishes it (beams, range, mounting in base_link)."""
-        lidar = self.lidar
-        return LidarInfo(lidar.num_beams, lidar.angle_min, lidar.angle_increment, lidar.range_min, lidar.range_max,
-                         self.control_dt, tuple(float(v) for v in self.robot.lidar_offset), 0.0, robot_model.LIDAR_LINK)
+        return self.sensing.lidar_info()
 
     def prior_knowledge(self) -> dict[str, Path]:
         """The base class's files plus ``lidar``: the scanner's published geometry (:mod:`mobimanip.lidar_info`)."""
@@ -280,23 +252,10 @@ class LocalizationEnv(MobimanipEnv):
         return files
 
     # -- sampling -------------------------------------------------------------------------------
-    def _uniform_pose(self, region: Region) -> np.ndarray:
-        lo, hi = np.array(region.low), np.array(region.high)
-        return np.r_[self.np_random.uniform(lo, hi), self.np_random.uniform(-np.pi, np.pi)]
-
     @functools.cached_property
     def _world_clearance(self) -> ClearanceMap:
         """Clearance on the ground-truth collision grid (the one that decides ``info["collision"]``)."""
         return ClearanceMap(self.world.collision_grid)
-
-    def _chassis_extent(self) -> tuple[float, float]:
-        """``(circumscribed radius, half width)`` of the chassis outline, metres, from the robot's footprint."""
-        outline = self.robot.footprint(np.zeros(3))
-        return float(np.hypot(outline[:, 0], outline[:, 1]).max()), float(np.abs(outline[:, 1]).max())
-
-    def _clear_disc(self, xy: np.ndarray, radius: float) -> bool:
-        """Whether the whole disc of ``radius`` (metres) around map-frame ``xy`` is free of obstacles."""
-        return bool(self._world_clearance.clearance(np.asarray(xy, float)[:2]) >= radius)
 
     def _path_is_clear(self, start: np.ndarray, target: np.ndarray) -> bool:
         """Room to turn on the spot at both ends and a straight corridor of the robot's width between.
@@ -304,17 +263,18 @@ class LocalizationEnv(MobimanipEnv):
         Turning on the spot sweeps the disc of the chassis' circumscribed radius (not its footprint), kept
         with a margin of :data:`TURN_MARGIN`; driving straight sweeps a corridor of its half width.
         """
-        radius, half_width = self._chassis_extent()
+        radius, half_width = chassis_extent(self.robot)
         turn_radius = radius + TURN_MARGIN
-        if not (self._clear_disc(start[:2], turn_radius) and self._clear_disc(target[:2], turn_radius)):
+        clearance = self._world_clearance
+        if not (clear_disc(clearance, start[:2], turn_radius) and clear_disc(clearance, target[:2], turn_radius)):
             return False
         return self._world_clearance.segment_clearance(start[:2], target[:2]) >= half_width
 
     def _sample_task(self) -> tuple[np.ndarray, np.ndarray]:
         sc = self.scenario
         for _ in range(2000):
-            target = self.fixed_target if self.fixed_target is not None else self._uniform_pose(sc.work_area)
-            start = self.fixed_start if self.fixed_start is not None else self._uniform_pose(sc.start_region)
+            target = self.fixed_target if self.fixed_target is not None else uniform_pose(sc.work_area, self.np_random)
+            start = self.fixed_start if self.fixed_start is not None else uniform_pose(sc.start_region, self.np_random)
             distance = float(np.hypot(*(target[:2] - start[:2])))
             fixed = self.fixed_start is not None and self.fixed_target is not None
             if fixed or (self.distance_range[0] <= distance <= self.distance_range[1]
@@ -397,19 +357,9 @@ class LocalizationEnv(MobimanipEnv):
         return math.hypot(x - tx, y - ty), abs(wrap_angle(th - tth))
 
     def _observe(self) -> dict[str, np.ndarray]:
-        pose = self.robot.pose
-        origin = self.robot.lidar_origin()
-        ranges, los = self.lidar.scan(origin, pose[2], self.np_random)
-        returns, mask = self.reflector_sensor.measure(origin[:2], pose[2], origin[2], los, self.time,
-                                                      self.np_random)
-        obs = {
-            "lidar": ranges,
-            "reflectors": returns,
-            "reflector_mask": mask,
-            "odometry": self.odometry.pose.astype(np.float32),
-            "initial_pose": self.initial_pose_guess.astype(np.float32),
-            "target": self.target.astype(np.float32),
-        }
+        obs = {**self.sensing.observe(self.time, self.np_random),
+               "initial_pose": self.initial_pose_guess.astype(np.float32),
+               "target": self.target.astype(np.float32)}
         self._last_obs = obs
         return obs
 

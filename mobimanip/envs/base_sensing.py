@@ -1,0 +1,123 @@
+"""The mobile base's onboard sensing, shared by the navigation stages (Localization-v0, Approach-v0).
+
+One home for what those envs have in common: the NAV350-like contour scan and reflector returns, wheel
+odometry, their observation spaces and the scanner's published geometry, and the clearance questions the
+start samplers ask of the ground-truth collision grid.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from gymnasium import spaces
+
+from mobimanip import robot_model
+from mobimanip.envs.config import LidarConfig, OdometryConfig, ReflectorSensorConfig
+from mobimanip.lidar_info import LidarInfo
+from mobimanip.maps import OccupancyMap
+from mobimanip.maps.clearance import ClearanceMap
+from mobimanip.sim import SimClient
+from mobimanip.sim.robot import MobileManipulator
+from mobimanip.sim.scenario import Region, Scenario
+from mobimanip.sim.sensors import Lidar, ReflectorSensor, WheelOdometry
+
+
+class BaseSensing:
+    """Lidar, reflector returns and wheel odometry of the base, built from their config parts.
+
+    Args:
+        sim: the simulator.
+        scenario: the scene (reflector posts).
+        robot: the robot (lidar mounting).
+        reflector_positions: ``(n, 2)`` true post centres, map frame, m.
+        lidar, reflectors, odometry: the sensors' configs.
+        control_dt: the env step, s (one scan per step).
+    """
+
+    def __init__(self, sim: SimClient, scenario: Scenario, robot: MobileManipulator, reflector_positions: np.ndarray,
+                 lidar: LidarConfig, reflectors: ReflectorSensorConfig, odometry: OdometryConfig,
+                 control_dt: float) -> None:
+        self.robot = robot
+        self.control_dt = control_dt
+        self.lidar = Lidar(sim, num_beams=lidar.num_beams, range_max=lidar.range_max,
+                           range_noise_std=lidar.range_noise_std, rate_hz=1.0 / control_dt,
+                           num_threads=lidar.num_threads)
+        self.reflector_sensor = ReflectorSensor(
+            reflector_positions, scenario.reflector_radius, scenario.reflector_height, range_max=lidar.range_max,
+            range_std=reflectors.range_noise_std, bearing_std=reflectors.bearing_noise_std,
+            dropout_prob=reflectors.dropout, blackouts=reflectors.blackouts)
+        self.odometry = WheelOdometry(odometry.alphas)
+        self.lidar.set_extra_targets(self.reflector_sensor.targets(float(robot.lidar_offset[2])))
+
+    def observation_spaces(self, scenario: Scenario) -> tuple[dict[str, spaces.Space], spaces.Box]:
+        """The sensor entries of the observation space, and a Box of map-frame poses within the building.
+
+        Pose bounds are finite: the walls' extent plus 1 m (map frame); odometry's, twice the building's size
+        either way.
+        """
+        n_ref = self.reflector_sensor.max_returns
+        range_max = self.lidar.range_max
+        seg = np.asarray(scenario.wall_segments)
+        lo = np.minimum(seg[:, :2].min(0), seg[:, 2:].min(0)) - 1.0
+        hi = np.maximum(seg[:, :2].max(0), seg[:, 2:].max(0)) + 1.0
+        span = float((hi - lo).max()) * 2
+        pose_box = spaces.Box(np.r_[lo, -np.pi].astype(np.float32), np.r_[hi, np.pi].astype(np.float32),
+                              dtype=np.float32)
+        odom_box = spaces.Box(np.array([-span, -span, -np.pi], np.float32), np.array([span, span, np.pi], np.float32),
+                              dtype=np.float32)
+        entries = {
+            "lidar": spaces.Box(0.0, range_max, (self.lidar.num_beams,), np.float32),
+            "reflectors": spaces.Box(np.tile(np.array([0.0, -np.pi], np.float32), (n_ref, 1)),
+                                     np.tile(np.array([range_max + 1.0, np.pi], np.float32), (n_ref, 1)),
+                                     dtype=np.float32),
+            "reflector_mask": spaces.MultiBinary(n_ref),
+            "odometry": odom_box,
+        }
+        return entries, pose_box
+
+    def lidar_info(self) -> LidarInfo:
+        """The scanner's geometry as a real robot's driver publishes it (beams, range, mounting in base_link)."""
+        lidar = self.lidar
+        return LidarInfo(lidar.num_beams, lidar.angle_min, lidar.angle_increment, lidar.range_min, lidar.range_max,
+                         self.control_dt, tuple(float(v) for v in self.robot.lidar_offset), 0.0,
+                         robot_model.LIDAR_LINK)
+
+    def observe(self, time: float, rng: np.random.Generator) -> dict[str, np.ndarray]:
+        """One scan and the reflector returns at the robot's current pose, and the odometry pose."""
+        pose = self.robot.pose
+        origin = self.robot.lidar_origin()
+        ranges, los = self.lidar.scan(origin, pose[2], rng)
+        returns, mask = self.reflector_sensor.measure(origin[:2], pose[2], origin[2], los, time, rng)
+        return {"lidar": ranges, "reflectors": returns, "reflector_mask": mask,
+                "odometry": self.odometry.pose.astype(np.float32)}
+
+
+def chassis_extent(robot: MobileManipulator) -> tuple[float, float]:
+    """``(circumscribed radius, half width)`` of the chassis outline, metres, from the robot's footprint."""
+    outline = robot.footprint(np.zeros(3))
+    return float(np.hypot(outline[:, 0], outline[:, 1]).max()), float(np.abs(outline[:, 1]).max())
+
+
+def uniform_pose(region: Region, rng: np.random.Generator) -> np.ndarray:
+    """A pose ``(x, y, theta)`` uniform in the map-frame ``region`` with uniform heading."""
+    lo, hi = np.array(region.low), np.array(region.high)
+    return np.r_[rng.uniform(lo, hi), rng.uniform(-np.pi, np.pi)]
+
+
+def clear_disc(clearance: ClearanceMap, xy: np.ndarray, radius: float) -> bool:
+    """Whether the whole disc of ``radius`` (metres) around map-frame ``xy`` is free of obstacles."""
+    return bool(clearance.clearance(np.asarray(xy, float)[:2]) >= radius)
+
+
+def footprint_collides(grid: OccupancyMap, points_xy: np.ndarray) -> bool:
+    """Whether any of the map-frame points ``(n, 2)`` lies in a cell of ``grid`` that is not free, or outside it."""
+    rows, cols = grid.shape
+    if (points_xy[:, 0] < grid.origin[0]).any() or (points_xy[:, 1] < grid.origin[1]).any():
+        return True  # astype truncates towards zero, so -0.5 maps to 0: test the coordinates, not just the indices
+    col = ((points_xy[:, 0] - grid.origin[0]) / grid.resolution).astype(np.intp)
+    row = ((points_xy[:, 1] - grid.origin[1]) / grid.resolution).astype(np.intp)
+    if (col >= cols).any() or (row >= rows).any():
+        return True
+    return bool(grid.grid[row, col].any())  # FREE is 0; occupied and unknown are not
+
+
+__all__ = ["BaseSensing", "chassis_extent", "clear_disc", "footprint_collides", "uniform_pose"]
