@@ -71,6 +71,24 @@ def beam_likelihood(dist: np.ndarray | float, z_hit: float, sigma_hit: float, z_
     return (z_hit * np.exp(-(d * d) / (2.0 * sigma_hit * sigma_hit)) + z_rand / range_max).astype(np.float32)
 
 
+def _checked(particles: np.ndarray, ranges: np.ndarray, angles: np.ndarray
+             ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(N, 3)`` float64 particles and the beams with a finite range and bearing.
+
+    Raises:
+        ValueError: for particles not of shape ``(N, 3)`` or ranges and angles of different lengths.
+    """
+    particles = np.asarray(particles, dtype=np.float64)
+    if particles.ndim != 2 or particles.shape[1] != 3:
+        raise ValueError(f"particles must have shape (N, 3), got {particles.shape}")
+    ranges = np.asarray(ranges, dtype=np.float64).ravel()
+    angles = np.asarray(angles, dtype=np.float64).ravel()
+    if ranges.shape != angles.shape:
+        raise ValueError(f"ranges and angles must have the same length, got {ranges.shape} and {angles.shape}")
+    ok = np.isfinite(ranges) & np.isfinite(angles)
+    return particles, ranges[ok], angles[ok]
+
+
 class LikelihoodField:
     """Precomputed likelihood field of an occupancy map and nav2's per-particle scan weight.
 
@@ -113,6 +131,7 @@ class LikelihoodField:
         padded = np.full((rows + 2, cols + 2), np.float32(self.off_map_value), dtype=np.float32)
         padded[1:-1, 1:-1] = self.grid
         self._cubed = np.ascontiguousarray((padded.astype(np.float64) ** 3).astype(np.float32).ravel())
+        self._log = np.ascontiguousarray(np.log(padded.astype(np.float64)).astype(np.float32).ravel())
         self._padded_shape = (rows + 2, cols + 2)
         self._buffers: dict[int, tuple[np.ndarray, ...]] = {}
 
@@ -162,19 +181,28 @@ class LikelihoodField:
         Returns:
             ``(N,)`` float64 ``p`` (>= 1).
         """
-        particles = np.asarray(particles, dtype=np.float64)
-        if particles.ndim != 2 or particles.shape[1] != 3:
-            raise ValueError(f"particles must have shape (N, 3), got {particles.shape}")
-        ranges = np.asarray(ranges, dtype=np.float64).ravel()
-        angles = np.asarray(angles, dtype=np.float64).ravel()
-        if ranges.shape != angles.shape:
-            raise ValueError(f"ranges and angles must have the same length, got {ranges.shape} and {angles.shape}")
-        ok = np.isfinite(ranges) & np.isfinite(angles)
-        if not ok.all():
-            ranges, angles = ranges[ok], angles[ok]
+        particles, ranges, angles = _checked(particles, ranges, angles)
+        out = self._beam_sums(particles, ranges, angles, laser_pose, self._cubed)
+        out += 1.0
+        return out
+
+    def scan_log_likelihood(self, particles: np.ndarray, ranges: np.ndarray, angles: np.ndarray,
+                            laser_pose: Sequence[float] = (0.0, 0.0, 0.0)) -> np.ndarray:
+        """``sum_beams log pz`` of every particle: the log of Table 6.3's product of beam likelihoods.
+
+        nav2's ``1 + sum pz^3`` (:meth:`scan_weights`) is deliberately flat so that a tracking filter does not
+        collapse; for global localization, where the one pose that explains every beam must stand out of
+        thousands that explain most of them, the product is the model to use. Arguments as
+        :meth:`scan_weights`; returns ``(N,)`` float64 (<= 0).
+        """
+        return self._beam_sums(*_checked(particles, ranges, angles), laser_pose, self._log)
+
+    def _beam_sums(self, particles: np.ndarray, ranges: np.ndarray, angles: np.ndarray,
+                   laser_pose: Sequence[float], table: np.ndarray) -> np.ndarray:
+        """``sum_beams table[cell of the endpoint]`` of every particle (finite ranges and angles)."""
         n, b = len(particles), len(ranges)
         if n == 0 or b == 0:
-            return np.ones(n)
+            return np.zeros(n)
         lx, ly, lyaw = (float(v) for v in laser_pose)
         inv_res = 1.0 / self.resolution
         beam = np.empty((3, b), np.float32)
@@ -183,13 +211,14 @@ class LikelihoodField:
         beam[2] = 1.0
         out = np.empty(n)
         for start in range(0, n, _CHUNK):  # chunks keep the (chunk, B) work arrays in cache
-            out[start:start + _CHUNK] = self._chunk_sums(particles[start:start + _CHUNK], beam, lx, ly, inv_res)
-        out += 1.0
+            out[start:start + _CHUNK] = self._chunk_sums(particles[start:start + _CHUNK], beam, lx, ly, inv_res,
+                                                         table)
         return out
 
     def _chunk_sums(self, particles: np.ndarray, beam: np.ndarray, lx: float, ly: float,
-                       inv_res: float) -> np.ndarray:
-        """``sum_beams pz^3`` of at most ``_CHUNK`` particles; ``beam`` is ``[r cos a; r sin a; 1]`` in cells."""
+                    inv_res: float, table: np.ndarray) -> np.ndarray:
+        """``sum_beams table[endpoint cell]`` of at most ``_CHUNK`` particles; ``beam`` is ``[r cos a; r sin a; 1]``
+        in cells."""
         n, b = len(particles), beam.shape[1]
         theta = particles[:, 2]
         c, s = np.cos(theta), np.sin(theta)
@@ -213,6 +242,6 @@ class LikelihoodField:
         np.multiply(v_buf, np.float32(cols_p), out=v_buf)  # exact: indices < 2^24
         np.add(v_buf, u_buf, out=v_buf)
         np.copyto(idx, v_buf, casting="unsafe")
-        np.take(self._cubed, idx, out=vals, mode="clip")  # mode="clip" also guards NaN particles
+        np.take(table, idx, out=vals, mode="clip")  # mode="clip" also guards NaN particles
         np.matmul(vals, np.ones(b, np.float32), out=sums)
         return sums
