@@ -87,7 +87,8 @@ def free_cells_in_box(occupancy: OccupancyMap, low: Sequence[float], high: Seque
         ValueError: for an empty or non-finite box, or one without a FREE cell.
     """
     lo, hi = np.asarray(low, float), np.asarray(high, float)
-    if lo.shape != (2,) or hi.shape != (2,) or not (np.isfinite(lo).all() and np.isfinite(hi).all() and (lo < hi).all()):
+    finite = np.isfinite(lo).all() and np.isfinite(hi).all()
+    if lo.shape != (2,) or hi.shape != (2,) or not (finite and (lo < hi).all()):
         raise ValueError(f"the prior box needs finite low < high (x, y), got low={low!r}, high={high!r}")
     xs, ys = occupancy.cell_centers()
     inside = (occupancy.grid == FREE) & (xs >= lo[0]) & (xs <= hi[0]) & (ys >= lo[1]) & (ys <= hi[1])
@@ -127,7 +128,7 @@ def localize_in_box(field: LikelihoodField, cells: np.ndarray, resolution: float
     picks = rng.integers(0, len(cells), size=p.particles)
     poses[:, :2] = cells[picks] + rng.uniform(-0.5, 0.5, size=(p.particles, 2)) * resolution
     poses[:, 2] = rng.uniform(-np.pi, np.pi, size=p.particles)
-    n_elite = max(2, int(round(p.elite_fraction * p.particles)))
+    n_elite = max(2, round(p.elite_fraction * p.particles))
     jitter = np.asarray(p.jitter, float)
     for k in range(p.rounds + 1):
         score = field.scan_log_likelihood(poses, r, a, laser_pose)
