@@ -191,13 +191,22 @@ def test_uninitialised_track_and_reset() -> None:
 
 
 def test_model_matrices_and_chi2_quantiles() -> None:
-    """F and Q are Bar-Shalom's DWNA matrices; the chi-square quantiles match the tables (and scipy if present)."""
+    """F and Q are Bar-Shalom's DWNA matrices; the chi-square quantiles match the printed tables and scipy."""
     F = transition_matrix(0.1, 1)
     np.testing.assert_array_equal(F, [[1.0, 0.1], [0.0, 1.0]])
     Q = process_noise(0.1, 1, 2.0)
     np.testing.assert_allclose(Q, 4.0 * np.array([[1e-4 / 4, 1e-3 / 2], [1e-3 / 2, 1e-2]]), rtol=1e-12)
     assert process_noise(0.1, 3, 2.0).shape == (6, 6)
-    assert chi2_quantile(0.999, 1) == 10.828 and chi2_quantile(0.999, 3) == 16.266
+    # The 3-decimal values of the printed chi-square tables; chi2(2) is exponential, so its quantile is closed-form.
+    assert chi2_quantile(0.999, 1) == pytest.approx(10.828, abs=5e-4)
+    assert chi2_quantile(0.999, 3) == pytest.approx(16.266, abs=5e-4)
+    assert chi2_quantile(0.95, 2) == pytest.approx(-2.0 * math.log(0.05), rel=1e-12)
+    assert CHI2_999[2] == chi2_quantile(0.999, 2)
     stats = pytest.importorskip("scipy.stats")
     for p, dof in ((0.025, 1200), (0.975, 1200), (0.025, 59400), (0.975, 59400), (0.95, 10)):
-        assert chi2_quantile(p, dof) == pytest.approx(stats.chi2.ppf(p, dof), rel=1e-3)
+        assert chi2_quantile(p, dof) == pytest.approx(stats.chi2.ppf(p, dof), rel=1e-12)
+    for bad in (0.0, 1.0, -0.1):
+        with pytest.raises(ValueError, match="probability"):
+            chi2_quantile(bad, 2)
+    with pytest.raises(ValueError, match="dof"):
+        chi2_quantile(0.5, 0)

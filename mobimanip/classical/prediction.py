@@ -21,34 +21,27 @@ Bar-Shalom's filter consistency tests (Sec. 5.4).
 Frames and units are the caller's: ``d = 2`` for pixel coordinates in the image, ``d = 3`` for metres in a
 camera or base frame; velocities are then units/s, accelerations units/s^2, times seconds.
 
-This module imports numpy only.
+This module imports numpy and ``scipy.stats`` (the chi-square quantile of the gate).
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from statistics import NormalDist
 
 import numpy as np
-
-#: Upper 99.9 % quantiles of the chi-square distribution, by degrees of freedom.
-CHI2_999: dict[int, float] = {1: 10.828, 2: 13.816, 3: 16.266, 4: 18.467, 5: 20.515, 6: 22.458}
+from scipy.stats import chi2
 
 
 def chi2_quantile(probability: float, dof: int) -> float:
-    """Quantile of the chi-square distribution (Wilson-Hilferty cube-root normal approximation).
-
-    The approximation ``dof * (1 - 2/(9 dof) + z sqrt(2/(9 dof)))^3`` with ``z`` the standard normal quantile
-    is within 0.1 % of the exact value for ``dof >= 10`` at the usual probabilities; the 99.9 % quantiles for
-    ``dof <= 6`` are returned exactly from :data:`CHI2_999`.
+    """Quantile (inverse CDF) of the chi-square distribution, exact to float precision (``scipy.stats.chi2.ppf``).
 
     Args:
         probability: lower-tail probability in ``(0, 1)``.
         dof: degrees of freedom, ``>= 1``.
 
     Returns:
-        ``x`` with ``P(chi2(dof) <= x) ~= probability``.
+        ``x`` with ``P(chi2(dof) <= x) = probability``.
 
     Raises:
         ValueError: for a probability outside ``(0, 1)`` or ``dof < 1``.
@@ -57,11 +50,11 @@ def chi2_quantile(probability: float, dof: int) -> float:
         raise ValueError(f"probability must be in (0, 1), got {probability}")
     if dof < 1:
         raise ValueError(f"dof must be >= 1, got {dof}")
-    if probability == 0.999 and dof in CHI2_999:
-        return CHI2_999[dof]
-    z = NormalDist().inv_cdf(probability)
-    c = 2.0 / (9.0 * dof)
-    return float(dof * max(1.0 - c + z * math.sqrt(c), 0.0) ** 3)
+    return float(chi2.ppf(probability, dof))
+
+
+#: Upper 99.9 % quantiles of the chi-square distribution by degrees of freedom (the default gates), from scipy.
+CHI2_999: dict[int, float] = {dof: chi2_quantile(0.999, dof) for dof in range(1, 7)}
 
 
 def transition_matrix(dt: float, dim: int) -> np.ndarray:
