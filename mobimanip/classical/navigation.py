@@ -19,11 +19,11 @@ from typing import Any, Literal
 
 import numpy as np
 from scipy import ndimage
-from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 
 from mobimanip.geometry import wrap_angle
 from mobimanip.maps.clearance import ClearanceMap
+from mobimanip.maps.geodesic import grid_graph
 
 
 @dataclass
@@ -183,20 +183,7 @@ class RoutePlanner:
     def _grid_graph(self):
         """Sparse 8-connected graph of the traversable cells (edge weights in metres), built once."""
         if self._graph is None:
-            ok = self._traversable()
-            rows, cols = ok.shape
-            index = np.arange(rows * cols).reshape(rows, cols)
-            res = self.clearance.occupancy.resolution
-            heads, tails, weights = [], [], []
-            for dr, dc in ((0, 1), (1, 0), (1, 1), (1, -1)):
-                a = (slice(0, rows - dr), slice(max(-dc, 0), cols - max(dc, 0)))
-                b = (slice(dr, rows), slice(max(dc, 0), cols - max(-dc, 0)))
-                both = ok[a] & ok[b]
-                heads.append(index[a][both])
-                tails.append(index[b][both])
-                weights.append(np.full(int(both.sum()), res * math.hypot(dr, dc)))
-            h, t, w = np.concatenate(heads), np.concatenate(tails), np.concatenate(weights)
-            self._graph = coo_matrix((np.r_[w, w], (np.r_[h, t], np.r_[t, h])), shape=(rows * cols,) * 2).tocsr()
+            self._graph = grid_graph(self._traversable(), self.clearance.occupancy.resolution)
         return self._graph
 
     def _entry(self, xy: np.ndarray) -> np.ndarray | None:
