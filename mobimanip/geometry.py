@@ -88,29 +88,44 @@ def inverse(a: np.ndarray) -> np.ndarray:
     return np.array([-c * a[0] - s * a[1], s * a[0] - c * a[1], wrap_angle(-a[2])])
 
 
-def unicycle_step(pose: Sequence[float], twist: Sequence[float], dt: float) -> np.ndarray:
+def unicycle_step(pose: Sequence[float] | np.ndarray, twist: Sequence[float] | np.ndarray,
+                  dt: float | np.ndarray) -> np.ndarray:
     """Integrate the unicycle model exactly over one step of constant twist (a straight line or a circular arc).
 
     ``x' = x + v/w (sin(theta + w dt) - sin theta)``, ``y' = y - v/w (cos(theta + w dt) - cos theta)``,
     ``theta' = theta + w dt``; for ``|w| < STRAIGHT_YAW_RATE`` the straight line ``x' = x + v dt cos theta``,
     ``y' = y + v dt sin theta``.
 
+    Vectorised: ``pose (..., 3)``, ``twist (..., 2)`` and ``dt (...)`` broadcast against each other (e.g. one pose,
+    ``(n, 1, 2)`` twists and ``(t,)`` durations give the ``(n, t, 3)`` poses of ``n`` constant-twist rollouts at
+    ``t`` times). A single pose, twist and scalar ``dt`` take the scalar path (Python floats, as before).
+
     Args:
-        pose: ``(x, y, theta)`` in the map frame (m, rad).
-        twist: ``(v, omega)`` in the base frame (m/s, rad/s), constant over the step.
-        dt: duration, s.
+        pose: ``(x, y, theta)`` in the map frame (m, rad), or ``(..., 3)`` of them.
+        twist: ``(v, omega)`` in the base frame (m/s, rad/s), constant over the step, or ``(..., 2)`` of them.
+        dt: duration, s (a scalar or an array broadcasting with the batch shape).
 
     Returns:
-        The new ``(x, y, theta)``, theta wrapped to ``[-pi, pi)``.
+        The new ``(x, y, theta)`` (or ``(..., 3)`` of them), theta wrapped to ``[-pi, pi)``.
     """
-    x, y, th = (float(p) for p in pose)
-    v, w = float(twist[0]), float(twist[1])
-    if abs(w) < STRAIGHT_YAW_RATE:
-        x, y = x + v * dt * math.cos(th), y + v * dt * math.sin(th)
-    else:
-        x += v / w * (math.sin(th + w * dt) - math.sin(th))
-        y -= v / w * (math.cos(th + w * dt) - math.cos(th))
-    return np.array([x, y, wrap_angle(th + w * dt)])
+    if np.ndim(pose) == 1 and np.ndim(twist) == 1 and np.ndim(dt) == 0:
+        x, y, th = (float(p) for p in pose)
+        v, w = float(twist[0]), float(twist[1])
+        if abs(w) < STRAIGHT_YAW_RATE:
+            x, y = x + v * dt * math.cos(th), y + v * dt * math.sin(th)
+        else:
+            x += v / w * (math.sin(th + w * dt) - math.sin(th))
+            y -= v / w * (math.cos(th + w * dt) - math.cos(th))
+        return np.array([x, y, wrap_angle(th + w * dt)])
+    pose, twist, dt = np.asarray(pose, float), np.asarray(twist, float), np.asarray(dt, float)
+    x, y, th = pose[..., 0], pose[..., 1], pose[..., 2]
+    v, w = twist[..., 0], twist[..., 1]
+    straight = np.abs(w) < STRAIGHT_YAW_RATE
+    turn = th + w * dt
+    radius = v / np.where(straight, 1.0, w)  # v / w on the arcs (unused on the straight lines)
+    new_x = np.where(straight, x + v * dt * np.cos(th), x + radius * (np.sin(turn) - np.sin(th)))
+    new_y = np.where(straight, y + v * dt * np.sin(th), y - radius * (np.cos(turn) - np.cos(th)))
+    return np.stack(np.broadcast_arrays(new_x, new_y, wrap_angle(turn)), axis=-1)
 
 
 # ------------------------------------------------------------------------------------------- quaternions
