@@ -8,8 +8,9 @@ semantics :class:`~mobimanip.classical.navigation.RoutePlanner` has always had),
 The shortest paths are scipy's :func:`scipy.sparse.csgraph.dijkstra` (a well-kept library implementation;
 scikit-image's ``MCP`` is not installed here). Pure numpy + scipy.
 
-The 8-connected metric overestimates a straight Euclidean distance by at most ``(sqrt(2) - 1) / sqrt(4 - 2
-sqrt(2)) - 1 = 8.2 %`` (at 22.5 degrees off a grid axis), and never underestimates it.
+The 8-connected (octile) metric, ``cos(phi) + (sqrt(2) - 1) sin(phi)`` per metre at ``phi <= 45`` degrees off a
+grid axis, overestimates a straight Euclidean distance by at most ``sqrt(4 - 2 sqrt(2)) - 1 = 8.2 %`` (at 22.5
+degrees) and never underestimates it.
 """
 
 from __future__ import annotations
