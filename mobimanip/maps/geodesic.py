@@ -181,9 +181,9 @@ class GeodesicMap:
         """Run Dijkstra once from the goal over the traversable cells.
 
         A goal in a non-traversable cell is snapped to the nearest traversable cell when that cell's centre lies
-        within one inflation radius of it. Measured on a 540 x 220-cell map (5 cm cells, an open lobby with walls
-        and pillars, one core of the 2-core dev machine): about 30 ms per field, plus about 40 ms once for the
-        map (clearance, graph, nearest-cell table) in the constructor.
+        within one inflation radius of it. Measured on a 540 x 220-cell map (5 cm cells, walls and 40 pillars, the
+        shared 2-core dev machine under load): 36-66 ms per field, plus 160-220 ms once for the map (clearance,
+        graph, nearest-cell table) in the constructor; 10k :meth:`GeodesicField.distance` look-ups take ~5 ms.
 
         Args:
             goal_xy: map-frame ``(x, y)`` (a pose's heading is ignored), metres.
