@@ -8,8 +8,9 @@ import math
 import numpy as np
 import pytest
 
-from mobimanip.classical.global_planner import GlobalPlanner, NoPathError, polyline_length
+from mobimanip.classical.global_planner import GlobalPlanner, NoPathError
 from mobimanip.maps import FREE, OCCUPIED, OccupancyMap
+from mobimanip.maps.geodesic import polyline_length
 
 RES = 0.05
 TIP = np.array([5.025, 3.975])  # centre of the top cell of the wall

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mobimanip.maps.geodesic import GeodesicMap, UnreachableGoalError
+from mobimanip.maps.geodesic import GeodesicMap, UnreachableGoalError, polyline_length, pull_taut
 from mobimanip.maps.io import OccupancyMap
 
 
@@ -36,12 +36,6 @@ class GlobalPath:
 
     waypoints: np.ndarray
     length: float
-
-
-def polyline_length(points: np.ndarray) -> float:
-    """Length of the polyline through ``(k, 2)`` points, metres (0 for fewer than two points)."""
-    points = np.asarray(points, float)
-    return float(np.hypot(*np.diff(points, axis=0).T).sum()) if len(points) > 1 else 0.0
 
 
 class GlobalPlanner:
@@ -95,45 +89,8 @@ class GlobalPlanner:
             raise NoPathError(
                 f"no path from the start {_pose_text(start)} to the goal {_pose_text(goal)} keeps the inflation "
                 f"{self.inflation:.2f} m (+ {self.margin:.2f} m margin) from the obstacles: {err}") from err
-        waypoints = self._tighten(self._shortcut(np.vstack([start[:2], cells, goal[:2]])))
+        waypoints = pull_taut(np.vstack([start[:2], cells, goal[:2]]), self.clearance, self.inflation)
         return GlobalPath(waypoints, polyline_length(waypoints))
-
-    def _shortcut(self, points: np.ndarray) -> np.ndarray:
-        """String pulling: keep only the farthest points in line of sight, from each kept point extending the leg
-        while it stays clear (consecutive points are always kept as a leg, so the result ends at the goal)."""
-        kept, i, last = [0], 0, len(points) - 1
-        while i < last:
-            j = i + 1
-            while j < last and self.leg_is_clear(points[i], points[j + 1]):
-                j += 1
-            kept.append(j)
-            i = j
-        return points[kept]
-
-    def _tighten(self, points: np.ndarray, sweeps: int = 3, bisections: int = 12) -> np.ndarray:
-        """Pull each turning point towards the chord of its neighbours while both its legs stay clear (the
-        shortcut's turning points are cell centres, a little off the taut string round a corner); a point whose
-        chord is clear is dropped."""
-        points = [np.asarray(point, float) for point in points]
-        for _ in range(sweeps):
-            i = 1
-            while i < len(points) - 1:
-                before, point, after = points[i - 1], points[i], points[i + 1]
-                if self.leg_is_clear(before, after):
-                    del points[i]
-                    continue
-                chord = after - before
-                t = np.clip(np.dot(point - before, chord) / max(float(np.dot(chord, chord)), 1e-18), 0.0, 1.0)
-                target = before + t * chord
-                lo, hi = 0.0, 1.0
-                for _ in range(bisections):
-                    mid = 0.5 * (lo + hi)
-                    moved = point + mid * (target - point)
-                    clear = self.leg_is_clear(before, moved) and self.leg_is_clear(moved, after)
-                    lo, hi = (mid, hi) if clear else (lo, mid)
-                points[i] = point + lo * (target - point)
-                i += 1
-        return np.vstack(points)
 
 
 def _pose_text(pose: np.ndarray) -> str:
@@ -141,4 +98,4 @@ def _pose_text(pose: np.ndarray) -> str:
     return f"({pose[0]:.2f}, {pose[1]:.2f}{heading})"
 
 
-__all__ = ["GlobalPath", "GlobalPlanner", "NoPathError", "polyline_length"]
+__all__ = ["GlobalPath", "GlobalPlanner", "NoPathError"]

@@ -23,7 +23,7 @@ from scipy.sparse.csgraph import dijkstra
 
 from mobimanip.geometry import wrap_angle
 from mobimanip.maps.clearance import ClearanceMap
-from mobimanip.maps.geodesic import grid_graph
+from mobimanip.maps.geodesic import grid_graph, pull_taut
 
 
 @dataclass
@@ -281,15 +281,8 @@ class RoutePlanner:
 
     def _shortcut(self, points: np.ndarray) -> np.ndarray:
         """Keep only the farthest points in line of sight: from each kept point, extend the leg as long
-        as it stays clear (every point has room to turn)."""
-        kept, i, last = [0], 0, len(points) - 1
-        while i < last:
-            j = i + 1
-            while j < last and self.leg_is_clear(points[i], points[j + 1]):
-                j += 1
-            kept.append(j)
-            i = j
-        return points[kept]
+        as it keeps :attr:`drive_clearance` (every point has room to turn); string pulling without tightening."""
+        return pull_taut(points, self.clearance, self.drive_clearance, sweeps=0)
 
 
 def _refused(reason: str) -> Route:

@@ -70,6 +70,55 @@ def grid_graph(traversable: np.ndarray, resolution: float) -> csr_matrix:
     return coo_matrix((np.r_[w, w], (np.r_[h, t], np.r_[t, h])), shape=(rows * cols,) * 2).tocsr()
 
 
+def polyline_length(points: np.ndarray) -> float:
+    """Length of the polyline through ``(k, 2)`` points, metres (0 for fewer than two points)."""
+    points = np.asarray(points, float)
+    return float(np.hypot(*np.diff(points, axis=0).T).sum()) if len(points) > 1 else 0.0
+
+
+def pull_taut(points: np.ndarray, clearance: ClearanceMap, min_clearance: float, sweeps: int = 3,
+              bisections: int = 12) -> np.ndarray:
+    """Pull a grid path ``(k, 2)`` (map frame, metres) taut while every straight leg keeps ``min_clearance``.
+
+    First string pulling: from each kept point the leg extends as far along the path as
+    :meth:`ClearanceMap.segment_clearance` stays at least ``min_clearance`` (consecutive points are always kept,
+    so the result ends where the path does). Then each turning point (a cell centre, a little off the taut
+    string round a corner) is pulled towards the chord of its neighbours while both its legs stay clear, and
+    dropped when the chord itself is clear. The result is the any-angle path a robot drives, and its length
+    (:func:`polyline_length`) the path length that the 8-connected grid overestimates by up to 8 %.
+    """
+    def clear(a: np.ndarray, b: np.ndarray) -> bool:
+        return clearance.segment_clearance(a, b) >= min_clearance
+
+    points = np.asarray(points, float)
+    kept, i, last = [0], 0, len(points) - 1
+    while i < last:
+        j = i + 1
+        while j < last and clear(points[i], points[j + 1]):
+            j += 1
+        kept.append(j)
+        i = j
+    taut = [points[k] for k in kept]
+    for _ in range(sweeps):
+        i = 1
+        while i < len(taut) - 1:
+            before, point, after = taut[i - 1], taut[i], taut[i + 1]
+            if clear(before, after):
+                del taut[i]
+                continue
+            chord = after - before
+            t = np.clip(np.dot(point - before, chord) / max(float(np.dot(chord, chord)), 1e-18), 0.0, 1.0)
+            target = before + t * chord
+            lo, hi = 0.0, 1.0
+            for _ in range(bisections):
+                mid = 0.5 * (lo + hi)
+                moved = point + mid * (target - point)
+                lo, hi = (mid, hi) if clear(before, moved) and clear(moved, after) else (lo, mid)
+            taut[i] = point + lo * (target - point)
+            i += 1
+    return np.vstack(taut)
+
+
 class GeodesicField:
     """Shortest-path distances to one goal over a :class:`GeodesicMap` (built by :meth:`GeodesicMap.distance_field`).
 
@@ -124,6 +173,17 @@ class GeodesicField:
         rows_cols = np.divmod(np.asarray(nodes), cols)
         xs, ys = self._map.centres
         return np.stack([xs[rows_cols], ys[rows_cols]], axis=-1)
+
+    def taut_path(self, start_xy: np.ndarray, min_clearance: float) -> np.ndarray:
+        """The shortest path from ``start_xy`` to the goal pulled taut (:func:`pull_taut`) with legs that keep
+        ``min_clearance``: ``(k, 2)`` map frame, metres, from the start to the goal as given.
+
+        Raises:
+            UnreachableGoalError: when the start's entry cell is not connected to the goal.
+        """
+        start_xy = np.asarray(start_xy, float)[:2]
+        points = np.vstack([start_xy, self.path(start_xy), self.goal_xy[:2]])
+        return pull_taut(points, self._map.clearance, min_clearance)
 
 
 class GeodesicMap:

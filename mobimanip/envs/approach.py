@@ -1,0 +1,505 @@
+"""``mobimanip/Approach-v0``: from the corridor, across the lobby among walking people, to the work area."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, ClassVar
+
+import numpy as np
+from gymnasium import spaces
+
+from mobimanip.envs.base import MAP_RESOLUTION, MobimanipEnv, validate_action
+from mobimanip.envs.base_sensing import BaseSensing, chassis_extent, clear_disc, footprint_collides, uniform_pose
+from mobimanip.envs.config import (
+    BaseConfig,
+    KwargTable,
+    LidarConfig,
+    OdometryConfig,
+    ReflectorSensorConfig,
+    RenderConfig,
+    check_integer,
+    check_number,
+    check_numbers,
+    document_kwargs,
+    fail,
+)
+from mobimanip.geometry import wrap_angle
+from mobimanip.lidar_info import LidarInfo, write_lidar_info
+from mobimanip.maps.clearance import ClearanceMap
+from mobimanip.maps.geodesic import GeodesicField, GeodesicMap
+from mobimanip.sim.clutter import Clutter, with_boxes
+from mobimanip.sim.crowd import Crowd
+from mobimanip.sim.scenario import Box, Region
+from mobimanip.sim.world import rasterize
+
+#: Clearance kept around the chassis' turning circle at the start and the goal, metres.
+TURN_MARGIN = 0.10
+#: Distance that a person is placed from the robot's start and goal at reset, metres (beyond its own radius).
+PEOPLE_KEEP_CLEAR = 1.0
+
+
+@dataclass(frozen=True)
+class ApproachTaskConfig:
+    """The navigation task of Approach-v0.
+
+    Attributes:
+        control_dt: seconds per env step (0.125 s = one NAV350 scan at 8 Hz).
+        position_tolerance: success bound on the true position error, m (10 cm: inside it, Localization-v0's
+            precise docking takes over).
+        heading_tolerance: success bound on the true heading error, rad (5 degrees).
+        settle_steps: consecutive still steps inside the tolerances that end the episode in success.
+        start: fixed start pose ``(x, y, theta)`` (map frame, m and rad) or None: uniform in the scenario's
+            ``approach_start_region`` with uniform heading.
+        goal: fixed goal pose or None: uniform in the scenario's ``work_area`` with uniform heading.
+        start_prior: the coarse prior given to the policy, ``(x_min, y_min, x_max, y_max)`` in the map frame
+            (m), with uniform heading; None: the start region itself. It must contain every start the env
+            can draw (checked at construction).
+        time_limit_factor: the episode is truncated after ``factor * shortest_path / max_linear_speed +
+            time_limit_margin`` seconds.
+        time_limit_margin: s.
+        progress_weight: reward per metre of progress along the geodesic distance to the goal.
+        collision_penalty: subtracted on a collision (which ends the episode).
+        success_bonus: added on success.
+    """
+
+    control_dt: float = 0.125
+    position_tolerance: float = 0.10
+    heading_tolerance: float = math.radians(5.0)
+    settle_steps: int = 2
+    start: tuple[float, float, float] | None = None
+    goal: tuple[float, float, float] | None = None
+    start_prior: tuple[float, float, float, float] | None = None
+    time_limit_factor: float = 3.0
+    time_limit_margin: float = 30.0
+    progress_weight: float = 1.0
+    collision_penalty: float = 10.0
+    success_bonus: float = 10.0
+
+    def __post_init__(self) -> None:
+        check_number(self, "control_dt", low=0.0, low_open=True, high=10.0, unit="s")
+        check_number(self, "position_tolerance", low=0.0, low_open=True, unit="m")
+        check_number(self, "heading_tolerance", low=0.0, low_open=True, high=math.pi, unit="rad")
+        check_integer(self, "settle_steps", low=1, high=100_000)
+        for name in ("start", "goal"):
+            if getattr(self, name) is not None:
+                check_numbers(self, name, 3, what="finite numbers: a pose (x, y, theta) or None", unit="m, m, rad")
+        if self.start_prior is not None:
+            check_numbers(self, "start_prior", 4, what="finite numbers (x_min, y_min, x_max, y_max) or None",
+                          unit="m")
+            x0, y0, x1, y1 = self.start_prior
+            if not (x0 < x1 and y0 < y1):
+                fail(self, "start_prior", "(x_min, y_min, x_max, y_max) with x_min < x_max and y_min < y_max (m)")
+        check_number(self, "time_limit_factor", low=1.0, high=100.0)
+        check_number(self, "time_limit_margin", low=0.0, high=3600.0, unit="s")
+        for name in ("progress_weight", "collision_penalty", "success_bonus"):
+            check_number(self, name, low=0.0, high=1e6)
+
+
+@dataclass(frozen=True)
+class PeopleConfig:
+    """The passers-by (see :class:`~mobimanip.sim.crowd.Crowd`).
+
+    Attributes:
+        count: how many people walk about.
+        speed_range: ``(min, max)`` preferred walking speed, m/s (0.8-1.4 m/s: normal indoor walking).
+    """
+
+    count: int = 3
+    speed_range: tuple[float, float] = (0.8, 1.4)
+
+    def __post_init__(self) -> None:
+        check_integer(self, "count", low=0, high=50)
+        check_numbers(self, "speed_range", 2, low=0.0, what="numbers (min, max) with 0 < min <= max", unit="m/s")
+        if not 0.0 < self.speed_range[0] <= self.speed_range[1] <= 3.0:
+            fail(self, "speed_range", "(min, max) with 0 < min <= max <= 3 (m/s)")
+
+
+@dataclass(frozen=True)
+class ClutterConfig:
+    """Unmapped obstacles: boxes (chairs, carts) dropped in the free space, not on the robot's map.
+
+    Attributes:
+        count: how many.
+    """
+
+    count: int = 2
+
+    def __post_init__(self) -> None:
+        check_integer(self, "count", low=0, high=20)
+
+
+def _approach_lidar() -> LidarConfig:
+    # 360 beams (1 degree): what a navigation stack uses of the NAV350's 0.25-degree contour.
+    return LidarConfig(num_beams=360)
+
+
+@dataclass(frozen=True)
+class ApproachConfig:
+    """Every setting of Approach-v0, one part per dataclass; the defaults are the env's."""
+
+    task: ApproachTaskConfig = field(default_factory=ApproachTaskConfig)
+    base: BaseConfig = field(default_factory=BaseConfig)
+    lidar: LidarConfig = field(default_factory=_approach_lidar)
+    reflectors: ReflectorSensorConfig = field(default_factory=ReflectorSensorConfig)
+    odometry: OdometryConfig = field(default_factory=OdometryConfig)
+    people: PeopleConfig = field(default_factory=PeopleConfig)
+    clutter: ClutterConfig = field(default_factory=ClutterConfig)
+    render: RenderConfig = field(default_factory=RenderConfig)
+
+
+#: The env's keyword arguments: each names one field of one part of :class:`ApproachConfig`.
+KWARGS = KwargTable("ApproachEnv", ApproachConfig, {
+    "base_model": ("base", "model"),
+    "control_dt": ("task", "control_dt"),
+    "max_linear_speed": ("base", "max_linear_speed"),
+    "max_angular_speed": ("base", "max_angular_speed"),
+    "max_linear_accel": ("base", "max_linear_accel"),
+    "max_angular_accel": ("base", "max_angular_accel"),
+    "slip_std": ("base", "slip_std"),
+    "lidar_beams": ("lidar", "num_beams"),
+    "lidar_range_noise": ("lidar", "range_noise_std"),
+    "lidar_range_max": ("lidar", "range_max"),
+    "lidar_threads": ("lidar", "num_threads"),
+    "reflector_range_noise": ("reflectors", "range_noise_std"),
+    "reflector_bearing_noise": ("reflectors", "bearing_noise_std"),
+    "reflector_dropout": ("reflectors", "dropout"),
+    "odometry_alphas": ("odometry", "alphas"),
+    "num_people": ("people", "count"),
+    "people_speed_range": ("people", "speed_range"),
+    "num_obstacles": ("clutter", "count"),
+    "position_tolerance": ("task", "position_tolerance"),
+    "heading_tolerance": ("task", "heading_tolerance"),
+    "settle_steps": ("task", "settle_steps"),
+    "start": ("task", "start"),
+    "goal": ("task", "goal"),
+    "start_prior": ("task", "start_prior"),
+    "time_limit_factor": ("task", "time_limit_factor"),
+    "render_size": ("render", "size"),
+    "render_camera": ("render", "camera"),
+})
+
+#: The values of ``info["collision"]``.
+COLLISION_KINDS = ("none", "static", "person")
+
+
+class ApproachEnv(MobimanipEnv):
+    """Navigation from the corridor to the work area among walking people (paper Sec. 4.2.2, Fig. 8).
+
+    ## Description
+    The robot starts at an unknown pose in the scenario's ``approach_start_region`` (the paper's corridor,
+    which has no reflectors) and must stop at a goal pose in the ``work_area``, where Localization-v0's
+    precise docking takes over. It is not told its start pose, only a coarse prior (a box, any heading), so
+    it must localize globally on the scan. People walk about at 0.8-1.4 m/s between random points of the free
+    space; they block the lidar, occlude reflector posts, step aside for each other and for the robot, and
+    count as collisions if touched. Boxes (chairs, carts) that are not on the robot's map stand in the way.
+
+    ## Action Space
+    ``Box([-v_max, -w_max], [v_max, w_max], float32)``: the base twist ``(v, omega)`` in m/s and rad/s (base
+    frame). Actions outside the box are clipped to it; NaN or infinite actions raise ``ValueError``.
+
+    ## Observation Space
+    A ``Dict``:
+
+    * ``lidar`` ``(lidar_beams,)`` float32: ranges in metres, beam ``k`` at bearing ``-pi + k * 2pi/lidar_beams``
+      in the base frame; no return reads ``lidar_range_max`` (geometry in ``prior_knowledge()["lidar"]``).
+    * ``reflectors`` ``(16, 2)`` float32 and ``reflector_mask`` ``(16,)``: the visible posts' ``(range m,
+      bearing rad)``, without ids (as in Localization-v0).
+    * ``odometry`` ``(3,)`` float32: wheel-odometry pose ``(x, y, theta)`` in the odom frame (zero at reset).
+    * ``goal`` ``(3,)`` float32: the goal pose in the map frame.
+    * ``start_prior`` ``(4,)`` float32: ``(x_min, y_min, x_max, y_max)``, map frame, m: the box the start lies
+      in (any heading), constant through the episode.
+
+    ## Rewards
+    ``progress_weight`` x the decrease of the geodesic distance to the goal (m, on the map of walls, furniture
+    and the episode's unmapped boxes inflated by the chassis' circumscribed radius), ``-collision_penalty`` on
+    a collision, ``+success_bonus`` on success.
+
+    ## Starting State
+    Start uniform in ``approach_start_region``, goal uniform in ``work_area``, both with uniform heading and room
+    to turn on the spot (the chassis' circumscribed circle plus 0.1 m). The unmapped boxes are dropped at
+    random in the free space, never where they would cut every path from the start to the goal. People start
+    at random free places at least 1 m from the robot's start and goal.
+
+    ## Episode End
+    Terminated on success (the robot has been still, ``|v| <= 0.002`` m/s and ``|omega| <= 0.005`` rad/s
+    commanded, for ``settle_steps`` steps within ``position_tolerance`` and ``heading_tolerance`` of the goal)
+    or on a collision (static or person). Truncated after ``time_limit_factor * shortest_path_length /
+    max_linear_speed + time_limit_margin`` seconds (and by the registration's ``TimeLimit`` of 4000 steps).
+
+    ## Arguments
+    ``render_mode`` and ``scenario`` (a scenario YAML path; None for the paper's lobby), then keywords that map by
+    name onto the fields of :class:`ApproachConfig`'s parts: :class:`ApproachTaskConfig` (``task``),
+    :class:`~mobimanip.envs.config.BaseConfig` (``base``), :class:`~mobimanip.envs.config.LidarConfig` (``lidar``;
+    360 beams by default), :class:`~mobimanip.envs.config.ReflectorSensorConfig` (``reflectors``),
+    :class:`~mobimanip.envs.config.OdometryConfig` (``odometry``), :class:`PeopleConfig` (``people``),
+    :class:`ClutterConfig` (``clutter``) and :class:`~mobimanip.envs.config.RenderConfig` (``render``). An
+    unknown keyword raises ``ValueError``.
+
+    {kwargs_table}
+
+    ## Info
+    ``is_success``; ``collision`` (``"none"``, ``"static"`` or ``"person"``); ``path_length`` (m driven so far);
+    ``shortest_path_length`` (m, geodesic start-goal on the inflated map, taut); ``spl`` (success weighted by
+    path length: ``is_success * shortest / max(path, shortest)``); ``time_to_goal`` (s: the episode time at
+    success, else the time so far); ``min_person_distance`` (m, the smallest gap between the chassis and a
+    person so far; the lidar's range when there are no people); ``true_pose``; ``position_error`` (m);
+    ``heading_error`` (rad); ``time`` (s). For evaluation only.
+
+    ## Version History
+    * v0: initial release.
+    """
+
+    kwargs_table: ClassVar[KwargTable] = KWARGS
+
+    def __init__(self, render_mode: str | None = None, scenario: str | Path | None = None, **kwargs: Any) -> None:
+        """
+        Args:
+            render_mode: ``"rgb_array"``, ``"human"`` or None.
+            scenario: scenario YAML path; None for the paper's lobby.
+            **kwargs: the keywords of the class docstring's table, or whole parts.
+
+        Raises:
+            ValueError: for an unknown keyword, a bad value, or a ``start_prior`` that does not contain the starts.
+        """
+        self.config: ApproachConfig = self.kwargs_table.build(kwargs)
+        super().__init__(render_mode, scenario, self.config.base, self.config.render)
+        try:
+            self._configure(self.config)
+        except BaseException:
+            self.close()
+            raise
+
+    def _configure(self, config: ApproachConfig) -> None:
+        task, sc = config.task, self.scenario
+        self.task = task
+        self.control_dt = task.control_dt
+        self.sensing = BaseSensing(self.sim, sc, self.robot, self.world.reflector_positions, config.lidar,
+                                   config.reflectors, config.odometry, task.control_dt)
+        self.start_region: Region = sc.approach_start_region
+        self.fixed_start = None if task.start is None else np.asarray(task.start, float)
+        self.fixed_goal = None if task.goal is None else np.asarray(task.goal, float)
+        self.start_prior = self._check_prior(task.start_prior)
+        self.radius, self.half_width = chassis_extent(self.robot)
+        # The free space at the map's resolution: what people avoid and where geodesic distances are taken.
+        self.static_grid = rasterize(sc, MAP_RESOLUTION)
+        self.crowd = Crowd(self.sim, self.static_grid, config.people.count, regions=sc.people_regions,
+                           speed_range=config.people.speed_range)
+        self.clutter = Clutter(self.sim, config.clutter.count)
+
+        v_max, w_max = self.robot.max_linear_speed, self.robot.max_angular_speed
+        self.action_space = spaces.Box(np.array([-v_max, -w_max], np.float32),
+                                       np.array([v_max, w_max], np.float32), dtype=np.float32)
+        sensors, pose_box = self.sensing.observation_spaces(sc)
+        prior_box = spaces.Box(np.r_[pose_box.low[:2], pose_box.low[:2]], np.r_[pose_box.high[:2], pose_box.high[:2]],
+                               dtype=np.float32)
+        self.observation_space = spaces.Dict({**sensors, "goal": pose_box, "start_prior": prior_box})
+        self._snapshot()
+        self.goal = np.zeros(3)
+        self.time = 0.0
+        self.time_limit = 0.0
+        self._collision = "none"
+        self._success = False
+        self.path_length = 0.0
+        self.shortest_path_length = 0.0
+        self.min_person_distance = self.sensing.lidar.range_max
+        self._still_steps = 0
+        self._geodesic: GeodesicField | None = None
+
+    def _check_prior(self, prior: tuple[float, float, float, float] | None) -> np.ndarray:
+        """The prior box as an array, checked to contain every start the env can draw."""
+        region = self.start_region
+        if prior is None:
+            return np.array([*region.low, *region.high], float)
+        box = np.asarray(prior, float)
+        if self.fixed_start is not None:
+            x, y = self.fixed_start[:2]
+            if not (box[0] <= x <= box[2] and box[1] <= y <= box[3]):
+                raise ValueError(f"ApproachEnv: start_prior {tuple(prior)} excludes the fixed start ({x:g}, {y:g}); "
+                                 f"the prior must contain the true start")
+        elif not (box[0] <= region.low[0] and box[1] <= region.low[1] and region.high[0] <= box[2]
+                  and region.high[1] <= box[3]):
+            raise ValueError(f"ApproachEnv: start_prior {tuple(prior)} does not contain the start region "
+                             f"{(*region.low, *region.high)} of {self.scenario.source}; the prior must contain "
+                             f"every start the env draws")
+        return box
+
+    def lidar_info(self) -> LidarInfo:
+        """The scanner's geometry as a real robot's driver publishes it (beams, range, mounting in base_link)."""
+        return self.sensing.lidar_info()
+
+    def prior_knowledge(self) -> dict[str, Path]:
+        """The base class's files (map, landmarks, URDF) plus ``lidar``: the scanner's published geometry."""
+        files = super().prior_knowledge()
+        path = self._files_dir() / "lidar.yaml"
+        if not path.is_file():
+            write_lidar_info(self.lidar_info(), path)
+        files["lidar"] = path
+        return files
+
+    # -- sampling -------------------------------------------------------------------------------
+    def _static_clearance(self) -> ClearanceMap:
+        if not hasattr(self, "_static_clearance_map"):
+            self._static_clearance_map = ClearanceMap(self.world.collision_grid)
+        return self._static_clearance_map
+
+    def _sample_ends(self) -> tuple[np.ndarray, np.ndarray]:
+        """Start and goal poses with room to turn on the spot (ground-truth grid)."""
+        clearance, turn = self._static_clearance(), self.radius + TURN_MARGIN
+        sc = self.scenario
+        for _ in range(2000):
+            start = self.fixed_start if self.fixed_start is not None else uniform_pose(self.start_region,
+                                                                                      self.np_random)
+            goal = self.fixed_goal if self.fixed_goal is not None else uniform_pose(sc.work_area, self.np_random)
+            fixed = self.fixed_start is not None and self.fixed_goal is not None
+            if fixed or (clear_disc(clearance, start, turn) and clear_disc(clearance, goal, turn)):
+                return start.copy(), goal.copy()
+        raise RuntimeError(f"{sc.source}: found no start and goal with room to turn in 2000 draws; check "
+                           f"approach_start_region and work_area")
+
+    def _place_clutter(self, start: np.ndarray, goal: np.ndarray) -> GeodesicField:
+        """Drop the unmapped boxes; returns the geodesic field to the goal on the map with them."""
+        keep = self.radius + TURN_MARGIN + 0.3
+
+        def allowed(box: Box) -> bool:
+            reach = keep + math.hypot(*box.extent)
+            return all(math.hypot(box.center[0] - p[0], box.center[1] - p[1]) > reach for p in (start, goal))
+
+        for _ in range(50):
+            self.clutter.reset(self.np_random, allowed)
+            grid = with_boxes(self.static_grid, self.clutter.boxes)
+            field_ = GeodesicMap(grid, self.radius).distance_field(goal[:2])
+            if math.isfinite(field_.length(start[:2])):
+                self._episode_grid = with_boxes(self.world.collision_grid, self.clutter.boxes)
+                return field_
+        raise RuntimeError(f"{self.scenario.source}: no placement of {len(self.clutter.boxes)} boxes in 50 draws "
+                           f"leaves a path from {start[:2]} to {goal[:2]}")
+
+    # -- gym API --------------------------------------------------------------------------------
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None
+              ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+        super().reset(seed=seed)
+        self._restore()
+        start, self.goal = self._sample_ends()
+        self._geodesic = self._place_clutter(start, self.goal)
+        self.robot.set_pose(start)
+        self.sensing.odometry.reset()
+        person_clear = PEOPLE_KEEP_CLEAR + self.radius
+        self.crowd.reset(self.np_random, keep_clear=[(tuple(start[:2]), person_clear),
+                                                     (tuple(self.goal[:2]), person_clear)],
+                         obstacles=self.clutter.boxes)
+        self.shortest_path_length = float(self._geodesic.taut_length(start[:2]))
+        self.time_limit = (self.task.time_limit_factor * self.shortest_path_length / self.robot.max_linear_speed
+                           + self.task.time_limit_margin)
+        self.time = 0.0
+        self.path_length = 0.0
+        self._still_steps = 0
+        self._collision = "none"
+        self._success = False
+        self.min_person_distance = self.sensing.lidar.range_max
+        self._update_person_distance()
+        self._distance = self._geodesic_distance()
+        return self._observe(), self._info()
+
+    def step(self, action: Any) -> tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
+        command = validate_action(action, self.action_space)
+        dt = self.control_dt
+        before = self.robot.pose.copy()
+        self.robot.drive(command, dt, self.np_random)
+        footprint = self.robot.footprint()
+        if footprint_collides(self._episode_grid, footprint):
+            self._collision = "static"
+        elif self.crowd.touches(footprint):
+            self._collision = "person"
+        if self._collision != "none":  # the bumper stops the robot where it touched
+            self.robot.set_pose(before)
+        self.path_length += float(math.hypot(*(self.robot.pose[:2] - before[:2])))
+        self.sensing.odometry.update(before, self.robot.pose, self.np_random)
+        velocity = self.robot.twist[0] * np.array([math.cos(self.robot.pose[2]), math.sin(self.robot.pose[2])])
+        self.crowd.step(dt, self.np_random, self.robot.pose[:2], velocity, self.radius)
+        self.time += dt
+        self._update_person_distance()
+        obs = self._observe()
+        still = abs(command[0]) <= 0.002 and abs(command[1]) <= 0.005
+        pos_err, head_err = self._errors()
+        inside = pos_err < self.task.position_tolerance and head_err < self.task.heading_tolerance
+        self._still_steps = self._still_steps + 1 if (still and inside) else 0
+        self._success = self._collision == "none" and self._still_steps >= self.task.settle_steps
+        distance = self._geodesic_distance()
+        reward = self.task.progress_weight * (self._distance - distance)
+        self._distance = distance
+        reward += self.task.success_bonus if self._success else 0.0
+        reward -= self.task.collision_penalty if self._collision != "none" else 0.0
+        terminated = self._success or self._collision != "none"
+        truncated = not terminated and self.time >= self.time_limit - 1e-9
+        return obs, float(reward), terminated, truncated, self._info()
+
+    def raw_step_calls(self, poses: np.ndarray | None = None) -> Any:
+        """The simulator calls one step makes (place the base and the people, one batched scan).
+
+        ``mobimanip bench`` times it to get the simulator's limit on this env's step rate; ``poses`` ``(k, 3)``
+        (map frame) are cycled through (default: the current pose).
+        """
+        from mobimanip.geometry import yaw_quaternion
+        from mobimanip.sim.client import RAY_GROUP
+
+        lidar = self.sensing.lidar
+        poses = np.atleast_2d(self.robot.pose if poses is None else np.asarray(poses, float))
+        inputs = []
+        for x, y, th in poses:
+            ray_from, ray_to = (a.copy() for a in lidar.rays(self.robot.lidar_origin((x, y, th)), th))
+            inputs.append(((x, y, 0.0), yaw_quaternion(th), ray_from, ray_to))
+        counter = iter(range(1 << 62))
+        place_people = self.crowd.sync_bodies
+
+        def call() -> None:
+            position, quaternion, ray_from, ray_to = inputs[next(counter) % len(inputs)]
+            self.sim.set_base_pose("robot", position, quaternion)
+            place_people()
+            self.sim.raw_ray_test(ray_from, ray_to, RAY_GROUP, lidar.num_threads)
+
+        return call
+
+    # -- helpers ----------------------------------------------------------------------------------
+    def _geodesic_distance(self) -> float:
+        """Geodesic distance from the robot to the goal on the inflated map with the unmapped boxes, m."""
+        value = float(self._geodesic.distance(self.robot.pose[:2]))
+        return value if math.isfinite(value) else self._distance
+
+    def _update_person_distance(self) -> None:
+        if self.crowd.count:
+            gap = float(self.crowd.distance_to(self.robot.footprint()))
+            self.min_person_distance = min(self.min_person_distance, max(gap, 0.0))
+
+    def _errors(self) -> tuple[float, float]:
+        """True ``(position error m, heading error rad)`` of the robot against the goal."""
+        x, y, th = self.robot.pose.tolist()
+        gx, gy, gth = self.goal.tolist()
+        return math.hypot(x - gx, y - gy), abs(float(wrap_angle(th - gth)))
+
+    def _observe(self) -> dict[str, np.ndarray]:
+        return {**self.sensing.observe(self.time, self.np_random), "goal": self.goal.astype(np.float32),
+                "start_prior": self.start_prior.astype(np.float32)}
+
+    def _info(self) -> dict[str, Any]:
+        pos_err, head_err = self._errors()
+        pose = self.robot.pose
+        shortest = self.shortest_path_length
+        spl = shortest / max(self.path_length, shortest) if self._success and shortest > 0 else float(self._success)
+        return {
+            "is_success": bool(self._success),
+            "collision": self._collision,
+            "path_length": self.path_length,
+            "shortest_path_length": shortest,
+            "spl": float(spl) if self._success else 0.0,
+            "time_to_goal": self.time,
+            "min_person_distance": self.min_person_distance,
+            "true_pose": (float(pose[0]), float(pose[1]), float(pose[2])),
+            "position_error": pos_err,
+            "heading_error": head_err,
+            "time": self.time,
+        }
+
+
+document_kwargs(ApproachEnv, KWARGS)
