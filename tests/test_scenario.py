@@ -50,6 +50,11 @@ def _paths(node, prefix: tuple = ()) -> Iterator[tuple]:
 
 
 PATHS = list(_paths(LOBBY_DOC))
+#: The lobby with the optional ``people_regions`` (the packaged lobby leaves it out: people walk anywhere), so
+#: that its keys are mutated too: one region in the lobby, one in the corridor.
+PEOPLE_DOC = {**LOBBY_DOC, "people_regions": [{"center": [6.0, 5.0], "size": [10.0, 8.0]},
+                                               {"center": [-7.0, 5.0], "size": [12.0, 1.4]}]}
+PEOPLE_PATHS = [p for p in _paths(PEOPLE_DOC) if p[0] == "people_regions"]
 
 
 def _dotted(path: tuple) -> str:
@@ -57,9 +62,9 @@ def _dotted(path: tuple) -> str:
     return "".join(f"[{k}]" if isinstance(k, int) else (f".{k}" if i else k) for i, k in enumerate(path))
 
 
-def _mutated(path: tuple, value) -> dict:
-    """The lobby with one mutation; containers along ``path`` are copied, the rest is shared (never written)."""
-    doc = copy.copy(LOBBY_DOC)
+def _mutated(path: tuple, value, base: dict = LOBBY_DOC) -> dict:
+    """``base`` with one mutation; containers along ``path`` are copied, the rest is shared (never written)."""
+    doc = copy.copy(base)
     node = doc
     for key in path[:-1]:
         node[key] = copy.copy(node[key])
@@ -109,15 +114,20 @@ def _check_meaning(doc: dict, scenario: Scenario) -> None:
     assert scenario.desk.size[2] <= MAX_DESK_HEIGHT
     assert all(inside(x, y, scenario.reflector_radius) for x, y in scenario.reflector_positions)
     assert scenario.reflector_height <= scenario.wall_height
-    for region in (scenario.start_region, scenario.work_area):
+    for region in (scenario.start_region, scenario.work_area, scenario.approach_start_region,
+                   *scenario.people_regions):
         assert inside(*region.low) and inside(*region.high), region
+        assert region.size[0] > 0 and region.size[1] > 0, region
+    if "approach_start_region" not in doc:
+        assert scenario.approach_start_region == scenario.start_region
+    assert len(scenario.people_regions) == len(doc.get("people_regions", []))
     for obj in scenario.objects:
         assert obj.grip_width <= MAX_GRIP_WIDTH and obj.standing_height <= MAX_OBJECT_HEIGHT
         assert 0 < obj.mass <= MAX_OBJECT_MASS
 
 
-def _assert_named_or_meaningful(path: tuple, value) -> Scenario | None:
-    doc = _mutated(path, value)
+def _assert_named_or_meaningful(path: tuple, value, base: dict = LOBBY_DOC) -> Scenario | None:
+    doc = _mutated(path, value, base)
     try:
         scenario = parse_scenario(doc, source="lobby.yaml")
     except ScenarioError as err:
@@ -138,9 +148,18 @@ def _single_mutations() -> dict[tuple, Scenario | None]:
 def test_every_single_mutation_is_an_error_naming_the_key_or_a_meaningful_scene() -> None:
     results = _single_mutations()
     accepted = sum(scenario is not None for scenario in results.values())
-    # Most of the 2450 mutations break the scene; harmless ones load (a wall end moved to x = 0, a colour
-    # component of 1, a list item deleted, a pillar moved to [1, 2], ...).
-    assert len(results) == 2450 and 250 < accepted < 400
+    # Most of the 2520 mutations break the scene; harmless ones load (a wall end moved to x = 0, a colour
+    # component of 1, a list item deleted, a pillar moved to [1, 2], approach_start_region deleted, ...).
+    assert len(results) == 2520 and 250 < accepted < 410
+
+
+def test_every_single_mutation_of_people_regions_is_an_error_naming_the_key_or_a_meaningful_scene() -> None:
+    results = {(path, kind): _assert_named_or_meaningful(path, value, PEOPLE_DOC)
+               for path in PEOPLE_PATHS for kind, value in (("delete", DELETE), *BAD_VALUES.items())}
+    accepted = sum(scenario is not None for scenario in results.values())
+    # 15 paths x 10 mutations. Loads: the list or a region deleted, an empty list (the whole key deleted),
+    # a centre or size moved to 0 or 1 where the region stays inside the walls.
+    assert len(results) == 150 and 10 < accepted < 40, accepted
 
 
 VALUES = st.one_of(
@@ -157,6 +176,13 @@ VALUES = st.one_of(
 @given(path=st.sampled_from(PATHS), value=VALUES)
 def test_random_mutations_are_errors_naming_the_key_or_meaningful_scenes(path: tuple, value) -> None:
     _assert_named_or_meaningful(path, value)
+
+
+@settings(max_examples=60, deadline=None, database=None, derandomize=True)
+@given(path=st.sampled_from(PEOPLE_PATHS), value=VALUES)
+def test_random_mutations_of_people_regions_are_errors_naming_the_key_or_meaningful_scenes(path: tuple,
+                                                                                            value) -> None:
+    _assert_named_or_meaningful(path, value, PEOPLE_DOC)
 
 
 @settings(max_examples=12, deadline=None, database=None, derandomize=True,
@@ -238,6 +264,19 @@ MEANING_ERRORS = [
      r"start_region: expected the region \(center \[3\.8, 5\], size \[4, 11\]\) inside the bounding box of "
      r"walls\.segments .*; it spans x in \[1\.8, 5\.8\], y in \[-0\.5, 10\.5\]"),
     ("work-area-outside", _set("work_area.center", [11.5, 4.0]), r"work_area: expected the region"),
+    ("approach-start-outside", _set("approach_start_region.center", [-14.0, 5.0]),
+     r"approach_start_region: expected the region \(center \[-14, 5\], size \[12, 1\.4\]\) inside the bounding "
+     r"box of walls\.segments .*; it spans x in \[-20, -8\]"),
+    ("approach-start-flat", _set("approach_start_region.size[1]", 0.0),
+     r"approach_start_region\.size\[1\]: expected a positive number, got 0"),
+    ("people-regions-dict", lambda doc: doc.update(people_regions={"center": [1.0, 1.0], "size": [1.0, 1.0]}),
+     r"people_regions: expected a list, got dict"),
+    ("people-region-outside", lambda doc: doc.update(people_regions=[{"center": [6.0, 5.0], "size": [1.0, 1.0]},
+                                                                     {"center": [6.0, 9.8], "size": [1.0, 1.0]}]),
+     r"people_regions\[1\]: expected the region \(center \[6, 9\.8\], size \[1, 1\]\) inside"),
+    ("people-region-extra-key", lambda doc: doc.update(people_regions=[{"center": [6.0, 5.0], "size": [1.0, 1.0],
+                                                                        "weight": 2}]),
+     r"people_regions\[0\]\.weight: unknown key"),
     ("obstacle-outside", _set("obstacles[2].size[0]", 30.0), r"obstacles\[2\]: expected its footprint"),
     ("obstacle-above-walls", _set("obstacles[0].size[2]", 3.0),
      r"obstacles\[0\]\.size\[2\]: expected at most 2\.5 m \(walls\.height\)"),

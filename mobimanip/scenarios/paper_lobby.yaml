@@ -52,6 +52,14 @@ reflectors:
 # Where the robot may start and where localization targets are drawn (axis-aligned boxes).
 start_region: {center: [3.8, 5.0], size: [4.0, 6.0]}
 work_area: {center: [7.6, 4.0], size: [2.0, 3.0]}
+# Where Approach-v0's robot starts (optional; absent = start_region): the corridor, as the paper's robot does
+# before it crosses the lobby to the work area (Sec. 4.2.2, Fig. 8). The corridor (x -14..0, walls at y 3.8
+# and 6.2) has no reflectors, so the robot leaves it on odometry and lidar alone. The region keeps about 1 m off
+# the corridor's dead end and the lobby opening and stays between the walls' inner faces; the planter at
+# (-6, 5.85) cuts into its north edge, so a start sampler must still check the robot's clearance.
+approach_start_region: {center: [-7.0, 5.0], size: [12.0, 1.4]}
+# people_regions (optional): a list of regions ({center, size}) where passers-by pick their goals; absent or
+# empty = anywhere in the free space (the lobby and the corridor here).
 
 # The seven objects of Fig. 11 on the desk; [x, y] relative to the desk centre.
 # shape: cylinder (radius, height), sphere (radius) or box (size).

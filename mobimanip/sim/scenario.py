@@ -140,6 +140,14 @@ class Scenario:
     work_area: Region
     objects: tuple[ObjectSpec, ...] = field(default=())
     source: str = "<memory>"
+    approach_start_region: Region | None = None
+    """Where Approach-v0's robot starts (map frame); None (the key absent) means :attr:`start_region`."""
+    people_regions: tuple[Region, ...] = ()
+    """Where passers-by pick their goals (map frame); empty means anywhere in the free space."""
+
+    def __post_init__(self) -> None:
+        if self.approach_start_region is None:
+            object.__setattr__(self, "approach_start_region", self.start_region)
 
     @property
     def wall_bounds(self) -> tuple[tuple[float, float], tuple[float, float]]:
@@ -402,7 +410,7 @@ def parse_scenario(doc: Any, source: str = "<memory>") -> Scenario:
     """
     r = _Reader(source)
     top = r.mapping(doc, "", {"name", "walls", "desk", "reflectors", "start_region", "work_area"},
-                    {"obstacles", "objects"})
+                    {"obstacles", "objects", "approach_start_region", "people_regions"})
     name = r.name(top["name"], "name")
     thickness, wall_height, segments, bounds = _walls(r, top["walls"])
     ceiling = (wall_height, "m (walls.height)")
@@ -438,6 +446,10 @@ def parse_scenario(doc: Any, source: str = "<memory>") -> Scenario:
         work_area=r.region(top["work_area"], "work_area", bounds),
         objects=objects,
         source=source,
+        approach_start_region=(r.region(top["approach_start_region"], "approach_start_region", bounds)
+                               if "approach_start_region" in top else None),
+        people_regions=tuple(r.region(g, f"people_regions[{i}]", bounds)
+                             for i, g in enumerate(r.items(top.get("people_regions", []), "people_regions"))),
     )
 
 
