@@ -195,6 +195,24 @@ class SimClient:
             indices=np.asarray(triangles, int).ravel().tolist())
         return self._multibody(name, 0.0, col, -1, (0.0, 0.0, 0.0), 0.0)
 
+    def add_mesh(self, name: str, vertices: np.ndarray, triangles: np.ndarray, position: Sequence[float],
+                 yaw: float = 0.0, color: Sequence[float] = (0.7, 0.7, 0.7, 1.0)) -> int:
+        """A visible, massless triangle-mesh body that code moves with :meth:`set_base_pose` (kinematic, no physics).
+
+        Args:
+            name: body name.
+            vertices: ``(m, 3)`` vertices in the body frame, metres.
+            triangles: ``(k, 3)`` vertex indices.
+            position: base position in the world frame, metres.
+            yaw: base heading about world z, radians.
+            color: RGBA in [0, 1].
+        """
+        verts = np.asarray(vertices, float).tolist()
+        indices = np.asarray(triangles, int).ravel().tolist()
+        col = self.pb.createCollisionShape(pybullet.GEOM_MESH, vertices=verts, indices=indices)
+        vis = self.pb.createVisualShape(pybullet.GEOM_MESH, vertices=verts, indices=indices, rgbaColor=list(color))
+        return self._multibody(name, 0.0, col, vis, position, yaw)
+
     def add_plane(self, name: str, color: Sequence[float] = (0.85, 0.85, 0.82, 1.0), size: float = 60.0) -> int:
         col = self.pb.createCollisionShape(pybullet.GEOM_PLANE)
         vis = self.pb.createVisualShape(pybullet.GEOM_BOX, halfExtents=[size / 2, size / 2, 0.001],

@@ -8,6 +8,7 @@ the files that policies load.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from pathlib import Path
 
 import cv2
@@ -32,19 +33,66 @@ def _box_mesh(box: Box) -> tuple[np.ndarray, np.ndarray]:
     return corners @ rot.T + np.array([box.center[0], box.center[1], hz]), _BOX_TRIANGLES
 
 
-def _prism_mesh(center: tuple[float, float], radius: float, height: float) -> tuple[np.ndarray, np.ndarray]:
-    # Circumscribed polygon: its faces touch the true circle, so range errors stay below r(1/cos(pi/n) - 1).
-    ang = 2 * np.pi * np.arange(POST_SIDES) / POST_SIDES
-    r = radius / math.cos(math.pi / POST_SIDES)
+def _prism_mesh(center: tuple[float, float], radius: float, height: float,
+                sides: int = POST_SIDES) -> tuple[np.ndarray, np.ndarray]:
+    """A vertical prism on the floor (``z`` in ``[0, height]``) around a circle: ``(vertices (m, 3), triangles)``.
+
+    Circumscribed polygon of ``sides`` sides: its faces touch the true circle, so range errors stay below
+    ``r (1/cos(pi/n) - 1)`` and the prism holds the whole disc.
+    """
+    ang = 2 * np.pi * np.arange(sides) / sides
+    r = radius / math.cos(math.pi / sides)
     ring = np.stack([center[0] + r * np.cos(ang), center[1] + r * np.sin(ang)], axis=1)
-    verts = np.concatenate([np.c_[ring, np.zeros(POST_SIDES)], np.c_[ring, np.full(POST_SIDES, height)],
+    verts = np.concatenate([np.c_[ring, np.zeros(sides)], np.c_[ring, np.full(sides, height)],
                             [[center[0], center[1], 0.0], [center[0], center[1], height]]])
     tris = []
-    for i in range(POST_SIDES):
-        j = (i + 1) % POST_SIDES
-        tris += [(i, j, POST_SIDES + j), (i, POST_SIDES + j, POST_SIDES + i),
-                 (2 * POST_SIDES, j, i), (2 * POST_SIDES + 1, POST_SIDES + i, POST_SIDES + j)]
+    for i in range(sides):
+        j = (i + 1) % sides
+        tris += [(i, j, sides + j), (i, sides + j, sides + i),
+                 (2 * sides, j, i), (2 * sides + 1, sides + i, sides + j)]
     return verts, np.array(tris)
+
+
+def mark_box(occupied: np.ndarray, occupancy: OccupancyMap, box: Box) -> None:
+    """Set, in place, the cells of ``occupied`` (``occupancy.shape`` bool) whose centre lies in ``box``'s footprint.
+
+    The one home of footprint rasterisation (:func:`rasterize`, :func:`with_boxes`). A cell is in the footprint
+    when its centre lies in the yawed rectangle, edges included. Only the cells under the box's axis-aligned
+    extent are evaluated; they get the same centre coordinates as :meth:`OccupancyMap.cell_centers`.
+    """
+    rows, cols = occupancy.shape
+    res, (ox, oy) = occupancy.resolution, occupancy.origin[:2]
+    ex, ey = box.extent
+    c0 = max(math.floor((box.center[0] - ex - ox) / res) - 1, 0)
+    c1 = min(math.ceil((box.center[0] + ex - ox) / res) + 1, cols)
+    r0 = max(math.floor((box.center[1] - ey - oy) / res) - 1, 0)
+    r1 = min(math.ceil((box.center[1] + ey - oy) / res) + 1, rows)
+    if c0 >= c1 or r0 >= r1:
+        return
+    xs = ox + (np.arange(c0, c1) + 0.5) * res
+    ys = oy + (np.arange(r0, r1) + 0.5) * res
+    dx, dy = xs[None, :] - box.center[0], ys[:, None] - box.center[1]
+    c, s = math.cos(box.yaw), math.sin(box.yaw)
+    occupied[r0:r1, c0:c1] |= ((np.abs(c * dx + s * dy) <= box.size[0] / 2)
+                               & (np.abs(-s * dx + c * dy) <= box.size[1] / 2))
+
+
+def with_boxes(grid: OccupancyMap, boxes: Sequence[Box]) -> OccupancyMap:
+    """A copy of ``grid`` with the footprints of ``boxes`` (e.g. unmapped clutter) marked :data:`OCCUPIED`.
+
+    Args:
+        grid: the occupancy map (e.g. :attr:`World.collision_grid`); not modified.
+        boxes: boxes standing on the floor, map frame (their heights are ignored).
+
+    Returns:
+        The new map, same resolution and origin.
+    """
+    occupied = np.zeros(grid.shape, bool)
+    for box in boxes:
+        mark_box(occupied, grid, box)
+    cells = grid.grid.copy()
+    cells[occupied] = OCCUPIED
+    return OccupancyMap(cells, grid.resolution, grid.origin)
 
 
 def rasterize(scenario: Scenario, resolution: float, height: float | None = None,
@@ -71,9 +119,7 @@ def rasterize(scenario: Scenario, resolution: float, height: float | None = None
     occupied = np.zeros((rows, cols), bool)
     for box in (*scenario.walls, *scenario.obstacles, scenario.desk):
         if height is None or height <= box.size[2]:
-            c, s = math.cos(box.yaw), math.sin(box.yaw)
-            dx, dy = xs - box.center[0], ys - box.center[1]
-            occupied |= (np.abs(c * dx + s * dy) <= box.size[0] / 2) & (np.abs(-s * dx + c * dy) <= box.size[1] / 2)
+            mark_box(occupied, occupancy, box)
     if height is None or height <= scenario.reflector_height:
         for px, py in scenario.reflector_positions:
             occupied |= (xs - px) ** 2 + (ys - py) ** 2 <= scenario.reflector_radius**2
