@@ -38,17 +38,29 @@ class ClearanceMap:
         """``(rows, cols)`` distance from each cell centre to the nearest obstacle cell centre, metres."""
         self.slack = math.sqrt(2.0) * occupancy.resolution
         """One cell diagonal, metres: what :meth:`clearance` subtracts from the centre distance."""
+        # The bound itself, with a ring of ``-slack`` (outside the grid: in an obstacle) around it.
+        self._padded = np.pad(self.centre_distance - self.slack, 1, constant_values=-self.slack)
 
     def clearance(self, xy: np.ndarray) -> np.ndarray:
         """Lower bound on the distance from map-frame points ``(..., 2)`` to any obstacle, metres.
 
         Points outside the grid get ``-slack`` (they are in an obstacle).
         """
-        cells = self.occupancy.world_to_cell(xy)
-        rows, cols = self.occupancy.shape
-        inside = (cells[..., 0] >= 0) & (cells[..., 0] < rows) & (cells[..., 1] >= 0) & (cells[..., 1] < cols)
-        row, col = np.where(inside, cells[..., 0], 0), np.where(inside, cells[..., 1], 0)
-        return np.where(inside, self.centre_distance[row, col], 0.0) - self.slack
+        xy = np.asarray(xy, dtype=float)
+        return self.clearance_at(xy[..., 0], xy[..., 1])
+
+    def clearance_at(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """:meth:`clearance` for map-frame coordinates given as two arrays of one shape, metres.
+
+        The same bound with fewer temporaries (the crowd asks it for every candidate step of every person).
+        """
+        occupancy = self.occupancy
+        rows, cols = occupancy.shape
+        # The cell of OccupancyMap.world_to_cell, shifted by one into the padded table; outside (and NaN, which
+        # fmax drops) -> the pad ring.
+        col = np.fmin(np.fmax(np.floor((x - occupancy.origin[0]) / occupancy.resolution), -1), cols)
+        row = np.fmin(np.fmax(np.floor((y - occupancy.origin[1]) / occupancy.resolution), -1), rows)
+        return self._padded[row.astype(np.intp) + 1, col.astype(np.intp) + 1]
 
     def segment_clearance(self, a: np.ndarray, b: np.ndarray) -> float:
         """Lower bound on the distance from the segment ``a -> b`` (map-frame ``(x, y)``, metres) to any obstacle.
