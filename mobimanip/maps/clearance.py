@@ -62,14 +62,17 @@ class ClearanceMap:
         row = np.fmin(np.fmax(np.floor((y - occupancy.origin[1]) / occupancy.resolution), -1), rows)
         return self._padded[row.astype(np.intp) + 1, col.astype(np.intp) + 1]
 
-    def segment_clearance(self, a: np.ndarray, b: np.ndarray) -> float:
+    def segment_clearance(self, a: np.ndarray, b: np.ndarray, step: float | None = None) -> float:
         """Lower bound on the distance from the segment ``a -> b`` (map-frame ``(x, y)``, metres) to any obstacle.
 
-        The segment is sampled every half cell; a point between two samples is at most a quarter cell
-        from one, which the bound subtracts.
+        The segment is sampled every ``step`` metres at most (default half a cell); a point between two samples
+        is at most half a step from one, which the bound subtracts. A coarser step is cheaper and more
+        conservative by the difference in half steps.
         """
         a, b = np.asarray(a, float)[:2], np.asarray(b, float)[:2]
-        step = 0.5 * self.occupancy.resolution
+        step = 0.5 * self.occupancy.resolution if step is None else float(step)
+        if not step > 0:
+            raise ValueError(f"step: expected a positive sampling step in metres, got {step!r}")
         length = float(np.hypot(*(b - a)))
         n = max(math.ceil(length / step), 1)
         s = np.linspace(0.0, 1.0, n + 1)[:, None]

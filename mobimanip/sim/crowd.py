@@ -58,6 +58,11 @@ GOAL_TOLERANCE = 0.3
 MIN_GOAL_DISTANCE = 2.0
 #: Random goal points tried per pick before the person stays put (and tries again at the next step).
 GOAL_TRIES = 40
+#: Sampling step of the straight-line check of a goal, m: 5x the 0.02 m grid's half cell, so a 20 m line costs 200
+#: look-ups; the line then keeps 0.04 m more clearance than the radius asks.
+GOAL_LINE_STEP = 0.1
+#: A person who found no reachable goal stands this long before it looks again, s (goal draws cost ~0.1 ms each).
+RETRY_TIME = 1.0
 #: A person slower than this (m/s) for :data:`STUCK_TIME` seconds is stuck and picks a new goal.
 STUCK_SPEED = 0.2
 STUCK_TIME = 3.0
@@ -235,6 +240,7 @@ class Crowd:
         self._z = xy[:, 0] + 1j * xy[:, 1]
         self._v_z = np.zeros(self.count, complex)
         self._clear = np.zeros(self.count)  # lower bound on each one's wall clearance, m (0: not known yet)
+        self._wait = np.zeros(self.count)  # time before a person who found no goal looks again, s
         self._speed = rng.uniform(*self.speed_range, size=self.count)
         self._still = np.zeros(self.count)
         self._start_z, self._goal_z = self._z.copy(), self._z.copy()
@@ -250,13 +256,24 @@ class Crowd:
         self._start_z[i], self._goal_z[i], self._still[i] = self._z[i], self._z[i], 0.0
         self._unit[i], self._length[i] = 0.0, 0.0
         draws = self._goal_points[rng.integers(len(self._goal_points), size=GOAL_TRIES)]
-        for goal in draws[np.hypot(*(draws - here).T) >= MIN_GOAL_DISTANCE]:
-            if self.clearance_map.segment_clearance(here, goal) >= self.radius:
-                path = complex(goal[0] - here[0], goal[1] - here[1])
-                self._goal_z[i] = complex(goal[0], goal[1])
-                self._length[i] = abs(path)
-                self._unit[i] = path / abs(path)
-                return
+        far = draws[np.hypot(*(draws - here).T) >= MIN_GOAL_DISTANCE]
+        goal = next((g for g in far if self.clearance_map.segment_clearance(here, g, GOAL_LINE_STEP) >= self.radius),
+                    None)
+        if goal is None and len(far):
+            # None is in sight: walk toward the first draw as far as its line stays clear (one look-up).
+            step = 0.5 * self.clearance_map.occupancy.resolution
+            s = np.linspace(0.0, 1.0, max(math.ceil(np.hypot(*(far[0] - here)) / step), 1) + 1)[:, None]
+            samples = here + s * (far[0] - here)
+            blocked = np.flatnonzero(self.clearance_map.clearance(samples) < self.radius + step)
+            end = samples[max(int(blocked[0]) - 1, 0)] if len(blocked) else samples[-1]
+            goal = end if np.hypot(*(end - here)) >= GOAL_TOLERANCE + LOOKAHEAD else None
+        if goal is None:
+            self._wait[i] = RETRY_TIME  # stand, and look again a little later
+            return
+        path = complex(goal[0] - here[0], goal[1] - here[1])
+        self._goal_z[i] = complex(goal[0], goal[1])
+        self._length[i] = abs(path)
+        self._unit[i] = path / abs(path)
 
     def _move_bodies(self) -> None:
         for name, p in zip(self.names, self._z.tolist(), strict=True):
@@ -283,7 +300,8 @@ class Crowd:
         # is one numpy call for both axes (stepping costs numpy's per-call overhead, not arithmetic).
         z, r = self._z, self.radius
         # Goals reached, or stuck for STUCK_TIME: pick new ones.
-        renew = (np.abs(self._goal_z - z) < GOAL_TOLERANCE) | (self._still >= STUCK_TIME)
+        self._wait -= dt
+        renew = ((np.abs(self._goal_z - z) < GOAL_TOLERANCE) | (self._still >= STUCK_TIME)) & (self._wait <= 0)
         if renew.any():
             for i in np.flatnonzero(renew):
                 self._pick_goal(int(i), rng)
@@ -393,6 +411,7 @@ class Crowd:
         self._start_z, self._goal_z = state.starts.copy(), state.goals.copy()
         self._unit, self._length, self._still = state.units.copy(), state.lengths.copy(), state.still_time.copy()
         self._clear = np.zeros(self.count)  # look the clearance up again at the next step
+        self._wait = np.zeros(self.count)
         self._ready = True
         self._move_bodies()
 
