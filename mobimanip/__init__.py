@@ -13,6 +13,7 @@ __version__ = "0.1.0"
 #: Every env id: (entry point, max_episode_steps). One loop registers them all.
 ENV_TABLE: dict[str, tuple[str, int]] = {
     "mobimanip/Localization-v0": ("mobimanip.envs.localization:LocalizationEnv", 800),
+    "mobimanip/Approach-v0": ("mobimanip.envs.approach:ApproachEnv", 4000),
     "mobimanip/TrackGrasp-v0": ("mobimanip.envs.track_grasp:TrackGraspEnv", 400),
 }
 

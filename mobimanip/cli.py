@@ -14,6 +14,7 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 import mobimanip
+from mobimanip.protocol import TEST_SEEDS
 
 DESCRIPTION = """Gymnasium environments and reference policies for reflector-enhanced mobile manipulation.
 
@@ -94,15 +95,22 @@ def _cmd_policies(args: argparse.Namespace) -> int:
 
 def _cmd_reproduce(args: argparse.Namespace) -> int:
     _torch_one_thread()
+    seed = args.seed if args.seed is not None else (TEST_SEEDS[0] if args.what == "approach" else 0)
     if args.what == "localization":
         from mobimanip.training.reproduce_localization import reproduce_localization
 
-        reproduce_localization(args.runs, args.seed, args.out or "reproduce/localization")
+        reproduce_localization(args.runs, seed, args.out or "reproduce/localization")
     elif args.what == "tracking":
         from mobimanip.training.reproduce_tracking import reproduce_tracking
 
-        reproduce_tracking(args.trials, args.seed, args.out or "reproduce/tracking",
+        reproduce_tracking(args.trials, seed, args.out or "reproduce/tracking",
                            tuple(args.part or ("sweep", "table3")))
+    elif args.what == "approach":
+        from mobimanip.training.reproduce_approach import reproduce_approach
+
+        if args.episodes < 1:
+            raise ValueError(f"--episodes must be >= 1, got {args.episodes}")
+        print(reproduce_approach(args.episodes, seed, args.out or "reproduce/approach"))
     return 0
 
 
@@ -217,12 +225,14 @@ def build_parser() -> argparse.ArgumentParser:
     pol.set_defaults(func=_cmd_policies)
 
     rep = command("reproduce", "regenerate the paper's results in simulation")
-    rep.add_argument("what", choices=["localization", "tracking"], help="which results")
+    rep.add_argument("what", choices=["localization", "tracking", "approach"], help="which results")
     rep.add_argument("--runs", type=int, default=20, help="localization: runs per method for the table")
     rep.add_argument("--trials", type=int, default=10, help="tracking: episodes per table cell / sweep point")
     rep.add_argument("--part", action="append", choices=["sweep", "table3"], default=None,
                      help="tracking: which part (repeatable; default both)")
-    rep.add_argument("--seed", type=int, default=0, help="seed of the first run / trial")
+    rep.add_argument("--episodes", type=int, default=100, help="approach: episodes per policy")
+    rep.add_argument("--seed", type=int, default=None,
+                     help="seed of the first run / trial (default 0; approach: 100, the first test seed)")
     rep.add_argument("--out", default=None, help="output directory (default: reproduce/<what>)")
     rep.set_defaults(func=_cmd_reproduce)
 

@@ -21,6 +21,8 @@ ENV_IDS = list(mobimanip.ENV_IDS)
 #: The ground-truth metrics each stage's ``info`` carries (design.md: is_success plus the stage's metrics).
 INFO_KEYS = {
     "mobimanip/Localization-v0": {"true_pose", "position_error", "heading_error", "collision"},
+    "mobimanip/Approach-v0": {"true_pose", "position_error", "heading_error", "collision", "path_length",
+                              "shortest_path_length", "spl", "time_to_goal", "min_person_distance"},
     "mobimanip/TrackGrasp-v0": {"true_pose", "tracking_error_px", "target_visible", "tracking_error_m",
                                 "manipulability", "grasped"},
 }

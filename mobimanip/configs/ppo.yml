@@ -15,6 +15,12 @@ mobimanip/Localization-v0:
   gae_lambda: 0.92
   n_epochs: 20
   policy_kwargs: {log_std_init: -2, ortho_init: false, net_arch: {pi: [256, 256], vf: [256, 256]}}
+mobimanip/Approach-v0:
+  n_timesteps: 1000000
+  max_minutes: 85
+  policy: MultiInputPolicy
+  gamma: 0.995              # 8 Hz and episodes of a minute or more: a horizon of about 25 s
+  policy_kwargs: {log_std_init: -1, ortho_init: false, net_arch: {pi: [256, 256], vf: [256, 256]}}
 mobimanip/TrackGrasp-v0:
   state:
     env_kwargs: {obs_mode: state, control: ee_twist}

@@ -15,6 +15,14 @@ mobimanip/Localization-v0:
                             # (SB3's default gamma 0.99 at 8 Hz: a horizon of about 12 s)
   tau: 0.02
   learning_starts: 5000
+mobimanip/Approach-v0:
+  n_timesteps: 1000000
+  max_minutes: 85
+  policy: MultiInputPolicy
+  buffer_size: 300000       # a transition holds two 360-beam scans: 3 kB, 0.9 GB when full
+  gamma: 0.995              # 8 Hz and episodes of a minute or more: a horizon of about 25 s
+  tau: 0.02
+  learning_starts: 5000
 mobimanip/TrackGrasp-v0:
   state:
     env_kwargs: {obs_mode: state, control: ee_twist}

@@ -15,6 +15,15 @@ mobimanip/Localization-v0:
   learning_starts: 10000
   noise_type: normal
   noise_std: 0.1
+mobimanip/Approach-v0:
+  n_timesteps: 1000000
+  max_minutes: 85
+  policy: MultiInputPolicy
+  buffer_size: 300000       # a transition holds two 360-beam scans: 3 kB, 0.9 GB when full
+  gamma: 0.995              # 8 Hz and episodes of a minute or more: a horizon of about 25 s
+  learning_starts: 10000
+  noise_type: normal
+  noise_std: 0.1
 mobimanip/TrackGrasp-v0:
   state:
     env_kwargs: {obs_mode: state, control: ee_twist}

@@ -28,14 +28,17 @@ from mobimanip.envs.config import (
 from mobimanip.geometry import wrap_angle
 from mobimanip.lidar_info import LidarInfo, write_lidar_info
 from mobimanip.maps.clearance import ClearanceMap
-from mobimanip.maps.geodesic import GeodesicField, GeodesicMap
-from mobimanip.sim.clutter import Clutter, with_boxes
+from mobimanip.maps.geodesic import GeodesicField, GeodesicMap, polyline_length
+from mobimanip.sim.clutter import Clutter
 from mobimanip.sim.crowd import Crowd
 from mobimanip.sim.scenario import Box, Region
-from mobimanip.sim.world import rasterize
+from mobimanip.sim.world import rasterize, with_boxes
 
 #: Clearance kept around the chassis' turning circle at the start and the goal, metres.
 TURN_MARGIN = 0.10
+#: The geodesic distance's grid keeps the chassis' circumscribed radius plus this from the obstacles, metres;
+#: its straight legs keep the radius (as the navigator's global planner: one cell diagonal and some slack).
+GEODESIC_MARGIN = 0.10
 #: Distance that a person is placed from the robot's start and goal at reset, metres (beyond its own radius).
 PEOPLE_KEEP_CLEAR = 1.0
 
@@ -286,7 +289,7 @@ class ApproachEnv(MobimanipEnv):
         self.static_grid = rasterize(sc, MAP_RESOLUTION)
         self.crowd = Crowd(self.sim, self.static_grid, config.people.count, regions=sc.people_regions,
                            speed_range=config.people.speed_range)
-        self.clutter = Clutter(self.sim, config.clutter.count)
+        self.clutter = Clutter(self.sim, self.static_grid, config.clutter.count)
 
         v_max, w_max = self.robot.max_linear_speed, self.robot.max_angular_speed
         self.action_space = spaces.Box(np.array([-v_max, -w_max], np.float32),
@@ -368,8 +371,8 @@ class ApproachEnv(MobimanipEnv):
 
         for _ in range(50):
             self.clutter.reset(self.np_random, allowed)
-            grid = with_boxes(self.static_grid, self.clutter.boxes)
-            field_ = GeodesicMap(grid, self.radius).distance_field(goal[:2])
+            self._free_space = with_boxes(self.static_grid, self.clutter.boxes)
+            field_ = GeodesicMap(self._free_space, self.radius + GEODESIC_MARGIN).distance_field(goal[:2])
             if math.isfinite(field_.length(start[:2])):
                 self._episode_grid = with_boxes(self.world.collision_grid, self.clutter.boxes)
                 return field_
@@ -388,8 +391,9 @@ class ApproachEnv(MobimanipEnv):
         person_clear = PEOPLE_KEEP_CLEAR + self.radius
         self.crowd.reset(self.np_random, keep_clear=[(tuple(start[:2]), person_clear),
                                                      (tuple(self.goal[:2]), person_clear)],
-                         obstacles=self.clutter.boxes)
-        self.shortest_path_length = float(self._geodesic.taut_length(start[:2]))
+                         free_space=self._free_space)
+        taut = self._geodesic.taut_path(start[:2], self.radius)
+        self.shortest_path_length = float(polyline_length(taut))
         self.time_limit = (self.task.time_limit_factor * self.shortest_path_length / self.robot.max_linear_speed
                            + self.task.time_limit_margin)
         self.time = 0.0
@@ -451,7 +455,7 @@ class ApproachEnv(MobimanipEnv):
             ray_from, ray_to = (a.copy() for a in lidar.rays(self.robot.lidar_origin((x, y, th)), th))
             inputs.append(((x, y, 0.0), yaw_quaternion(th), ray_from, ray_to))
         counter = iter(range(1 << 62))
-        place_people = self.crowd.sync_bodies
+        place_people = self.crowd.place_bodies
 
         def call() -> None:
             position, quaternion, ray_from, ray_to = inputs[next(counter) % len(inputs)]

@@ -4,6 +4,12 @@ from mobimanip.policies.base import Policy
 from mobimanip.policies.dead_reckoning import DeadReckoningNavigator, make_dead_reckoning
 from mobimanip.policies.ibvs import IBVSGraspPolicy, make_ibvs, make_ibvs_predictive
 from mobimanip.policies.localizing import LOCALIZATION_POLICIES, LocalizingNavigator
+from mobimanip.policies.navigator import (
+    Navigator,
+    make_dead_reckoning_navigator,
+    make_navigator,
+    make_navigator_static,
+)
 from mobimanip.policies.registry import (
     PolicySpec,
     get_spec,
@@ -21,6 +27,14 @@ register_policy("dead-reckoning", make_dead_reckoning, ("mobimanip/Localization-
 for _name, (_factory, _help) in LOCALIZATION_POLICIES.items():
     register_policy(_name, _factory, ("mobimanip/Localization-v0",), _help)
 
+register_policy("navigator", make_navigator, ("mobimanip/Approach-v0",),
+                "global localization + reflector AMCL, global path, DWB-like local planner with people prediction, "
+                "docking")
+register_policy("navigator-static", make_navigator_static, ("mobimanip/Approach-v0",),
+                "the navigator with people treated as static obstacles (no prediction)")
+register_policy("navigator-dead-reckoning", make_dead_reckoning_navigator, ("mobimanip/Approach-v0",),
+                "the navigator on its global fix and wheel odometry alone (dead reckoning, for scale)")
+
 register_policy("ibvs", make_ibvs, ("mobimanip/TrackGrasp-v0",),
                 "the paper's tracking grasp: IBVS on the detected box, approach along the optical axis, close, lift",
                 IBVS_ENV_KWARGS)
@@ -28,5 +42,5 @@ register_policy("ibvs-predictive", make_ibvs_predictive, ("mobimanip/TrackGrasp-
                 "ours: the IBVS grasp with a constant-velocity Kalman feed-forward of the target's motion",
                 IBVS_ENV_KWARGS)
 
-__all__ = ["DeadReckoningNavigator", "IBVSGraspPolicy", "LocalizingNavigator", "Policy", "PolicySpec",
+__all__ = ["DeadReckoningNavigator", "IBVSGraspPolicy", "LocalizingNavigator", "Navigator", "Policy", "PolicySpec",
            "get_spec", "list_policies", "make", "register_policy", "required_env_kwargs"]

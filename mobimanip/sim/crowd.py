@@ -248,7 +248,7 @@ class Crowd:
         for i in range(self.count):
             self._pick_goal(i, rng)
         self._ready = True
-        self._move_bodies()
+        self.place_bodies()
 
     def _pick_goal(self, i: int, rng: np.random.Generator) -> None:
         """A new straight-line goal for person ``i`` (it stays put for now if none of the draws is reachable)."""
@@ -275,7 +275,7 @@ class Crowd:
         self._length[i] = abs(path)
         self._unit[i] = path / abs(path)
 
-    def _move_bodies(self) -> None:
+    def place_bodies(self) -> None:
         for name, p in zip(self.names, self._z.tolist(), strict=True):
             self.sim.set_base_pose(name, (p.real, p.imag, 0.0), _IDENTITY)
 
@@ -367,7 +367,7 @@ class Crowd:
         self._v_z = (moved - z) / dt
         self._still = np.where(np.abs(self._v_z) < STUCK_SPEED, self._still + dt, 0.0)
         self._z = moved
-        self._move_bodies()
+        self.place_bodies()
 
     # -- queries ------------------------------------------------------------------------------
     @property
@@ -413,7 +413,7 @@ class Crowd:
         self._clear = np.zeros(self.count)  # look the clearance up again at the next step
         self._wait = np.zeros(self.count)
         self._ready = True
-        self._move_bodies()
+        self.place_bodies()
 
 
 __all__ = ["FAR", "PERSON_HEIGHT", "PERSON_RADIUS", "SPEED_RANGE", "Crowd", "CrowdState"]

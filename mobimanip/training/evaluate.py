@@ -29,13 +29,16 @@ from mobimanip.yaml_files import read_yaml_mapping
 
 #: ``info`` keys copied into each episode's record when present (the stage's ground-truth metrics).
 METRIC_KEYS = ("position_error", "heading_error", "collision", "reflectors_visible", "time",
-               "tracking_error_px", "target_visible", "tracking_error_m", "manipulability", "grasped")
+               "tracking_error_px", "target_visible", "tracking_error_m", "manipulability", "grasped",
+               "path_length", "shortest_path_length", "spl", "time_to_goal", "min_person_distance")
 
 #: How the printed summary shows a metric: ``(unit, factor from the SI value)``, in the units of the stage's
 #: success criterion (Localization: cm and degrees; TrackGrasp: px, cm, s). The results file stays SI.
 DISPLAY_UNITS: dict[str, tuple[str, float]] = {
     "position_error": ("cm", 100.0), "heading_error": ("deg", 180.0 / math.pi), "time": ("s", 1.0),
     "tracking_error_px": ("px", 1.0), "tracking_error_m": ("cm", 100.0), "length": ("steps", 1.0),
+    "path_length": ("m", 1.0), "shortest_path_length": ("m", 1.0), "spl": ("", 1.0), "time_to_goal": ("s", 1.0),
+    "min_person_distance": ("m", 1.0),
 }
 
 #: Where the example env-kwargs files ship, inside the package (``<EnvName>-v<N>_<what>.yml``).

@@ -1,0 +1,359 @@
+"""``navigator``: the reference policy of ``mobimanip/Approach-v0`` (paper Sec. 4.2.2, Fig. 8, and beyond it).
+
+One episode runs through a table of phases, each a handler that returns the twist and the next phase:
+
+* ``localize``: global localization from the coarse prior on the first scan
+  (:func:`~mobimanip.classical.global_localization.localize_in_box`: a cross-entropy search over the prior box on
+  the product of beam likelihoods, 20 000 poses per round, see that module for why), which seeds the paper's
+  reflector-enhanced AMCL (:class:`~mobimanip.classical.reflector_amcl.ReflectorAMCL`): plain AMCL on the scan in
+  the corridor, Algorithm 1 as soon as three reflectors are identified in the lobby;
+* ``plan``: a global path on the robot's map inflated by the chassis' circumscribed radius
+  (:class:`~mobimanip.classical.global_planner.GlobalPlanner`), with the obstacles the scan showed and the map
+  lacks marked on it when replanning;
+* ``follow``: the DWB-like local planner (:class:`~mobimanip.classical.local_planner.LocalPlanner`) along the
+  path among the scan's unexplained points; with ``predict_people`` the moving clusters are tracked by
+  constant-velocity Kalman filters (:mod:`~mobimanip.classical.people_tracking`) and the rollouts are scored
+  against their predicted positions; without it every unexplained point is a static obstacle. No progress for
+  ``stuck_time`` seconds: replan;
+* ``dock``: within ``dock_distance`` of the goal, :class:`~mobimanip.classical.navigation.GoToPoseController`
+  turns, drives and turns onto the goal pose and stops (guarded: it halts while an unexplained point is in the
+  way);
+* ``refused``: no path exists; the robot stands still.
+
+It reads only observations and the files a real robot loads (map, landmarks, the lidar's published geometry),
+never ``info`` or the simulator.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from mobimanip.classical.amcl import AMCLParams
+from mobimanip.classical.global_localization import GlobalSearchParams, free_cells_in_box, localize_in_box
+from mobimanip.classical.global_planner import GlobalPath, GlobalPlanner, NoPathError
+from mobimanip.classical.likelihood_field import LikelihoodField
+from mobimanip.classical.local_planner import LocalPlanner, LocalPlannerParams, Person
+from mobimanip.classical.navigation import GoToPoseController
+from mobimanip.classical.people_tracking import PeoplePerception
+from mobimanip.classical.reflector_amcl import ReflectorAMCL, ReflectorAMCLParams
+from mobimanip.geometry import compose, inverse
+from mobimanip.lidar_info import LidarInfo
+from mobimanip.maps import OCCUPIED, Landmarks, OccupancyMap
+from mobimanip.maps.clearance import ClearanceMap
+from mobimanip.policies.base import Policy
+from mobimanip.policies.dead_reckoning import CHASSIS_RADIUS
+from mobimanip.policies.localizing import DOCKING_AMCL, _prior, _scanner
+
+#: How the navigator keeps its pose after the global fix.
+LOCALIZATION_MODES = ("reflector-amcl", "odometry")
+
+#: The smallest covariance the tracking filter starts with after the global fix (m, m, rad std): the search's
+#: elite can be tighter than the pose really is known.
+MIN_FIX_STD = (0.05, 0.05, 0.02)
+
+
+@dataclass(frozen=True)
+class NavigatorParams:
+    """Settings of :class:`Navigator`.
+
+    Attributes:
+        predict_people: track moving clusters and score trajectories against their predicted positions (ours,
+            beyond the paper); False treats every unexplained scan point as a static obstacle.
+        localization: ``"reflector-amcl"`` (the paper's filter after the global fix) or ``"odometry"`` (the global
+            fix composed with wheel odometry only: dead reckoning, for scale).
+        dock_distance: within this distance of the goal (m) the precise docking controller takes over.
+        dock_position_tolerance: it stops translating inside this radius of the estimate (m).
+        dock_heading_tolerance: and turning inside this heading error (rad).
+        plan_margin: the global path's grid keeps the circumscribed radius plus this (m).
+        stuck_time: no progress of ``progress_step`` towards the goal for this long (s) triggers a replan.
+        progress_step: m.
+        moving_speed: a tracked cluster faster than this (m/s) is a person walking, slower ones are obstacles.
+        person_radius: the radius given to a tracked person (m): a body's half width at the lidar's height.
+        scan_gap: the clustering distance (m); the 1-degree scan's beams are 0.17 m apart at 10 m.
+        global_search: the global localization's settings.
+        local: the local planner's settings (speeds default to the env's limits).
+    """
+
+    predict_people: bool = True
+    localization: str = "reflector-amcl"
+    dock_distance: float = 0.6
+    dock_position_tolerance: float = 0.03
+    dock_heading_tolerance: float = math.radians(1.5)
+    plan_margin: float = 0.1
+    stuck_time: float = 4.0
+    progress_step: float = 0.1
+    moving_speed: float = 0.25
+    person_radius: float = 0.25
+    scan_gap: float = 0.25
+    global_search: GlobalSearchParams = field(default_factory=GlobalSearchParams)
+    local: LocalPlannerParams | None = None
+
+    def __post_init__(self) -> None:
+        if self.localization not in LOCALIZATION_MODES:
+            raise ValueError(f"localization must be one of {list(LOCALIZATION_MODES)}, got {self.localization!r}")
+        for name in ("dock_distance", "dock_position_tolerance", "dock_heading_tolerance", "stuck_time",
+                     "progress_step", "person_radius", "scan_gap"):
+            value = getattr(self, name)
+            if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
+                raise ValueError(f"NavigatorParams.{name} must be a positive number, got {value!r}")
+
+
+@dataclass
+class NavigatorState:
+    """Per-episode state of one env."""
+
+    phase: str = "localize"
+    localizer: ReflectorAMCL | None = None
+    pose: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    fix: np.ndarray | None = None
+    twist: np.ndarray = field(default_factory=lambda: np.zeros(2))
+    path: GlobalPath | None = None
+    perception: PeoplePerception | None = None
+    docking: GoToPoseController | None = None
+    time: float = 0.0
+    best_distance: float = math.inf
+    last_progress_time: float = 0.0
+    replans: int = 0
+    reason: str = ""
+    people: list[Person] = field(default_factory=list)
+    obstacles: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+
+
+class Navigator(Policy):
+    """Global localization, global and local planning, people prediction and docking (module docstring).
+
+    Args:
+        observation_space, action_space: Approach-v0's spaces.
+        occupancy, landmarks, lidar: the robot's map, reflector landmarks and the lidar's published geometry.
+        control_dt: the env step, s.
+        params: the navigator's settings.
+        seed: seeds the localizers' generators (with the episode's first observation).
+        amcl, reflector: AMCL (nav2 names) and Algorithm 1 overrides.
+    """
+
+    name = "navigator"
+
+    def __init__(self, observation_space: gym.Space, action_space: gym.spaces.Box, occupancy: OccupancyMap,
+                 landmarks: Landmarks, lidar: LidarInfo, control_dt: float, params: NavigatorParams | None = None,
+                 seed: int = 0, amcl: dict[str, Any] | None = None, reflector: dict[str, Any] | None = None) -> None:
+        super().__init__(observation_space, action_space)
+        beams = observation_space["lidar"].shape[0]
+        if lidar.num_beams != beams:
+            raise ValueError(f"the published lidar has {lidar.num_beams} beams, the lidar observation {beams}")
+        self.params = params or NavigatorParams()
+        self.occupancy, self.landmarks, self.lidar = occupancy, landmarks, lidar
+        self.angles = lidar.angles()
+        self.control_dt = float(control_dt)
+        self.seed = int(seed)
+        self.amcl_params = AMCLParams.from_dict({**DOCKING_AMCL, **(amcl or {})})
+        self.reflector_params = ReflectorAMCLParams(**(reflector or {}))
+        a = self.amcl_params
+        self.field = LikelihoodField(occupancy, a.sigma_hit, a.z_hit, a.z_rand, a.laser_likelihood_max_dist,
+                                     lidar.range_max)
+        v_max, w_max = float(action_space.high[0]), float(action_space.high[1])
+        self.local_params = self.params.local or LocalPlannerParams(max_linear_speed=v_max, max_angular_speed=w_max,
+                                                                    dt=self.control_dt)
+        self.local = LocalPlanner(self.local_params, ClearanceMap(occupancy))
+        self.planner = GlobalPlanner(occupancy, CHASSIS_RADIUS, self.params.plan_margin)
+        self.dock_kwargs = {"max_linear_speed": min(v_max, 0.3), "max_angular_speed": min(w_max, 0.6),
+                            "dt": self.control_dt, "position_tolerance": self.params.dock_position_tolerance,
+                            "heading_tolerance": self.params.dock_heading_tolerance, "redrive_factor": 2.0}
+        GoToPoseController(**self.dock_kwargs)  # validate now, not mid-episode
+        self._prior_cells: dict[tuple[float, ...], np.ndarray] = {}
+        self.phases: dict[str, Callable[[dict[str, np.ndarray], NavigatorState], np.ndarray]] = {
+            "localize": self._localize, "plan": self._plan, "follow": self._follow, "dock": self._dock,
+            "refused": self._stand,
+        }
+
+    def new_state(self) -> NavigatorState:
+        return NavigatorState()
+
+    def phase(self, env_index: int = 0) -> str | None:
+        """The phase of env ``env_index``'s episode (None before its first step)."""
+        return self._states[env_index].phase if env_index < len(self._states) else None
+
+    def state(self, env_index: int = 0) -> NavigatorState | None:
+        """The per-episode state of env ``env_index`` (path, people, obstacles, phase, reason), for plots."""
+        return self._states[env_index] if env_index < len(self._states) else None
+
+    # -- the step -----------------------------------------------------------------------------------
+    def act(self, observation: dict[str, np.ndarray], state: NavigatorState) -> np.ndarray:
+        for key in ("odometry", "goal", "start_prior"):
+            if not np.isfinite(observation[key]).all():
+                raise ValueError(f"observation[{key!r}] is not finite: {observation[key]}")
+        if state.fix is not None:
+            state.pose = self._track(observation, state)
+        command = np.zeros(2)
+        for _ in range(len(self.phases)):  # a handler may hand over to the next phase within the step
+            before = state.phase
+            command = self.phases[before](observation, state)
+            if state.phase == before:
+                break
+        state.twist = np.asarray(command, float)
+        state.time += self.control_dt
+        return state.twist
+
+    def _track(self, observation: dict[str, np.ndarray], state: NavigatorState) -> np.ndarray:
+        """The map-frame pose estimate after this observation."""
+        if state.localizer is None:  # dead reckoning from the global fix
+            return compose(state.fix, np.asarray(observation["odometry"], float))
+        mask = np.asarray(observation["reflector_mask"]).astype(bool)
+        returns = np.asarray(observation["reflectors"], float)[mask]
+        state.localizer.update(np.asarray(observation["odometry"], float), np.asarray(observation["lidar"], float),
+                               self.angles, returns)
+        return state.localizer.estimate()[0]
+
+    # -- phases -------------------------------------------------------------------------------------
+    def _localize(self, observation: dict[str, np.ndarray], state: NavigatorState) -> np.ndarray:
+        prior = tuple(float(v) for v in observation["start_prior"])
+        if prior not in self._prior_cells:
+            self._prior_cells[prior] = free_cells_in_box(self.occupancy, prior[:2], prior[2:])
+        entropy = [self.seed, *np.frombuffer(np.asarray(observation["lidar"][:8], np.float32).tobytes(),
+                                             np.uint32).tolist()]
+        rng = np.random.default_rng(entropy)
+        ranges = np.asarray(observation["lidar"], float)
+        fix = localize_in_box(self.field, self._prior_cells[prior], self.occupancy.resolution, ranges, self.angles,
+                              self.lidar.range_max, self.lidar.laser_pose, rng, self.params.global_search)
+        # The fix is of the pose at the first observation, whose odometry is the odom frame's origin.
+        state.fix = compose(fix.pose, inverse(np.asarray(observation["odometry"], float)))
+        if self.params.localization == "reflector-amcl":
+            cov = np.maximum(fix.cov, np.diag(np.square(MIN_FIX_STD)))
+            state.localizer = ReflectorAMCL(self.occupancy, self.landmarks, self.amcl_params, self.reflector_params,
+                                            rng=rng, **_scanner(self.lidar))
+            state.localizer.initialize(fix.pose, (cov + cov.T) / 2)
+        state.pose = self._track(observation, state)
+        state.perception = PeoplePerception(self.occupancy, self.lidar, gap=self.params.scan_gap,
+                                            body_radius=self.params.person_radius)
+        state.phase = "plan"
+        return np.zeros(2)
+
+    def _plan(self, observation: dict[str, np.ndarray], state: NavigatorState) -> np.ndarray:
+        goal = np.asarray(observation["goal"], float)
+        planner = self.planner
+        if state.replans and len(state.obstacles):
+            planner = GlobalPlanner(self._map_with(state.obstacles), CHASSIS_RADIUS, self.params.plan_margin)
+        try:
+            state.path = planner.plan(state.pose, goal)
+        except NoPathError as err:
+            if planner is self.planner:
+                state.phase, state.reason = "refused", str(err)
+                return np.zeros(2)
+            state.path = self.planner.plan(state.pose, goal)  # the seen obstacles close every way: try the map's
+        state.best_distance, state.last_progress_time = math.inf, state.time
+        state.phase = "follow"
+        return np.zeros(2)
+
+    def _follow(self, observation: dict[str, np.ndarray], state: NavigatorState) -> np.ndarray:
+        goal = np.asarray(observation["goal"], float)
+        self._perceive(observation, state)
+        distance = float(np.hypot(*(goal[:2] - state.pose[:2])))
+        if distance < self.params.dock_distance:
+            state.phase = "dock"
+            state.docking = GoToPoseController(**self.dock_kwargs)
+            return np.zeros(2)
+        remaining = self._remaining(state)
+        if remaining < state.best_distance - self.params.progress_step:
+            state.best_distance, state.last_progress_time = remaining, state.time
+        elif state.time - state.last_progress_time > self.params.stuck_time:
+            state.replans += 1
+            state.phase = "plan"
+            return np.zeros(2)
+        plan = self.local.command(state.pose, state.twist, state.path.waypoints, goal, state.obstacles, state.people)
+        state.reason = plan.reason
+        return plan.twist
+
+    def _dock(self, observation: dict[str, np.ndarray], state: NavigatorState) -> np.ndarray:
+        goal = np.asarray(observation["goal"], float)
+        self._perceive(observation, state)
+        command = state.docking.command(state.pose, goal)
+        if command[0] != 0.0 and self._blocked(state, command):
+            state.reason = "docking: halted, something unmapped is in the way"
+            return np.zeros(2)
+        if float(np.hypot(*(goal[:2] - state.pose[:2]))) > 2.0 * self.params.dock_distance:
+            state.phase = "plan"  # pushed away (or the estimate jumped): plan again
+        return command
+
+    def _stand(self, observation: dict[str, np.ndarray], state: NavigatorState) -> np.ndarray:
+        return np.zeros(2)
+
+    # -- helpers ------------------------------------------------------------------------------------
+    def _perceive(self, observation: dict[str, np.ndarray], state: NavigatorState) -> None:
+        """Update the people tracks and split the scan's unexplained points into obstacles and people."""
+        tracks = state.perception.update(np.asarray(observation["lidar"], float), state.pose, self.control_dt)
+        points = state.perception.obstacle_points()
+        state.people = []
+        if self.params.predict_people:
+            for track in tracks:
+                if track.confirmed and track.speed > self.params.moving_speed:
+                    state.people.append((track.position.copy(), track.velocity.copy(), self.params.person_radius))
+            if state.people and len(points):
+                centres = np.array([p[0] for p in state.people])
+                near = np.hypot(*(points[:, None, :] - centres[None]).transpose(2, 0, 1)).min(axis=1)
+                points = points[near > self.params.person_radius + 0.2]
+        state.obstacles = points
+
+    def _remaining(self, state: NavigatorState) -> float:
+        """Distance still to go along the path from the point of it nearest the robot, m."""
+        waypoints = state.path.waypoints
+        legs = np.hypot(*np.diff(waypoints, axis=0).T)
+        if not len(legs):
+            return float(np.hypot(*(waypoints[-1] - state.pose[:2])))
+        a, b = waypoints[:-1], waypoints[1:]
+        ab = b - a
+        t = np.clip(np.einsum("ij,ij->i", state.pose[:2] - a, ab) / np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-12),
+                    0.0, 1.0)
+        gaps = np.hypot(*(a + t[:, None] * ab - state.pose[:2]).T)
+        k = int(np.argmin(gaps))
+        return float(gaps[k] + (1.0 - t[k]) * legs[k] + legs[k + 1:].sum())
+
+    def _blocked(self, state: NavigatorState, command: np.ndarray) -> bool:
+        """Whether an unexplained point or a person lies within the chassis' radius of the docking leg's next
+        0.5 m in the commanded direction."""
+        theta = state.pose[2]
+        ahead = state.pose[:2] + math.copysign(0.5, command[0]) * np.array([math.cos(theta), math.sin(theta)])
+        points = [state.obstacles] + [p[0][None] for p in state.people]
+        points = np.concatenate(points) if points else np.zeros((0, 2))
+        if not len(points):
+            return False
+        a, ab = state.pose[:2], ahead - state.pose[:2]
+        t = np.clip((points - a) @ ab / float(ab @ ab), 0.0, 1.0)
+        return bool((np.hypot(*(a + t[:, None] * ab - points).T) < CHASSIS_RADIUS + 0.05).any())
+
+    def _map_with(self, points: np.ndarray) -> OccupancyMap:
+        """The robot's map with the cells of ``points`` (map frame, m) marked occupied."""
+        grid = self.occupancy.grid.copy()
+        cells = self.occupancy.world_to_cell(points)
+        rows, cols = grid.shape
+        inside = (cells[:, 0] >= 0) & (cells[:, 0] < rows) & (cells[:, 1] >= 0) & (cells[:, 1] < cols)
+        grid[cells[inside, 0], cells[inside, 1]] = OCCUPIED
+        return OccupancyMap(grid, self.occupancy.resolution, self.occupancy.origin)
+
+
+def make_navigator(env: gym.Env, seed: int = 0, predict_people: bool = True, **kwargs: Any) -> Navigator:
+    """The navigator for an Approach-v0 env, from the files it publishes (``predict_people``: see
+    :class:`NavigatorParams`; further kwargs: ``amcl``, ``reflector`` overrides)."""
+    occupancy, landmarks, lidar = _prior(env)
+    return Navigator(env.observation_space, env.action_space, occupancy, landmarks, lidar, env.unwrapped.control_dt,
+                     NavigatorParams(predict_people=predict_people), seed=seed, **kwargs)
+
+
+def make_navigator_static(env: gym.Env, seed: int = 0, **kwargs: Any) -> Navigator:
+    """The navigator with people treated as static obstacles (the comparison of the prediction)."""
+    return make_navigator(env, seed=seed, predict_people=False, **kwargs)
+
+
+def make_dead_reckoning_navigator(env: gym.Env, seed: int = 0, **kwargs: Any) -> Navigator:
+    """The navigator on the global fix and wheel odometry alone (dead reckoning, for scale)."""
+    occupancy, landmarks, lidar = _prior(env)
+    return Navigator(env.observation_space, env.action_space, occupancy, landmarks, lidar, env.unwrapped.control_dt,
+                     NavigatorParams(localization="odometry"), seed=seed, **kwargs)
+
+
+__all__ = ["LOCALIZATION_MODES", "Navigator", "NavigatorParams", "NavigatorState", "make_dead_reckoning_navigator",
+           "make_navigator", "make_navigator_static"]

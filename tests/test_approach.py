@@ -1,0 +1,178 @@
+"""Approach-v0: the task's rules (start, prior, goal, people, unmapped boxes, metrics) and the navigator."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import mobimanip
+from mobimanip import policies
+from mobimanip.protocol import test_seeds
+from mobimanip.training.evaluate import run_episode
+from mobimanip.training.results import wilson_interval
+
+ENV_ID = "mobimanip/Approach-v0"
+OFFICE = Path(mobimanip.__file__).parent / "scenarios" / "office_l.yaml"
+
+
+def _rollout(env: gym.Env, seed: int, steps: int) -> list:
+    env.action_space.seed(seed)
+    obs, info = env.reset(seed=seed)
+    trace = [(obs, info["true_pose"], env.unwrapped.crowd.positions.copy())]
+    for _ in range(steps):
+        obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
+        trace.append((obs, reward, info["true_pose"], env.unwrapped.crowd.positions.copy()))
+        if terminated or truncated:
+            break
+    return trace
+
+
+def _same(a: object, b: object) -> bool:
+    if isinstance(a, dict):
+        return a.keys() == b.keys() and all(_same(a[k], b[k]) for k in a)
+    if isinstance(a, tuple | list):
+        return len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b, strict=True))
+    return bool(np.array_equal(np.asarray(a), np.asarray(b)))
+
+
+def test_seeded_episodes_are_identical_people_included() -> None:
+    env_a, env_b = gym.make(ENV_ID), gym.make(ENV_ID)
+    try:
+        a, b = _rollout(env_a, 7, 60), _rollout(env_b, 7, 60)
+        assert _same(a, b)
+        people = np.array([step[-1] for step in a])
+        assert np.abs(people[-1] - people[0]).max() > 1.0, "the people should walk about"
+        c = _rollout(env_a, 8, 5)
+        assert not _same(a[0][2], c[0][2]), "another seed gives other people"
+    finally:
+        env_a.close()
+        env_b.close()
+
+
+def test_start_lies_in_the_corridor_and_inside_the_prior_goal_in_the_work_area() -> None:
+    env = gym.make(ENV_ID)
+    try:
+        sc = env.unwrapped.scenario
+        for seed in range(5):
+            obs, info = env.reset(seed=seed)
+            x, y, _ = info["true_pose"]
+            lo, hi = sc.approach_start_region.low, sc.approach_start_region.high
+            assert lo[0] <= x <= hi[0] and lo[1] <= y <= hi[1]
+            box = obs["start_prior"]
+            assert box[0] <= x <= box[2] and box[1] <= y <= box[3]
+            gx, gy, _ = obs["goal"]
+            wa = sc.work_area
+            assert wa.low[0] - 1e-6 <= gx <= wa.high[0] + 1e-6 and wa.low[1] - 1e-6 <= gy <= wa.high[1] + 1e-6
+            assert info["shortest_path_length"] >= math.hypot(gx - x, gy - y) - 1e-6
+            assert info["collision"] == "none" and info["spl"] == 0.0 and not info["is_success"]
+            assert env.unwrapped.time_limit > info["shortest_path_length"] / env.unwrapped.robot.max_linear_speed
+    finally:
+        env.close()
+
+
+def test_a_prior_box_that_excludes_the_true_start_is_an_error_at_construction() -> None:
+    with pytest.raises(ValueError, match="start_prior .* excludes the fixed start"):
+        gym.make(ENV_ID, start=(-8.0, 5.0, 0.0), start_prior=(-5.0, 4.0, -1.0, 6.0))
+    with pytest.raises(ValueError, match="does not contain the start region"):
+        gym.make(ENV_ID, start_prior=(-5.0, 4.0, -1.0, 6.0))
+    env = gym.make(ENV_ID, start_prior=(-14.0, 3.8, 0.0, 6.2))  # a wider box is fine
+    env.close()
+
+
+def test_driving_into_a_wall_is_a_static_collision_that_ends_the_episode() -> None:
+    env = gym.make(ENV_ID, start=(-8.0, 5.0, math.pi / 2), num_people=0, num_obstacles=0)
+    try:
+        env.reset(seed=0)
+        for _ in range(40):
+            _, reward, terminated, truncated, info = env.step(np.array([0.5, 0.0]))
+            if terminated:
+                break
+        assert terminated and info["collision"] == "static" and not info["is_success"]
+        assert reward < -5.0
+    finally:
+        env.close()
+
+
+def test_people_block_the_lidar() -> None:
+    env = gym.make(ENV_ID, num_people=3, num_obstacles=0)
+    try:
+        obs, _ = env.reset(seed=3)
+        crowd = env.unwrapped.crowd
+        pose = np.asarray(env.unwrapped.robot.pose)
+        angles = env.unwrapped.sensing.lidar.angles
+        # The beam nearest each person's bearing ends at the person (when no wall is nearer).
+        for person in crowd.positions:
+            rel = person - pose[:2]
+            distance = float(np.hypot(*rel))
+            bearing = math.atan2(rel[1], rel[0]) - pose[2]
+            k = int(np.argmin(np.abs(np.angle(np.exp(1j * (angles - bearing))))))
+            assert obs["lidar"][k] <= distance + 0.1
+    finally:
+        env.close()
+
+
+def test_progress_reward_follows_the_geodesic_distance() -> None:
+    env = gym.make(ENV_ID, num_people=0, num_obstacles=0)
+    try:
+        env.reset(seed=4)
+        total = 0.0
+        before = env.unwrapped._geodesic_distance()
+        for _ in range(8):
+            _, reward, *_ = env.step(np.array([0.0, 0.5]))  # turning on the spot: no progress
+            total += reward
+        assert abs(total) < 1e-6 + abs(before - env.unwrapped._geodesic_distance())
+    finally:
+        env.close()
+
+
+def test_works_in_a_second_building() -> None:
+    env = gym.make(ENV_ID, scenario=str(OFFICE))
+    try:
+        obs, info = env.reset(seed=1)
+        assert env.observation_space.contains(obs)
+        x, y, _ = info["true_pose"]
+        assert y < -2.5, "Approach-v0 starts in the office's corridor"
+        for _ in range(20):
+            obs, *_ = env.step(env.action_space.sample())
+        assert env.observation_space.contains(obs)
+    finally:
+        env.close()
+
+
+def _navigate(env_kwargs: dict, seeds: list[int], name: str = "navigator") -> list[dict]:
+    env = gym.make(ENV_ID, **env_kwargs)
+    try:
+        policy = policies.make(name, env)
+        return [run_episode(env, policy, s) for s in seeds]
+    finally:
+        env.close()
+
+
+def test_navigator_reaches_the_goal_without_people() -> None:
+    """The whole chain (global fix, AMCL, plan, local planner, docking) on two test seeds, nobody about."""
+    records = _navigate({"num_people": 0, "num_obstacles": 0}, list(test_seeds(2)))
+    for r in records:
+        assert r["is_success"], r
+        assert r["collision"] == "none"
+        assert r["position_error"] < 0.10 and r["heading_error"] < math.radians(5)
+        assert r["path_length"] < 1.3 * r["shortest_path_length"]
+
+
+@pytest.mark.slow
+def test_navigator_success_over_test_seeds_with_people_and_boxes() -> None:
+    """20 test seeds with the defaults (3 people, 2 boxes): success >= 0.95 is the target (issue); the lower
+    Wilson bound of the observed rate must stay above 0.75, and there are no static collisions."""
+    records = _navigate({}, list(test_seeds(20, offset=200)))
+    wins = sum(r["is_success"] for r in records)
+    assert wilson_interval(wins, len(records))[1] >= 0.95
+    assert wilson_interval(wins, len(records))[0] >= 0.75
+    assert not any(r["collision"] == "static" for r in records)
+
+
+def test_navigator_in_the_second_building() -> None:
+    records = _navigate({"scenario": str(OFFICE), "num_people": 2}, list(test_seeds(1, offset=300)))
+    assert records[0]["is_success"], records[0]
