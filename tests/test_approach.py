@@ -88,7 +88,7 @@ def test_driving_into_a_wall_is_a_static_collision_that_ends_the_episode() -> No
     try:
         env.reset(seed=0)
         for _ in range(40):
-            _, reward, terminated, truncated, info = env.step(np.array([0.5, 0.0]))
+            _, reward, terminated, _truncated, info = env.step(np.array([0.5, 0.0]))
             if terminated:
                 break
         assert terminated and info["collision"] == "static" and not info["is_success"]
@@ -134,7 +134,7 @@ def test_works_in_a_second_building() -> None:
     try:
         obs, info = env.reset(seed=1)
         assert env.observation_space.contains(obs)
-        x, y, _ = info["true_pose"]
+        _x, y, _ = info["true_pose"]
         assert y < -2.5, "Approach-v0 starts in the office's corridor"
         for _ in range(20):
             obs, *_ = env.step(env.action_space.sample())

@@ -468,7 +468,7 @@ class ApproachEnv(MobimanipEnv):
     # -- helpers ----------------------------------------------------------------------------------
     def _geodesic_distance(self) -> float:
         """Geodesic distance from the robot to the goal on the inflated map with the unmapped boxes, m."""
-        value = float(self._geodesic.distance(self.robot.pose[:2]))
+        value = self._geodesic.lookup(float(self.robot.pose[0]), float(self.robot.pose[1]))
         return value if math.isfinite(value) else self._distance
 
     def _update_person_distance(self) -> None:

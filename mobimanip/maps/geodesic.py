@@ -137,6 +137,7 @@ class GeodesicField:
         self.goal_cell = goal_cell
         self.cell_distance = distance.reshape(geodesic.occupancy.shape)
         self._predecessors = predecessors
+        self._table: np.ndarray | None = None
 
     def distance(self, xy: np.ndarray) -> np.ndarray:
         """Path length from map-frame points ``(..., 2)`` to the goal, metres.
@@ -147,6 +148,20 @@ class GeodesicField:
         """
         cells, offset = self._map.entry(xy)
         return self.cell_distance[cells[..., 0], cells[..., 1]] + offset
+
+    def lookup(self, x: float, y: float) -> float:
+        """:meth:`distance` of one map-frame point (m) from a table of the cells, in a few microseconds (an env
+        step asks it once): the value of the point's cell, whose way in from a non-traversable cell starts at
+        the cell's centre instead of the point (a difference of at most half a cell diagonal)."""
+        if self._table is None:
+            xs, ys = self._map.centres
+            cells, offset = self._map.entry(np.stack([xs, ys], axis=-1))
+            self._table = self.cell_distance[cells[..., 0], cells[..., 1]] + offset
+        occupancy = self._map.occupancy
+        rows, cols = occupancy.shape
+        col = min(max(math.floor((x - occupancy.origin[0]) / occupancy.resolution), 0), cols - 1)
+        row = min(max(math.floor((y - occupancy.origin[1]) / occupancy.resolution), 0), rows - 1)
+        return float(self._table[row, col])
 
     def length(self, start_xy: np.ndarray) -> float:
         """:meth:`distance` of one map-frame point ``(2,)``, metres (``inf`` when not connected)."""

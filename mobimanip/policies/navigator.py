@@ -38,11 +38,18 @@ from mobimanip.classical.amcl import AMCLParams
 from mobimanip.classical.global_localization import GlobalSearchParams, free_cells_in_box, localize_in_box
 from mobimanip.classical.global_planner import GlobalPath, GlobalPlanner, NoPathError
 from mobimanip.classical.likelihood_field import LikelihoodField
-from mobimanip.classical.local_planner import LocalPlanner, LocalPlannerParams, Person
+from mobimanip.classical.local_planner import (
+    LocalPlanner,
+    LocalPlannerParams,
+    Person,
+    point_along,
+    project_onto_polyline,
+)
 from mobimanip.classical.navigation import GoToPoseController
+from mobimanip.classical.obstacle_memory import ObstacleMemory
 from mobimanip.classical.people_tracking import PeoplePerception
 from mobimanip.classical.reflector_amcl import ReflectorAMCL, ReflectorAMCLParams
-from mobimanip.geometry import compose, inverse
+from mobimanip.geometry import compose, inverse, wrap_angle
 from mobimanip.lidar_info import LidarInfo
 from mobimanip.maps import OCCUPIED, Landmarks, OccupancyMap
 from mobimanip.maps.clearance import ClearanceMap
@@ -76,6 +83,8 @@ class NavigatorParams:
         moving_speed: a tracked cluster faster than this (m/s) is a person walking, slower ones are obstacles.
         person_radius: the radius given to a tracked person (m): a body's half width at the lidar's height.
         scan_gap: the clustering distance (m); the 1-degree scan's beams are 0.17 m apart at 10 m.
+        shim_angle: the path direction more than this off the heading (rad): turn on the spot first (nav2's
+            RotationShimController, whose default is 0.785 rad), down to a quarter of it.
         global_search: the global localization's settings.
         local: the local planner's settings (speeds default to the env's limits).
     """
@@ -91,6 +100,7 @@ class NavigatorParams:
     moving_speed: float = 0.25
     person_radius: float = 0.25
     scan_gap: float = 0.25
+    shim_angle: float = math.radians(45.0)
     global_search: GlobalSearchParams = field(default_factory=GlobalSearchParams)
     local: LocalPlannerParams | None = None
 
@@ -115,11 +125,13 @@ class NavigatorState:
     twist: np.ndarray = field(default_factory=lambda: np.zeros(2))
     path: GlobalPath | None = None
     perception: PeoplePerception | None = None
+    memory: ObstacleMemory | None = None
     docking: GoToPoseController | None = None
     time: float = 0.0
     best_distance: float = math.inf
     last_progress_time: float = 0.0
     replans: int = 0
+    turning: bool = False
     reason: str = ""
     people: list[Person] = field(default_factory=list)
     obstacles: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
@@ -230,6 +242,7 @@ class Navigator(Policy):
         state.pose = self._track(observation, state)
         state.perception = PeoplePerception(self.occupancy, self.lidar, gap=self.params.scan_gap,
                                             body_radius=self.params.person_radius)
+        state.memory = ObstacleMemory(self.lidar)
         state.phase = "plan"
         return np.zeros(2)
 
@@ -264,6 +277,9 @@ class Navigator(Policy):
             state.replans += 1
             state.phase = "plan"
             return np.zeros(2)
+        rotation = self._rotation_shim(state)
+        if rotation is not None:
+            return rotation
         plan = self.local.command(state.pose, state.twist, state.path.waypoints, goal, state.obstacles, state.people)
         state.reason = plan.reason
         return plan.twist
@@ -292,11 +308,41 @@ class Navigator(Policy):
             for track in tracks:
                 if track.confirmed and track.speed > self.params.moving_speed:
                     state.people.append((track.position.copy(), track.velocity.copy(), self.params.person_radius))
-            if state.people and len(points):
-                centres = np.array([p[0] for p in state.people])
-                near = np.hypot(*(points[:, None, :] - centres[None]).transpose(2, 0, 1)).min(axis=1)
-                points = points[near > self.params.person_radius + 0.2]
-        state.obstacles = points
+        # The points stay obstacles either way: a track is not always a person (a box's cluster, seen from a
+        # moving robot, can look as if it moved), and where someone stands now is not free now. The memory keeps
+        # what the scanner's blind radius hides as the robot comes close.
+        state.obstacles = state.memory.update(points, np.asarray(observation["lidar"], float), state.pose, state.time)
+
+    def _rotation_shim(self, state: NavigatorState) -> np.ndarray | None:
+        """Turn on the spot towards the path first when it leaves more than ``shim_angle`` off the heading (nav2's
+        RotationShimController: a sampling planner that must turn a long way finds standing still as good as a
+        slow arc), if the chassis' turning circle is clear of the map, the unexplained points and the people;
+        None hands over to the local planner."""
+        p = self.params
+        carrot = point_along(state.path.waypoints, float(project_onto_polyline(state.pose[:2],
+                                                                                state.path.waypoints)[1]) + 1.0)
+        error = float(wrap_angle(math.atan2(carrot[1] - state.pose[1], carrot[0] - state.pose[0]) - state.pose[2]))
+        if abs(error) <= p.shim_angle and not (state.turning and abs(error) > p.shim_angle / 4):
+            state.turning = False
+            return None
+        reach = CHASSIS_RADIUS + 0.05
+        points = np.concatenate([state.obstacles.reshape(-1, 2), *(person[0][None] for person in state.people)])
+        clear = float(self.local.clearance.clearance(state.pose[:2])) >= reach and not (
+            len(points) and (np.hypot(*(points - state.pose[:2]).T) < reach + p.person_radius).any())
+        if not clear:
+            state.turning = False
+            return None
+        state.turning = True
+        lp = self.local_params
+        w0 = float(state.twist[1])
+        target = math.copysign(min(lp.max_angular_speed, math.sqrt(2.0 * lp.angular_accel * abs(error)),
+                                   abs(error) / self.control_dt), error)
+        step = lp.angular_accel * self.control_dt
+        omega = w0 + float(np.clip(target - w0, -step, step))
+        v0 = float(state.twist[0])
+        v = v0 - math.copysign(min(abs(v0), lp.linear_accel * self.control_dt), v0)
+        state.reason = f"rotation shim: turning {math.degrees(error):.0f} deg towards the path"
+        return np.array([v, omega])
 
     def _remaining(self, state: NavigatorState) -> float:
         """Distance still to go along the path from the point of it nearest the robot, m."""

@@ -257,8 +257,15 @@ class Crowd:
         self._unit[i], self._length[i] = 0.0, 0.0
         draws = self._goal_points[rng.integers(len(self._goal_points), size=GOAL_TRIES)]
         far = draws[np.hypot(*(draws - here).T) >= MIN_GOAL_DISTANCE]
-        goal = next((g for g in far if self.clearance_map.segment_clearance(here, g, GOAL_LINE_STEP) >= self.radius),
-                    None)
+        goal = None
+        if len(far):  # every draw's straight line in one look-up, sampled at GOAL_LINE_STEP or finer
+            lengths = np.hypot(*(far - here).T)
+            n = max(math.ceil(float(lengths.max()) / GOAL_LINE_STEP), 1)
+            s = np.linspace(0.0, 1.0, n + 1)[:, None, None]
+            line = here + s * (far - here)  # (n + 1, draws, 2)
+            bound = self.clearance_map.clearance_at(line[..., 0], line[..., 1]).min(axis=0) - 0.5 * lengths / n
+            clear = np.flatnonzero(bound >= self.radius)
+            goal = far[clear[0]] if len(clear) else None
         if goal is None and len(far):
             # None is in sight: walk toward the first draw as far as its line stays clear (one look-up).
             step = 0.5 * self.clearance_map.occupancy.resolution
