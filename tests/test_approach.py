@@ -75,7 +75,7 @@ def test_start_lies_in_the_corridor_and_inside_the_prior_goal_in_the_work_area()
 
 
 def test_a_prior_box_that_excludes_the_true_start_is_an_error_at_construction() -> None:
-    with pytest.raises(ValueError, match="start_prior .* excludes the fixed start"):
+    with pytest.raises(ValueError, match=r"start_prior .* excludes the fixed start"):
         gym.make(ENV_ID, start=(-8.0, 5.0, 0.0), start_prior=(-5.0, 4.0, -1.0, 6.0))
     with pytest.raises(ValueError, match="does not contain the start region"):
         gym.make(ENV_ID, start_prior=(-5.0, 4.0, -1.0, 6.0))

@@ -291,23 +291,7 @@ class LocalPlanner:
         if len(path_xy) == 0:
             raise ValueError("path_xy must hold at least one (x, y) waypoint, got none")
         samples = self._window(twist, float(np.hypot(*(goal[:2] - pose[:2]))))
-        poses = unicycle_step(pose, samples[:, None, :], self.times)  # (s, t, 3)
-        centres = self._disc_centres(poses)  # (s, t, n, 2)
-
-        tree = self._obstacle_tree(pose, obstacles_xy)
-        gaps = self._obstacle_gaps(centres, tree)  # (s, t, n)
-        now = self._obstacle_gaps(self._disc_centres(pose), tree)  # (n,)
-        ok = np.all(gaps >= np.minimum(p.obstacle_margin, np.maximum(now, 0.0)), axis=(1, 2))
-        people_gap = np.full(len(samples), np.inf)
-        if len(people):
-            positions = np.array([person[0] for person in people], float).reshape(-1, 2)
-            velocities = np.array([person[1] for person in people], float).reshape(-1, 2)
-            radii = np.array([person[2] for person in people], float) + self.discs[:, 2][:, None]  # (n, P)
-            future = positions + self.times[:, None, None] * velocities  # (t, P, 2)
-            gap = np.hypot(*np.moveaxis(centres[:, :, :, None] - future[None, :, None], -1, 0)) - radii  # (s,t,n,P)
-            gap_now = np.hypot(*np.moveaxis(self._disc_centres(pose)[:, None] - positions, -1, 0)) - radii  # (n, P)
-            ok &= np.all(gap >= np.minimum(p.people_margin, np.maximum(gap_now, 0.0)), axis=(1, 2, 3))
-            people_gap = gap.min(axis=(1, 2, 3))
+        poses, gaps, ok, people_gap = self._check(pose, samples, obstacles_xy, people)
         if not ok.any():
             return LocalPlan(self._brake(twist), False, "no collision-free rollout in the dynamic window: braking")
 
@@ -329,6 +313,38 @@ class LocalPlanner:
         chosen = samples[ok][best]
         return LocalPlan(chosen.copy(), True, f"best of {int(ok.sum())}/{len(samples)} collision-free rollouts",
                          {name: float(cost[best]) for name, cost in critics.items()}, poses[ok][best])
+
+    def _check(self, pose: np.ndarray, samples: np.ndarray, obstacles_xy: np.ndarray | None,
+               people: Sequence[Person]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Roll the twists ``samples (s, 2)`` out from ``pose``; returns their poses ``(s, t, 3)``, the footprint
+        discs' gaps to the map and the scan points ``(s, t, n)``, which are collision-free ``(s,)`` and their
+        smallest gap to a person ``(s,)`` (``inf`` without people)."""
+        p = self.params
+        poses = unicycle_step(pose, samples[:, None, :], self.times)  # (s, t, 3)
+        centres = self._disc_centres(poses)  # (s, t, n, 2)
+
+        tree = self._obstacle_tree(pose, obstacles_xy)
+        gaps = self._obstacle_gaps(centres, tree)  # (s, t, n)
+        now = self._obstacle_gaps(self._disc_centres(pose), tree)  # (n,)
+        ok = np.all(gaps >= np.minimum(p.obstacle_margin, np.maximum(now, 0.0)), axis=(1, 2))
+        people_gap = np.full(len(samples), np.inf)
+        if len(people):
+            positions = np.array([person[0] for person in people], float).reshape(-1, 2)
+            velocities = np.array([person[1] for person in people], float).reshape(-1, 2)
+            radii = np.array([person[2] for person in people], float) + self.discs[:, 2][:, None]  # (n, P)
+            future = positions + self.times[:, None, None] * velocities  # (t, P, 2)
+            gap = np.hypot(*np.moveaxis(centres[:, :, :, None] - future[None, :, None], -1, 0)) - radii  # (s,t,n,P)
+            gap_now = np.hypot(*np.moveaxis(self._disc_centres(pose)[:, None] - positions, -1, 0)) - radii  # (n, P)
+            ok &= np.all(gap >= np.minimum(p.people_margin, np.maximum(gap_now, 0.0)), axis=(1, 2, 3))
+            people_gap = gap.min(axis=(1, 2, 3))
+        return poses, gaps, ok, people_gap
+
+    def is_safe(self, pose: np.ndarray, twist: np.ndarray, obstacles_xy: np.ndarray | None = None,
+                people: Sequence[Person] = ()) -> bool:
+        """Whether holding ``twist`` ``(v, omega)`` from the map-frame ``pose`` over the horizon keeps the margins
+        from the map, the scan points and the predicted people (the check :meth:`command` applies)."""
+        pose, twist = np.asarray(pose, float).reshape(3), np.asarray(twist, float).reshape(1, 2)
+        return bool(self._check(pose, twist, obstacles_xy, people)[2][0])
 
     def _brake(self, twist: np.ndarray) -> np.ndarray:
         """The twist one period of maximum deceleration closer to a standstill."""

@@ -14,7 +14,7 @@ One episode runs through a table of phases, each a handler that returns the twis
   path among the scan's unexplained points; with ``predict_people`` the moving clusters are tracked by
   constant-velocity Kalman filters (:mod:`~mobimanip.classical.people_tracking`) and the rollouts are scored
   against their predicted positions; without it every unexplained point is a static obstacle. No progress for
-  ``stuck_time`` seconds: replan;
+  ``stuck_time`` seconds: replan, and the next time back up ``backup_distance`` first (``recover``);
 * ``dock``: within ``dock_distance`` of the goal, :class:`~mobimanip.classical.navigation.GoToPoseController`
   turns, drives and turns onto the goal pose and stops (guarded: it halts while an unexplained point is in the
   way);
@@ -57,6 +57,9 @@ from mobimanip.policies.base import Policy
 from mobimanip.policies.dead_reckoning import CHASSIS_RADIUS
 from mobimanip.policies.localizing import DOCKING_AMCL, _prior, _scanner
 
+#: The local planner may back up at up to this speed, m/s.
+REVERSE_SPEED = 0.15
+
 #: How the navigator keeps its pose after the global fix.
 LOCALIZATION_MODES = ("reflector-amcl", "odometry")
 
@@ -83,6 +86,7 @@ class NavigatorParams:
         moving_speed: a tracked cluster faster than this (m/s) is a person walking, slower ones are obstacles.
         person_radius: the radius given to a tracked person (m): a body's half width at the lidar's height.
         scan_gap: the clustering distance (m); the 1-degree scan's beams are 0.17 m apart at 10 m.
+        backup_distance: how far the recovery backs up when the robot is stuck a second time, m.
         shim_angle: the path direction more than this off the heading (rad): turn on the spot first (nav2's
             RotationShimController, whose default is 0.785 rad), down to a quarter of it.
         global_search: the global localization's settings.
@@ -101,6 +105,7 @@ class NavigatorParams:
     person_radius: float = 0.25
     scan_gap: float = 0.25
     shim_angle: float = math.radians(45.0)
+    backup_distance: float = 0.4
     global_search: GlobalSearchParams = field(default_factory=GlobalSearchParams)
     local: LocalPlannerParams | None = None
 
@@ -108,7 +113,7 @@ class NavigatorParams:
         if self.localization not in LOCALIZATION_MODES:
             raise ValueError(f"localization must be one of {list(LOCALIZATION_MODES)}, got {self.localization!r}")
         for name in ("dock_distance", "dock_position_tolerance", "dock_heading_tolerance", "stuck_time",
-                     "progress_step", "person_radius", "scan_gap"):
+                     "progress_step", "person_radius", "scan_gap", "shim_angle", "backup_distance"):
             value = getattr(self, name)
             if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
                 raise ValueError(f"NavigatorParams.{name} must be a positive number, got {value!r}")
@@ -131,6 +136,8 @@ class NavigatorState:
     best_distance: float = math.inf
     last_progress_time: float = 0.0
     replans: int = 0
+    recovery_start: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    recovery_time: float = 0.0
     turning: bool = False
     reason: str = ""
     people: list[Person] = field(default_factory=list)
@@ -169,8 +176,11 @@ class Navigator(Policy):
         self.field = LikelihoodField(occupancy, a.sigma_hit, a.z_hit, a.z_rand, a.laser_likelihood_max_dist,
                                      lidar.range_max)
         v_max, w_max = float(action_space.high[0]), float(action_space.high[1])
-        self.local_params = self.params.local or LocalPlannerParams(max_linear_speed=v_max, max_angular_speed=w_max,
-                                                                    dt=self.control_dt)
+        # A slow reverse lets the robot back away from an unmapped box it stopped in front of (it cannot turn
+        # there: its turning circle would touch the box).
+        self.local_params = self.params.local or LocalPlannerParams(
+            max_linear_speed=v_max, min_linear_speed=-min(v_max, REVERSE_SPEED), max_angular_speed=w_max,
+            dt=self.control_dt)
         self.local = LocalPlanner(self.local_params, ClearanceMap(occupancy))
         self.planner = GlobalPlanner(occupancy, CHASSIS_RADIUS, self.params.plan_margin)
         self.dock_kwargs = {"max_linear_speed": min(v_max, 0.3), "max_angular_speed": min(w_max, 0.6),
@@ -179,8 +189,8 @@ class Navigator(Policy):
         GoToPoseController(**self.dock_kwargs)  # validate now, not mid-episode
         self._prior_cells: dict[tuple[float, ...], np.ndarray] = {}
         self.phases: dict[str, Callable[[dict[str, np.ndarray], NavigatorState], np.ndarray]] = {
-            "localize": self._localize, "plan": self._plan, "follow": self._follow, "dock": self._dock,
-            "refused": self._stand,
+            "localize": self._localize, "plan": self._plan, "follow": self._follow, "recover": self._recover,
+            "dock": self._dock, "refused": self._stand,
         }
 
     def new_state(self) -> NavigatorState:
@@ -274,8 +284,10 @@ class Navigator(Policy):
         if remaining < state.best_distance - self.params.progress_step:
             state.best_distance, state.last_progress_time = remaining, state.time
         elif state.time - state.last_progress_time > self.params.stuck_time:
+            # Stuck: replan with what the scan showed; stuck again, back away first (nav2's BackUp recovery).
             state.replans += 1
-            state.phase = "plan"
+            state.phase = "plan" if state.replans % 2 else "recover"
+            state.recovery_start, state.recovery_time = state.pose.copy(), state.time
             return np.zeros(2)
         rotation = self._rotation_shim(state)
         if rotation is not None:
@@ -294,6 +306,21 @@ class Navigator(Policy):
         if float(np.hypot(*(goal[:2] - state.pose[:2]))) > 2.0 * self.params.dock_distance:
             state.phase = "plan"  # pushed away (or the estimate jumped): plan again
         return command
+
+    def _recover(self, observation: dict[str, np.ndarray], state: NavigatorState) -> np.ndarray:
+        """Back straight up by ``backup_distance`` at the reverse speed while that stays collision-free (for at
+        most twice the time it takes), then plan again."""
+        self._perceive(observation, state)
+        back = np.array([-REVERSE_SPEED, 0.0])
+        moved = float(np.hypot(*(state.pose[:2] - state.recovery_start[:2])))
+        overdue = state.time - state.recovery_time > 2.0 * self.params.backup_distance / -back[0]
+        if moved >= self.params.backup_distance or overdue or not self.local.is_safe(
+                state.pose, back, state.obstacles, state.people):
+            state.phase = "plan"
+            state.reason = f"recovery: backed up {moved:.2f} m"
+            return np.zeros(2)
+        state.reason = "recovery: backing up"
+        return back
 
     def _stand(self, observation: dict[str, np.ndarray], state: NavigatorState) -> np.ndarray:
         return np.zeros(2)
