@@ -95,7 +95,7 @@ def test_training_config_env_kwargs_build_their_env() -> None:
             seen.add(key)
             env = gym.make(env_id, **kwargs)
             env.close()
-    assert len(seen) == 3  # Localization-v0, TrackGrasp-v0 state and detection
+    assert len(seen) == 4  # Localization-v0, Approach-v0, TrackGrasp-v0 state and detection
 
 
 def test_a_training_config_with_a_bad_key_names_it_and_the_close_match(tmp_path) -> None:

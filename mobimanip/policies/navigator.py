@@ -120,7 +120,7 @@ class NavigatorParams:
 
 
 @dataclass
-class NavigatorState:
+class ApproachState:
     """Per-episode state of one env."""
 
     phase: str = "localize"
@@ -188,24 +188,24 @@ class Navigator(Policy):
                             "heading_tolerance": self.params.dock_heading_tolerance, "redrive_factor": 2.0}
         GoToPoseController(**self.dock_kwargs)  # validate now, not mid-episode
         self._prior_cells: dict[tuple[float, ...], np.ndarray] = {}
-        self.phases: dict[str, Callable[[dict[str, np.ndarray], NavigatorState], np.ndarray]] = {
+        self.phases: dict[str, Callable[[dict[str, np.ndarray], ApproachState], np.ndarray]] = {
             "localize": self._localize, "plan": self._plan, "follow": self._follow, "recover": self._recover,
             "dock": self._dock, "refused": self._stand,
         }
 
-    def new_state(self) -> NavigatorState:
-        return NavigatorState()
+    def new_state(self) -> ApproachState:
+        return ApproachState()
 
     def phase(self, env_index: int = 0) -> str | None:
         """The phase of env ``env_index``'s episode (None before its first step)."""
         return self._states[env_index].phase if env_index < len(self._states) else None
 
-    def state(self, env_index: int = 0) -> NavigatorState | None:
+    def state(self, env_index: int = 0) -> ApproachState | None:
         """The per-episode state of env ``env_index`` (path, people, obstacles, phase, reason), for plots."""
         return self._states[env_index] if env_index < len(self._states) else None
 
     # -- the step -----------------------------------------------------------------------------------
-    def act(self, observation: dict[str, np.ndarray], state: NavigatorState) -> np.ndarray:
+    def act(self, observation: dict[str, np.ndarray], state: ApproachState) -> np.ndarray:
         for key in ("odometry", "goal", "start_prior"):
             if not np.isfinite(observation[key]).all():
                 raise ValueError(f"observation[{key!r}] is not finite: {observation[key]}")
@@ -221,7 +221,7 @@ class Navigator(Policy):
         state.time += self.control_dt
         return state.twist
 
-    def _track(self, observation: dict[str, np.ndarray], state: NavigatorState) -> np.ndarray:
+    def _track(self, observation: dict[str, np.ndarray], state: ApproachState) -> np.ndarray:
         """The map-frame pose estimate after this observation."""
         if state.localizer is None:  # dead reckoning from the global fix
             return compose(state.fix, np.asarray(observation["odometry"], float))
@@ -232,7 +232,7 @@ class Navigator(Policy):
         return state.localizer.estimate()[0]
 
     # -- phases -------------------------------------------------------------------------------------
-    def _localize(self, observation: dict[str, np.ndarray], state: NavigatorState) -> np.ndarray:
+    def _localize(self, observation: dict[str, np.ndarray], state: ApproachState) -> np.ndarray:
         prior = tuple(float(v) for v in observation["start_prior"])
         if prior not in self._prior_cells:
             self._prior_cells[prior] = free_cells_in_box(self.occupancy, prior[:2], prior[2:])
@@ -256,7 +256,7 @@ class Navigator(Policy):
         state.phase = "plan"
         return np.zeros(2)
 
-    def _plan(self, observation: dict[str, np.ndarray], state: NavigatorState) -> np.ndarray:
+    def _plan(self, observation: dict[str, np.ndarray], state: ApproachState) -> np.ndarray:
         goal = np.asarray(observation["goal"], float)
         planner = self.planner
         if state.replans and len(state.obstacles):
@@ -272,7 +272,7 @@ class Navigator(Policy):
         state.phase = "follow"
         return np.zeros(2)
 
-    def _follow(self, observation: dict[str, np.ndarray], state: NavigatorState) -> np.ndarray:
+    def _follow(self, observation: dict[str, np.ndarray], state: ApproachState) -> np.ndarray:
         goal = np.asarray(observation["goal"], float)
         self._perceive(observation, state)
         distance = float(np.hypot(*(goal[:2] - state.pose[:2])))
@@ -296,7 +296,7 @@ class Navigator(Policy):
         state.reason = plan.reason
         return plan.twist
 
-    def _dock(self, observation: dict[str, np.ndarray], state: NavigatorState) -> np.ndarray:
+    def _dock(self, observation: dict[str, np.ndarray], state: ApproachState) -> np.ndarray:
         goal = np.asarray(observation["goal"], float)
         self._perceive(observation, state)
         command = state.docking.command(state.pose, goal)
@@ -307,7 +307,7 @@ class Navigator(Policy):
             state.phase = "plan"  # pushed away (or the estimate jumped): plan again
         return command
 
-    def _recover(self, observation: dict[str, np.ndarray], state: NavigatorState) -> np.ndarray:
+    def _recover(self, observation: dict[str, np.ndarray], state: ApproachState) -> np.ndarray:
         """Back straight up by ``backup_distance`` at the reverse speed while that stays collision-free (for at
         most twice the time it takes), then plan again."""
         self._perceive(observation, state)
@@ -322,11 +322,11 @@ class Navigator(Policy):
         state.reason = "recovery: backing up"
         return back
 
-    def _stand(self, observation: dict[str, np.ndarray], state: NavigatorState) -> np.ndarray:
+    def _stand(self, observation: dict[str, np.ndarray], state: ApproachState) -> np.ndarray:
         return np.zeros(2)
 
     # -- helpers ------------------------------------------------------------------------------------
-    def _perceive(self, observation: dict[str, np.ndarray], state: NavigatorState) -> None:
+    def _perceive(self, observation: dict[str, np.ndarray], state: ApproachState) -> None:
         """Update the people tracks and split the scan's unexplained points into obstacles and people."""
         tracks = state.perception.update(np.asarray(observation["lidar"], float), state.pose, self.control_dt)
         points = state.perception.obstacle_points()
@@ -340,7 +340,7 @@ class Navigator(Policy):
         # what the scanner's blind radius hides as the robot comes close.
         state.obstacles = state.memory.update(points, np.asarray(observation["lidar"], float), state.pose, state.time)
 
-    def _rotation_shim(self, state: NavigatorState) -> np.ndarray | None:
+    def _rotation_shim(self, state: ApproachState) -> np.ndarray | None:
         """Turn on the spot towards the path first when it leaves more than ``shim_angle`` off the heading (nav2's
         RotationShimController: a sampling planner that must turn a long way finds standing still as good as a
         slow arc), if the chassis' turning circle is clear of the map, the unexplained points and the people;
@@ -371,7 +371,7 @@ class Navigator(Policy):
         state.reason = f"rotation shim: turning {math.degrees(error):.0f} deg towards the path"
         return np.array([v, omega])
 
-    def _remaining(self, state: NavigatorState) -> float:
+    def _remaining(self, state: ApproachState) -> float:
         """Distance still to go along the path from the point of it nearest the robot, m."""
         waypoints = state.path.waypoints
         legs = np.hypot(*np.diff(waypoints, axis=0).T)
@@ -385,7 +385,7 @@ class Navigator(Policy):
         k = int(np.argmin(gaps))
         return float(gaps[k] + (1.0 - t[k]) * legs[k] + legs[k + 1:].sum())
 
-    def _blocked(self, state: NavigatorState, command: np.ndarray) -> bool:
+    def _blocked(self, state: ApproachState, command: np.ndarray) -> bool:
         """Whether an unexplained point or a person lies within the chassis' radius of the docking leg's next
         0.5 m in the commanded direction."""
         theta = state.pose[2]
@@ -428,5 +428,5 @@ def make_dead_reckoning_navigator(env: gym.Env, seed: int = 0, **kwargs: Any) ->
                      NavigatorParams(localization="odometry"), seed=seed, **kwargs)
 
 
-__all__ = ["LOCALIZATION_MODES", "Navigator", "NavigatorParams", "NavigatorState", "make_dead_reckoning_navigator",
+__all__ = ["LOCALIZATION_MODES", "Navigator", "NavigatorParams", "ApproachState", "make_dead_reckoning_navigator",
            "make_navigator", "make_navigator_static"]
