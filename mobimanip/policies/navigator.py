@@ -54,7 +54,7 @@ from mobimanip.lidar_info import LidarInfo
 from mobimanip.maps import OCCUPIED, Landmarks, OccupancyMap
 from mobimanip.maps.clearance import ClearanceMap
 from mobimanip.policies.base import Policy
-from mobimanip.policies.dead_reckoning import CHASSIS_RADIUS
+from mobimanip.policies.dead_reckoning import CHASSIS_HALF_WIDTH, CHASSIS_RADIUS
 from mobimanip.policies.localizing import DOCKING_AMCL, _prior, _scanner
 
 #: The local planner may back up at up to this speed, m/s.
@@ -257,17 +257,25 @@ class Navigator(Policy):
         return np.zeros(2)
 
     def _plan(self, observation: dict[str, np.ndarray], state: ApproachState) -> np.ndarray:
+        """A path to the goal: on the robot's map first; when replanning, on the map with the obstacles the scan
+        showed, kept the circumscribed radius away, else only the half width (a gap the robot passes driving
+        straight, the local planner's discs keep it clear), else on the map alone."""
         goal = np.asarray(observation["goal"], float)
-        planner = self.planner
+        planners = [self.planner]
         if state.replans and len(state.obstacles):
-            planner = GlobalPlanner(self._map_with(state.obstacles), CHASSIS_RADIUS, self.params.plan_margin)
-        try:
-            state.path = planner.plan(state.pose, goal)
-        except NoPathError as err:
-            if planner is self.planner:
-                state.phase, state.reason = "refused", str(err)
-                return np.zeros(2)
-            state.path = self.planner.plan(state.pose, goal)  # the seen obstacles close every way: try the map's
+            marked = self._map_with(state.obstacles)
+            planners = [GlobalPlanner(marked, CHASSIS_RADIUS, self.params.plan_margin),
+                        GlobalPlanner(marked, CHASSIS_HALF_WIDTH + self.params.plan_margin, self.params.plan_margin),
+                        self.planner]
+        for planner in planners:
+            try:
+                state.path = planner.plan(state.pose, goal)
+                break
+            except NoPathError as err:
+                state.reason = str(err)
+        else:
+            state.phase = "refused"
+            return np.zeros(2)
         state.best_distance, state.last_progress_time = math.inf, state.time
         state.phase = "follow"
         return np.zeros(2)
@@ -428,5 +436,12 @@ def make_dead_reckoning_navigator(env: gym.Env, seed: int = 0, **kwargs: Any) ->
                      NavigatorParams(localization="odometry"), seed=seed, **kwargs)
 
 
-__all__ = ["LOCALIZATION_MODES", "Navigator", "NavigatorParams", "ApproachState", "make_dead_reckoning_navigator",
-           "make_navigator", "make_navigator_static"]
+__all__ = [
+    "LOCALIZATION_MODES",
+    "ApproachState",
+    "Navigator",
+    "NavigatorParams",
+    "make_dead_reckoning_navigator",
+    "make_navigator",
+    "make_navigator_static",
+]
