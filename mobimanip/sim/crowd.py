@@ -16,7 +16,8 @@ The social model, per person and step (a sampled velocity-obstacle rule, after R
   the robot (constant-velocity prediction, comfort gaps :data:`PERSON_GAP` and :data:`ROBOT_GAP`); turning left
   costs :data:`KEEP_RIGHT` more, so two people meeting head-on both step to their right;
 * HARD constraints on the chosen step: the person's disc stays off every obstacle cell of the free-space grid
-  (clearance >= radius), never overlaps another person and never moves into the robot's disc. A step that would
+  (clearance >= radius), never overlaps another person and never moves into the robot's disc grown by the
+  robot's own step (its speed times dt: a person does not step into the path of a moving machine). A step that would
   break one is replaced by the next best candidate; standing still is always allowed. Physical assumption: a
   person who cannot step without touching someone waits (people do not push), and a robot that drives into a
   standing person is the robot's collision (the env counts it), not the person's.
@@ -66,6 +67,10 @@ RETRY_TIME = 1.0
 #: A person slower than this (m/s) for :data:`STUCK_TIME` seconds is stuck and picks a new goal.
 STUCK_SPEED = 0.2
 STUCK_TIME = 3.0
+#: Relaxation time of a walker's velocity towards the one it wants, s (Helbing & Molnar, "Social force model for
+#: pedestrian dynamics", Phys. Rev. E 51, 1995: 0.5 s): a step changes the velocity by at most the top speed
+#: times dt over this (2.8 m/s^2 at 1.4 m/s), so nobody turns on the spot from a walk.
+RELAXATION_TIME = 0.5
 #: How far ahead on its path a person aims, m.
 LOOKAHEAD = 1.0
 #: Comfort gap kept between people's discs, m, and between a person and the robot's disc, m (Hall's "intimate"
@@ -319,6 +324,13 @@ class Crowd:
         dist = np.abs(carrot)
         pref = carrot * (np.minimum(self._speed, dist / dt) / np.maximum(dist, 1e-9))  # 0 at the carrot: it stands
         cand = pref[:, None] * _CANDIDATES                         # (n, K) turned and slowed; the last stands
+        # Bounded acceleration: each candidate is reached from the current velocity by at most RELAXATION's change
+        # in one step (the last one, standing still, is the safety valve and stays as it is).
+        change = cand - self._v_z[:, None]
+        size = np.abs(change)
+        limit = self.speed_range[1] * dt / RELAXATION_TIME
+        cand = np.where(size > limit, self._v_z[:, None] + change * (limit / np.maximum(size, 1e-12)), cand)
+        cand[:, _STAND] = 0.0
         # The others (m,): every person, then the robot (if any). A person's own entry drops out by itself: its
         # offset is 0, so it is never closing in, nor is a step away from it ever "into" it.
         others, other_v = self._others, self._others_v
@@ -329,7 +341,10 @@ class Crowd:
             others[n] = robot_xy[0] + 1j * robot_xy[1]
             other_v[n] = robot_velocity[0] + 1j * robot_velocity[1]
             reach, touch = self._reach, self._touch
-            reach[n], touch[n] = (r + robot_radius + ROBOT_GAP) ** 2, r + robot_radius
+            # Nobody steps where the robot's next step could take it: its disc grown by its own step (a person does
+            # not walk into the path of a moving machine at the last moment; the robot cannot brake in 0.125 s).
+            robot_step = abs(other_v[n]) * dt
+            reach[n], touch[n] = (r + robot_radius + ROBOT_GAP + robot_step) ** 2, r + robot_radius + robot_step
         rel = others - z[:, None]                                  # (n, m) the others relative to each person
         now = np.abs(rel)
         w = cand[:, :, None] - other_v                             # (n, K, m) relative velocities
