@@ -418,12 +418,15 @@ class ApproachEnv(MobimanipEnv):
             self._collision = "person"
         if self._collision != "none":  # the bumper stops the robot where it touched
             self.robot.set_pose(before)
-        self.path_length += float(math.hypot(*(self.robot.pose[:2] - before[:2])))
-        self.sensing.odometry.update(before, self.robot.pose, self.np_random)
-        velocity = self.robot.twist[0] * np.array([math.cos(self.robot.pose[2]), math.sin(self.robot.pose[2])])
-        self.crowd.step(dt, self.np_random, self.robot.pose[:2], velocity, self.radius)
+            footprint = self.robot.footprint()
+        pose = self.robot.pose
+        self.path_length += math.hypot(pose[0] - before[0], pose[1] - before[1])
+        self.sensing.odometry.update(before, pose, self.np_random)
+        speed = float(self.robot.twist[0])
+        self.crowd.step(dt, self.np_random, pose[:2], (speed * math.cos(pose[2]), speed * math.sin(pose[2])),
+                        self.radius)
         self.time += dt
-        self._update_person_distance()
+        self._update_person_distance(footprint)
         obs = self._observe()
         still = abs(command[0]) <= 0.002 and abs(command[1]) <= 0.005
         pos_err, head_err = self._errors()
@@ -471,9 +474,9 @@ class ApproachEnv(MobimanipEnv):
         value = self._geodesic.lookup(float(self.robot.pose[0]), float(self.robot.pose[1]))
         return value if math.isfinite(value) else self._distance
 
-    def _update_person_distance(self) -> None:
+    def _update_person_distance(self, footprint: np.ndarray | None = None) -> None:
         if self.crowd.count:
-            gap = float(self.crowd.distance_to(self.robot.footprint()))
+            gap = float(self.crowd.distance_to(self.robot.footprint() if footprint is None else footprint))
             self.min_person_distance = min(self.min_person_distance, max(gap, 0.0))
 
     def _errors(self) -> tuple[float, float]:

@@ -83,7 +83,10 @@ class NavigatorParams:
         plan_margin: the global path's grid keeps the circumscribed radius plus this (m).
         stuck_time: no progress of ``progress_step`` towards the goal for this long (s) triggers a replan.
         progress_step: m.
-        moving_speed: a tracked cluster faster than this (m/s) is a person walking, slower ones are obstacles.
+        moving_speed: a person's track faster than this (m/s) is predicted to walk on, a slower one to stand.
+        walking_speed: a track that has been faster than this (m/s) is a person (the local planner keeps the
+            people margin from it, walking or standing); others are obstacles (boxes, as seen from a moving robot,
+            can seem to drift by a few tenths of a m/s).
         person_radius: the radius given to a tracked person (m): a body's half width at the lidar's height.
         scan_gap: the clustering distance (m); the 1-degree scan's beams are 0.17 m apart at 10 m.
         backup_distance: how far the recovery backs up when the robot is stuck a second time, m.
@@ -102,6 +105,7 @@ class NavigatorParams:
     stuck_time: float = 4.0
     progress_step: float = 0.1
     moving_speed: float = 0.25
+    walking_speed: float = 0.6
     person_radius: float = 0.25
     scan_gap: float = 0.25
     shim_angle: float = math.radians(45.0)
@@ -142,6 +146,7 @@ class ApproachState:
     reason: str = ""
     people: list[Person] = field(default_factory=list)
     obstacles: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    walkers: set[int] = field(default_factory=set)
 
 
 class Navigator(Policy):
@@ -340,9 +345,17 @@ class Navigator(Policy):
         points = state.perception.obstacle_points()
         state.people = []
         if self.params.predict_people:
+            # A track that has walked is a person, also once it stands (it may walk off any moment); a cluster that
+            # never walked (a box, a person who has stood since the robot came) stays an obstacle point.
             for track in tracks:
-                if track.confirmed and track.speed > self.params.moving_speed:
-                    state.people.append((track.position.copy(), track.velocity.copy(), self.params.person_radius))
+                if not track.confirmed:
+                    continue
+                moving = track.speed > self.params.moving_speed
+                if track.speed > self.params.walking_speed:
+                    state.walkers.add(track.id)
+                if track.id in state.walkers:
+                    velocity = track.velocity.copy() if moving else np.zeros(2)
+                    state.people.append((track.position.copy(), velocity, self.params.person_radius))
         # The points stay obstacles either way: a track is not always a person (a box's cluster, seen from a
         # moving robot, can look as if it moved), and where someone stands now is not free now. The memory keeps
         # what the scanner's blind radius hides as the robot comes close.
