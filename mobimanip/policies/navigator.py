@@ -33,6 +33,7 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
+from scipy.spatial import cKDTree
 
 from mobimanip.classical.amcl import AMCLParams
 from mobimanip.classical.global_localization import GlobalSearchParams, free_cells_in_box, localize_in_box
@@ -56,12 +57,23 @@ from mobimanip.maps.clearance import ClearanceMap
 from mobimanip.policies.base import Policy
 from mobimanip.policies.dead_reckoning import CHASSIS_HALF_WIDTH, CHASSIS_RADIUS
 from mobimanip.policies.localizing import DOCKING_AMCL, _prior, _scanner
+from mobimanip.robot_model import CHASSIS_SIZE
 
 #: The local planner may back up at up to this speed, m/s.
 REVERSE_SPEED = 0.15
 
 #: How the navigator keeps its pose after the global fix.
 LOCALIZATION_MODES = ("reflector-amcl", "odometry")
+
+#: A turn on the spot keeps the chassis outline this far from the map and the obstacle points, m.
+TURN_MARGIN = 0.05
+#: The chassis outline in ``base_link`` (m): its rectangle, a point every 4 cm.
+_HALF_LENGTH, _HALF_WIDTH = CHASSIS_SIZE[0] / 2, CHASSIS_SIZE[1] / 2
+CHASSIS_OUTLINE = np.concatenate(
+    [np.stack(np.broadcast_arrays(np.linspace(-_HALF_LENGTH, _HALF_LENGTH, 21), side * _HALF_WIDTH), -1)
+     for side in (-1, 1)]
+    + [np.stack(np.broadcast_arrays(end * _HALF_LENGTH, np.linspace(-_HALF_WIDTH, _HALF_WIDTH, 13)), -1)
+       for end in (-1, 1)])
 
 #: The smallest covariance the tracking filter starts with after the global fix (m, m, rad std): the search's
 #: elite can be tighter than the pose really is known.
@@ -84,9 +96,12 @@ class NavigatorParams:
         stuck_time: no progress of ``progress_step`` towards the goal for this long (s) triggers a replan.
         progress_step: m.
         moving_speed: a person's track faster than this (m/s) is predicted to walk on, a slower one to stand.
-        walking_speed: a track that has been faster than this (m/s) is a person (the local planner keeps the
-            people margin from it, walking or standing); others are obstacles (boxes, as seen from a moving robot,
-            can seem to drift by a few tenths of a m/s).
+        walking_speed: a track faster than this (m/s) for ``walking_scans`` scans in a row is a person (the
+            local planner keeps the people margin from it, walking or standing) until it has stood for
+            ``standing_time`` s; others are obstacles (a box seen from a moving robot, or a track that jumped
+            from a passer-by to a box, can seem to move for a scan or two).
+        walking_scans: scans.
+        standing_time: s.
         person_radius: the radius given to a tracked person (m): a body's half width at the lidar's height.
         scan_gap: the clustering distance (m); the 1-degree scan's beams are 0.17 m apart at 10 m.
         backup_distance: how far the recovery backs up when the robot is stuck a second time, m.
@@ -106,6 +121,8 @@ class NavigatorParams:
     progress_step: float = 0.1
     moving_speed: float = 0.25
     walking_speed: float = 0.6
+    walking_scans: int = 3
+    standing_time: float = 5.0
     person_radius: float = 0.25
     scan_gap: float = 0.25
     shim_angle: float = math.radians(45.0)
@@ -146,7 +163,8 @@ class ApproachState:
     reason: str = ""
     people: list[Person] = field(default_factory=list)
     obstacles: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
-    walkers: set[int] = field(default_factory=set)
+    walkers: dict[int, float] = field(default_factory=dict)
+    walking_streak: dict[int, int] = field(default_factory=dict)
 
 
 class Navigator(Policy):
@@ -347,15 +365,18 @@ class Navigator(Policy):
         if self.params.predict_people:
             # A track that has walked is a person, also once it stands (it may walk off any moment); a cluster that
             # never walked (a box, a person who has stood since the robot came) stays an obstacle point.
+            p = self.params
             for track in tracks:
                 if not track.confirmed:
                     continue
-                moving = track.speed > self.params.moving_speed
-                if track.speed > self.params.walking_speed:
-                    state.walkers.add(track.id)
-                if track.id in state.walkers:
+                moving = track.speed > p.moving_speed
+                streak = state.walking_streak.get(track.id, 0)
+                state.walking_streak[track.id] = streak + 1 if track.speed > p.walking_speed else 0
+                if state.walking_streak[track.id] >= p.walking_scans or (moving and track.id in state.walkers):
+                    state.walkers[track.id] = state.time
+                if track.id in state.walkers and state.time - state.walkers[track.id] <= p.standing_time:
                     velocity = track.velocity.copy() if moving else np.zeros(2)
-                    state.people.append((track.position.copy(), velocity, self.params.person_radius))
+                    state.people.append((track.position.copy(), velocity, p.person_radius))
         # The points stay obstacles either way: a track is not always a person (a box's cluster, seen from a
         # moving robot, can look as if it moved), and where someone stands now is not free now. The memory keeps
         # what the scanner's blind radius hides as the robot comes close.
@@ -365,7 +386,7 @@ class Navigator(Policy):
         """Turn on the spot towards the path first when it leaves more than ``shim_angle`` off the heading (nav2's
         RotationShimController: a sampling planner that must turn a long way finds standing still as good as a
         slow arc), if the chassis' turning circle is clear of the map, the unexplained points and the people;
-        None hands over to the local planner."""
+        None hands over to the local planner. The turn is checked over the sector it sweeps."""
         p = self.params
         carrot = point_along(state.path.waypoints, float(project_onto_polyline(state.pose[:2],
                                                                                 state.path.waypoints)[1]) + 1.0)
@@ -373,11 +394,7 @@ class Navigator(Policy):
         if abs(error) <= p.shim_angle and not (state.turning and abs(error) > p.shim_angle / 4):
             state.turning = False
             return None
-        reach = CHASSIS_RADIUS + 0.05
-        points = np.concatenate([state.obstacles.reshape(-1, 2), *(person[0][None] for person in state.people)])
-        clear = float(self.local.clearance.clearance(state.pose[:2])) >= reach and not (
-            len(points) and (np.hypot(*(points - state.pose[:2]).T) < reach + p.person_radius).any())
-        if not clear:
+        if not self._turn_is_clear(state, error):
             state.turning = False
             return None
         state.turning = True
@@ -391,6 +408,25 @@ class Navigator(Policy):
         v = v0 - math.copysign(min(abs(v0), lp.linear_accel * self.control_dt), v0)
         state.reason = f"rotation shim: turning {math.degrees(error):.0f} deg towards the path"
         return np.array([v, omega])
+
+    def _turn_is_clear(self, state: ApproachState, angle: float) -> bool:
+        """Whether turning on the spot by ``angle`` (rad, from the estimated pose) keeps the chassis outline 5 cm
+        from the map and the remembered obstacle points, and the people margin from the people: the sector
+        actually swept, checked every 5 degrees (a full turn needs the whole circumscribed circle free; a turn
+        between two chairs may not)."""
+        steps = max(2, math.ceil(abs(angle) / math.radians(5.0)) + 1)
+        headings = state.pose[2] + np.linspace(0.0, angle, steps)
+        c, s = np.cos(headings)[:, None], np.sin(headings)[:, None]
+        ox, oy = CHASSIS_OUTLINE[:, 0], CHASSIS_OUTLINE[:, 1]
+        outline = np.stack([state.pose[0] + c * ox - s * oy, state.pose[1] + s * ox + c * oy], -1).reshape(-1, 2)
+        if float(self.local.clearance.clearance(outline).min()) < TURN_MARGIN:
+            return False
+        if len(state.obstacles) and float(cKDTree(state.obstacles).query(outline)[0].min()) < TURN_MARGIN:
+            return False
+        for position, _, radius in state.people:
+            if float(np.hypot(*(outline - position).T).min()) < radius + self.local_params.people_margin:
+                return False
+        return True
 
     def _remaining(self, state: ApproachState) -> float:
         """Distance still to go along the path from the point of it nearest the robot, m."""
