@@ -7,6 +7,15 @@ from typing import Any
 
 import yaml
 
+#: libyaml's loader where PyYAML was built with it (ten times faster than the pure-Python one; an env reads its
+#: scenario at every construction), else the pure-Python safe loader. Both read the same documents.
+_SAFE_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+
+
+def safe_load(text: str) -> Any:
+    """``yaml.safe_load`` through the fastest safe loader available (raises ``yaml.YAMLError`` alike)."""
+    return yaml.load(text, Loader=_SAFE_LOADER)
+
 
 def read_yaml_mapping(path: str | Path, what: str, expected: str | None = None,
                       empty_ok: bool = False) -> dict[str, Any]:
@@ -27,7 +36,7 @@ def read_yaml_mapping(path: str | Path, what: str, expected: str | None = None,
     if not path.is_file():
         raise FileNotFoundError(f"{what} file not found: {path}")
     try:
-        doc = yaml.safe_load(path.read_text())
+        doc = safe_load(path.read_text())
     except yaml.YAMLError as err:
         mark = getattr(err, "problem_mark", None)
         where = f"{path}:{mark.line + 1}:{mark.column + 1}" if mark is not None else str(path)

@@ -21,6 +21,7 @@ from typing import Any
 import yaml
 
 from mobimanip import robot_model
+from mobimanip.yaml_files import safe_load
 
 DEFAULT_SCENARIO = Path(__file__).resolve().parent.parent / "scenarios" / "paper_lobby.yaml"
 
@@ -464,7 +465,7 @@ def load_scenario(path: str | Path | None = None) -> Scenario:
     if not path.is_file():
         raise FileNotFoundError(f"scenario file not found: {path}")
     try:
-        doc = yaml.safe_load(path.read_text())
+        doc = safe_load(path.read_text())
     except yaml.YAMLError as err:
         raise ScenarioError(f"{path}: not valid YAML: {err}") from err
     return parse_scenario(doc, source=str(path))

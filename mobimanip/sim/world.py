@@ -7,6 +7,7 @@ the files that policies load.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 from pathlib import Path
@@ -95,6 +96,7 @@ def with_boxes(grid: OccupancyMap, boxes: Sequence[Box]) -> OccupancyMap:
     return OccupancyMap(cells, grid.resolution, grid.origin)
 
 
+@functools.lru_cache(maxsize=32)
 def rasterize(scenario: Scenario, resolution: float, height: float | None = None,
               margin: float = 1.0) -> OccupancyMap:
     """Occupancy grid of the scene's footprints.
@@ -107,7 +109,8 @@ def rasterize(scenario: Scenario, resolution: float, height: float | None = None
         margin: free border around the walls' bounding box, metres.
 
     Returns:
-        The map: occupied cells, free space reachable from the work area, unknown elsewhere.
+        The map: occupied cells, free space reachable from the work area, unknown elsewhere. It is cached per
+        scenario and arguments (a scenario is an immutable value) and its grid is read-only.
     """
     seg = np.array(scenario.wall_segments)
     lo = np.minimum(seg[:, :2].min(0), seg[:, 2:].min(0)) - margin
@@ -131,6 +134,7 @@ def rasterize(scenario: Scenario, resolution: float, height: float | None = None
     grid = np.full((rows, cols), UNKNOWN, np.int8)
     grid[fill == 2] = FREE
     grid[occupied] = OCCUPIED
+    grid.flags.writeable = False  # cached and shared by every env of the scenario: copy to change it
     return OccupancyMap(grid, resolution, occupancy.origin)
 
 

@@ -20,7 +20,8 @@ from mobimanip.training.evaluate import check_env_id, make_env, resolve_env_kwar
 from mobimanip.training.progress import progress_bar
 from mobimanip.training.results import results_document, write_results
 
-DEFAULT_POLICY = {"mobimanip/Localization-v0": "reflector-amcl", "mobimanip/TrackGrasp-v0": "ibvs-predictive"}
+DEFAULT_POLICY = {"mobimanip/Localization-v0": "reflector-amcl", "mobimanip/Approach-v0": "navigator",
+                  "mobimanip/TrackGrasp-v0": "ibvs-predictive"}
 #: The TrackGrasp demo's scene: joint-velocity control, as in the reproduction (the user's kwargs override it).
 #: The observation mode is the policy's to declare (the IBVS grasps need ``obs_mode="detection"``).
 GRASP_DEMO_KWARGS = {"control": "joint_velocity"}
@@ -135,7 +136,7 @@ def run_demo(env_id: str = "mobimanip/Localization-v0", policy_name: str | None 
 
         record = run_episode(env, policy, seed, on_step)
         bar.close()
-        target = env.unwrapped.target.copy()
+        target = (env.unwrapped.goal if env_id == "mobimanip/Approach-v0" else env.unwrapped.target).copy()
         prior = env.unwrapped.prior_knowledge()
         files = {
             "top_down": plot_top_down(
