@@ -80,6 +80,27 @@ def test_check_env_passes_without_warnings(env_id: str, display: str | None) -> 
         pytest.skip("no X display or Xvfb: render_mode='human' (PyBullet GUI) was not exercised")
 
 
+#: What Stable-Baselines3's checker recommends and the envs do otherwise, on purpose: actions are in physical
+#: units (m/s, rad/s; the training wrappers rescale them), and the reflector returns are a (16, 2) table.
+SB3_ADVICE_DECLINED = ("symmetric and normalized Box action space", "has an unconventional shape")
+
+
+@pytest.mark.parametrize("env_id", ENV_IDS)
+def test_stable_baselines3_checker_passes(env_id: str) -> None:
+    """SB3's ``check_env`` raises nothing and warns only about the documented choices above."""
+    from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+    env = gym.make(env_id)
+    try:
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            sb3_check_env(env.unwrapped, warn=True, skip_render_check=True)
+        unexpected = [str(w.message) for w in caught if not any(a in str(w.message) for a in SB3_ADVICE_DECLINED)]
+        assert unexpected == []
+    finally:
+        env.close()
+
+
 @pytest.mark.parametrize("env_id", ENV_IDS)
 def test_random_rollout_of_1000_steps_stays_in_spaces(env_id: str) -> None:
     env = gym.make(env_id)
