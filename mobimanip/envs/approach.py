@@ -404,6 +404,7 @@ class ApproachEnv(MobimanipEnv):
         self.min_person_distance = self.sensing.lidar.range_max
         self._update_person_distance()
         self._distance = self._geodesic_distance()
+        self._goal_f32, self._prior_f32 = self.goal.astype(np.float32), self.start_prior.astype(np.float32)
         return self._observe(), self._info()
 
     def step(self, action: Any) -> tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
@@ -414,7 +415,7 @@ class ApproachEnv(MobimanipEnv):
         footprint = self.robot.footprint()
         if footprint_collides(self._episode_grid, footprint):
             self._collision = "static"
-        elif self.crowd.touches(footprint):
+        elif self.crowd.count and self.crowd.distance_to(footprint) <= 0.0:  # Crowd.touches
             self._collision = "person"
         if self._collision != "none":  # the bumper stops the robot where it touched
             self.robot.set_pose(before)
@@ -486,8 +487,8 @@ class ApproachEnv(MobimanipEnv):
         return math.hypot(x - gx, y - gy), abs(float(wrap_angle(th - gth)))
 
     def _observe(self) -> dict[str, np.ndarray]:
-        return {**self.sensing.observe(self.time, self.np_random), "goal": self.goal.astype(np.float32),
-                "start_prior": self.start_prior.astype(np.float32)}
+        return {**self.sensing.observe(self.time, self.np_random), "goal": self._goal_f32.copy(),
+                "start_prior": self._prior_f32.copy()}
 
     def _info(self) -> dict[str, Any]:
         pos_err, head_err = self._errors()
