@@ -85,10 +85,12 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 def _cmd_policies(args: argparse.Namespace) -> int:
     from mobimanip.policies import list_policies
 
-    print(f"{'policy':16s} {'env ids':28s} {'needs env kwargs':22s} description")
-    for spec in list_policies():
+    specs = list_policies()
+    width = max(len("policy"), *(len(spec.name) for spec in specs))
+    print(f"{'policy':{width}s} {'env ids':28s} {'needs env kwargs':22s} description")
+    for spec in specs:
         needs = ", ".join(f"{k}={v}" for k, v in spec.env_kwargs.items()) or "-"
-        print(f"{spec.name:16s} {', '.join(spec.env_ids):28s} {needs:22s} {spec.description}")
+        print(f"{spec.name:{width}s} {', '.join(spec.env_ids):28s} {needs:22s} {spec.description}")
     print("or the path of an SB3 model .zip from `mobimanip train` (it brings the env kwargs of its train.json)")
     return 0
 
