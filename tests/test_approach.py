@@ -176,3 +176,27 @@ def test_navigator_success_over_test_seeds_with_people_and_boxes() -> None:
 def test_navigator_in_the_second_building() -> None:
     records = _navigate({"scenario": str(OFFICE), "num_people": 2}, list(test_seeds(1, offset=300)))
     assert records[0]["is_success"], records[0]
+
+
+@pytest.mark.parametrize("env_id", ["mobimanip/Localization-v0", ENV_ID])
+def test_localizer_observation_adds_the_localizers_estimate(env_id: str) -> None:
+    from mobimanip.policies import LocalizerObservation
+
+    env = LocalizerObservation(gym.make(env_id), "reflector-amcl")
+    try:
+        obs, info = env.reset(seed=int(test_seeds(1, offset=400)[0]))
+        assert env.observation_space.contains(obs)
+        errors = []
+        for _ in range(16):
+            obs, _, terminated, truncated, info = env.step(np.array([0.2, 0.1]))
+            assert env.observation_space.contains(obs)
+            errors.append(float(np.hypot(*(obs["pose_estimate"][:2] - np.asarray(info["true_pose"][:2])))))
+            if terminated or truncated:
+                break
+        assert max(errors) < 0.05, errors  # the filter's error, not the prior's (metres)
+    finally:
+        env.close()
+    with pytest.raises(ValueError, match="not one of"):
+        LocalizerObservation(gym.make(ENV_ID), "amcl")
+    with pytest.raises(ValueError, match="wraps"):
+        LocalizerObservation(gym.make("mobimanip/TrackGrasp-v0"))

@@ -3,6 +3,7 @@
 from mobimanip.policies.base import Policy
 from mobimanip.policies.dead_reckoning import DeadReckoningNavigator, make_dead_reckoning
 from mobimanip.policies.ibvs import IBVSGraspPolicy, make_ibvs, make_ibvs_predictive
+from mobimanip.policies.localizer_observation import LocalizerObservation
 from mobimanip.policies.localizing import LOCALIZATION_POLICIES, LocalizingNavigator
 from mobimanip.policies.navigator import (
     Navigator,
@@ -42,5 +43,5 @@ register_policy("ibvs-predictive", make_ibvs_predictive, ("mobimanip/TrackGrasp-
                 "ours: the IBVS grasp with a constant-velocity Kalman feed-forward of the target's motion",
                 IBVS_ENV_KWARGS)
 
-__all__ = ["DeadReckoningNavigator", "IBVSGraspPolicy", "LocalizingNavigator", "Navigator", "Policy", "PolicySpec",
-           "get_spec", "list_policies", "make", "register_policy", "required_env_kwargs"]
+__all__ = ["DeadReckoningNavigator", "IBVSGraspPolicy", "LocalizerObservation", "LocalizingNavigator", "Navigator",
+           "Policy", "PolicySpec", "get_spec", "list_policies", "make", "register_policy", "required_env_kwargs"]

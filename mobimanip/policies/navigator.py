@@ -244,6 +244,15 @@ class Navigator(Policy):
         state.time += self.control_dt
         return state.twist
 
+    def estimate(self, observation: dict[str, np.ndarray], state: ApproachState) -> np.ndarray:
+        """The map-frame pose estimate ``(x, y, theta)`` after this observation: the global fix at an episode's
+        first, then the tracking filter (what :class:`~mobimanip.policies.LocalizerObservation` adds)."""
+        if state.fix is None:
+            self._localize(observation, state)
+            return state.pose.copy()
+        state.pose = self._track(observation, state)
+        return state.pose.copy()
+
     def _track(self, observation: dict[str, np.ndarray], state: ApproachState) -> np.ndarray:
         """The map-frame pose estimate after this observation."""
         if state.localizer is None:  # dead reckoning from the global fix
