@@ -444,10 +444,13 @@ class ApproachEnv(MobimanipEnv):
         return obs, float(reward), terminated, truncated, self._info()
 
     def raw_step_calls(self, poses: np.ndarray | None = None) -> Any:
-        """The simulator calls one step makes (place the base and the people, one batched scan).
+        """What simulating the world costs per step, with precomputed inputs: place the base, walk the people (their
+        motion model and bodies: the people are simulated kinematically, as pybullet simulates TrackGrasp-v0's
+        physics) and cast one batched scan.
 
-        ``mobimanip bench`` times it to get the simulator's limit on this env's step rate; ``poses`` ``(k, 3)``
-        (map frame) are cycled through (default: the current pose).
+        ``mobimanip bench`` times it to get the simulator's limit on this env's step rate; ``poses`` ``(k, 3)`` (map
+        frame) are cycled through (default: the current pose). It walks the env's own people on (a bench resets
+        the env afterwards).
         """
         from mobimanip.geometry import yaw_quaternion
         from mobimanip.sim.client import RAY_GROUP
@@ -459,12 +462,13 @@ class ApproachEnv(MobimanipEnv):
             ray_from, ray_to = (a.copy() for a in lidar.rays(self.robot.lidar_origin((x, y, th)), th))
             inputs.append(((x, y, 0.0), yaw_quaternion(th), ray_from, ray_to))
         counter = iter(range(1 << 62))
-        place_people = self.crowd.place_bodies
+        rng = np.random.default_rng(0)
+        dt, radius, still = self.control_dt, self.radius, (0.0, 0.0)
 
         def call() -> None:
             position, quaternion, ray_from, ray_to = inputs[next(counter) % len(inputs)]
             self.sim.set_base_pose("robot", position, quaternion)
-            place_people()
+            self.crowd.step(dt, rng, position[:2], still, radius)
             self.sim.raw_ray_test(ray_from, ray_to, RAY_GROUP, lidar.num_threads)
 
         return call
