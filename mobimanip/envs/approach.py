@@ -11,7 +11,14 @@ import numpy as np
 from gymnasium import spaces
 
 from mobimanip.envs.base import MAP_RESOLUTION, MobimanipEnv, validate_action
-from mobimanip.envs.base_sensing import BaseSensing, chassis_extent, clear_disc, footprint_collides, uniform_pose
+from mobimanip.envs.base_sensing import (
+    BASE_SENSING_KWARGS,
+    BaseSensing,
+    chassis_extent,
+    clear_disc,
+    footprint_collides,
+    uniform_pose,
+)
 from mobimanip.envs.config import (
     BaseConfig,
     KwargTable,
@@ -154,21 +161,8 @@ class ApproachConfig:
 
 #: The env's keyword arguments: each names one field of one part of :class:`ApproachConfig`.
 KWARGS = KwargTable("ApproachEnv", ApproachConfig, {
-    "base_model": ("base", "model"),
+    **BASE_SENSING_KWARGS,
     "control_dt": ("task", "control_dt"),
-    "max_linear_speed": ("base", "max_linear_speed"),
-    "max_angular_speed": ("base", "max_angular_speed"),
-    "max_linear_accel": ("base", "max_linear_accel"),
-    "max_angular_accel": ("base", "max_angular_accel"),
-    "slip_std": ("base", "slip_std"),
-    "lidar_beams": ("lidar", "num_beams"),
-    "lidar_range_noise": ("lidar", "range_noise_std"),
-    "lidar_range_max": ("lidar", "range_max"),
-    "lidar_threads": ("lidar", "num_threads"),
-    "reflector_range_noise": ("reflectors", "range_noise_std"),
-    "reflector_bearing_noise": ("reflectors", "bearing_noise_std"),
-    "reflector_dropout": ("reflectors", "dropout"),
-    "odometry_alphas": ("odometry", "alphas"),
     "num_people": ("people", "count"),
     "people_speed_range": ("people", "speed_range"),
     "num_obstacles": ("clutter", "count"),

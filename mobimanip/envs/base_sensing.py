@@ -20,6 +20,25 @@ from mobimanip.sim.robot import MobileManipulator
 from mobimanip.sim.scenario import Region, Scenario
 from mobimanip.sim.sensors import Lidar, ReflectorSensor, WheelOdometry
 
+#: The flat keywords of a mobile-base env's ``base``, ``lidar``, ``reflectors`` and ``odometry`` parts (their
+#: ``KwargTable`` entries), shared by Localization-v0 and Approach-v0.
+BASE_SENSING_KWARGS: dict[str, tuple[str, str]] = {
+    "base_model": ("base", "model"),
+    "max_linear_speed": ("base", "max_linear_speed"),
+    "max_angular_speed": ("base", "max_angular_speed"),
+    "max_linear_accel": ("base", "max_linear_accel"),
+    "max_angular_accel": ("base", "max_angular_accel"),
+    "slip_std": ("base", "slip_std"),
+    "lidar_beams": ("lidar", "num_beams"),
+    "lidar_range_noise": ("lidar", "range_noise_std"),
+    "lidar_range_max": ("lidar", "range_max"),
+    "lidar_threads": ("lidar", "num_threads"),
+    "reflector_range_noise": ("reflectors", "range_noise_std"),
+    "reflector_bearing_noise": ("reflectors", "bearing_noise_std"),
+    "reflector_dropout": ("reflectors", "dropout"),
+    "odometry_alphas": ("odometry", "alphas"),
+}
+
 
 class BaseSensing:
     """Lidar, reflector returns and wheel odometry of the base, built from their config parts.
@@ -120,4 +139,4 @@ def footprint_collides(grid: OccupancyMap, points_xy: np.ndarray) -> bool:
     return bool(grid.grid[row, col].any())  # FREE is 0; occupied and unknown are not
 
 
-__all__ = ["BaseSensing", "chassis_extent", "clear_disc", "footprint_collides", "uniform_pose"]
+__all__ = ["BASE_SENSING_KWARGS", "BaseSensing", "chassis_extent", "clear_disc", "footprint_collides", "uniform_pose"]

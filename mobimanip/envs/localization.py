@@ -13,7 +13,7 @@ import numpy as np
 from gymnasium import spaces
 
 from mobimanip.envs.base import MobimanipEnv, validate_action
-from mobimanip.envs.base_sensing import BaseSensing, chassis_extent, clear_disc, uniform_pose
+from mobimanip.envs.base_sensing import BASE_SENSING_KWARGS, BaseSensing, chassis_extent, clear_disc, uniform_pose
 from mobimanip.envs.config import (
     BaseConfig,
     KwargTable,
@@ -91,22 +91,9 @@ class LocalizationConfig:
 
 #: The env's keyword arguments: each names one field of one part of :class:`LocalizationConfig`.
 KWARGS = KwargTable("LocalizationEnv", LocalizationConfig, {
-    "base_model": ("base", "model"),
+    **BASE_SENSING_KWARGS,
     "control_dt": ("task", "control_dt"),
-    "max_linear_speed": ("base", "max_linear_speed"),
-    "max_angular_speed": ("base", "max_angular_speed"),
-    "max_linear_accel": ("base", "max_linear_accel"),
-    "max_angular_accel": ("base", "max_angular_accel"),
-    "slip_std": ("base", "slip_std"),
-    "lidar_beams": ("lidar", "num_beams"),
-    "lidar_range_noise": ("lidar", "range_noise_std"),
-    "lidar_range_max": ("lidar", "range_max"),
-    "lidar_threads": ("lidar", "num_threads"),
-    "reflector_range_noise": ("reflectors", "range_noise_std"),
-    "reflector_bearing_noise": ("reflectors", "bearing_noise_std"),
-    "reflector_dropout": ("reflectors", "dropout"),
     "reflector_blackouts": ("reflectors", "blackouts"),
-    "odometry_alphas": ("odometry", "alphas"),
     "initial_pose_std": ("task", "initial_pose_std"),
     "position_tolerance": ("task", "position_tolerance"),
     "heading_tolerance": ("task", "heading_tolerance"),
