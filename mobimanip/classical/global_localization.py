@@ -35,9 +35,11 @@ class GlobalSearchParams:
     """Settings of :func:`localize_in_box`.
 
     Attributes:
-        particles: poses drawn per round. The box of Approach-v0's paper corridor is 12 x 1.4 m; 20 000 poses
+        particles: poses drawn per round. The box of Approach-v0's paper corridor is 12 x 1.4 m, so 20 000 poses
             put one within about 0.13 m and 0.3 rad of any pose, close enough for the refinement rounds to
-            find the product likelihood's peak (see the module notes for what fewer gave).
+            find the product likelihood's peak. Measured on Approach-v0's first scans (dev seeds 0-19, people in
+            view), fixes within 10 cm and 3 degrees: 1000 poses 10/20, 2000 18/20, 5000 20/20, 20 000 20/20;
+            the default keeps a factor of four above the smallest count that placed them all (0.26 s, once).
         rounds: refinement rounds after the uniform draw.
         elite_fraction: share of the best-scoring poses kept each round.
         jitter: ``(m, m, rad)`` standard deviation of the first round's redraw around the elite; halves each round.
