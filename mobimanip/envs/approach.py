@@ -337,9 +337,7 @@ class ApproachEnv(MobimanipEnv):
 
     # -- sampling -------------------------------------------------------------------------------
     def _static_clearance(self) -> ClearanceMap:
-        if not hasattr(self, "_static_clearance_map"):
-            self._static_clearance_map = ClearanceMap(self.world.collision_grid)
-        return self._static_clearance_map
+        return self.world.collision_clearance
 
     def _sample_ends(self) -> tuple[np.ndarray, np.ndarray]:
         """Start and goal poses with room to turn on the spot (ground-truth grid)."""

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import functools
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -239,10 +238,10 @@ class LocalizationEnv(MobimanipEnv):
         return files
 
     # -- sampling -------------------------------------------------------------------------------
-    @functools.cached_property
+    @property
     def _world_clearance(self) -> ClearanceMap:
         """Clearance on the ground-truth collision grid (the one that decides ``info["collision"]``)."""
-        return ClearanceMap(self.world.collision_grid)
+        return self.world.collision_clearance
 
     def _path_is_clear(self, start: np.ndarray, target: np.ndarray) -> bool:
         """Room to turn on the spot at both ends and a straight corridor of the robot's width between.

@@ -16,6 +16,7 @@ import cv2
 import numpy as np
 
 from mobimanip.maps import FREE, OCCUPIED, UNKNOWN, Landmarks, OccupancyMap, save_landmarks, save_occupancy_map
+from mobimanip.maps.clearance import ClearanceMap
 from mobimanip.sim.client import ALL_GROUPS, OBJECT_GROUP, RAY_GROUP, STATIC_GROUP, SimClient
 from mobimanip.sim.scenario import Box, Scenario
 
@@ -138,6 +139,13 @@ def rasterize(scenario: Scenario, resolution: float, height: float | None = None
     return OccupancyMap(grid, resolution, occupancy.origin)
 
 
+@functools.lru_cache(maxsize=8)
+def collision_clearance(scenario: Scenario, resolution: float) -> ClearanceMap:
+    """The clearance of the ground-truth collision grid (:func:`rasterize` at ``resolution``), cached per scenario
+    like the grid itself: every env of a scenario asks the same question of the same walls."""
+    return ClearanceMap(rasterize(scenario, resolution))
+
+
 class World:
     """The static scene and the objects, inside a :class:`SimClient`.
 
@@ -158,6 +166,7 @@ class World:
         with sim.no_rendering():
             self._build()
         self.collision_grid = rasterize(scenario, collision_resolution)
+        self.collision_resolution = collision_resolution
 
     def _build(self) -> None:
         sc, sim = self.scenario, self.sim
@@ -206,6 +215,11 @@ class World:
         extent = float(np.abs(np.r_[seg[:, :2], seg[:, 2:]]).max()) * 2 + 10.0
         sim.add_plane("floor", size=extent)
         sim.set_collision_group("floor", STATIC_GROUP, ALL_GROUPS)
+
+    @property
+    def collision_clearance(self) -> ClearanceMap:
+        """Clearance on :attr:`collision_grid` (the grid that decides collisions), shared by the scenario's envs."""
+        return collision_clearance(self.scenario, self.collision_resolution)
 
     @property
     def reflector_positions(self) -> np.ndarray:
