@@ -19,9 +19,8 @@ from mobimanip.classical.navigation import DockingController, GoToPoseController
 from mobimanip.geometry import compose
 from mobimanip.maps import FREE, OCCUPIED, OccupancyMap
 from mobimanip.maps.clearance import ClearanceMap
-from mobimanip.policies.dead_reckoning import CHASSIS_HALF_WIDTH, CHASSIS_RADIUS
 from mobimanip.protocol import test_seeds
-from mobimanip.robot_model import CHASSIS_SIZE
+from mobimanip.robot_model import CHASSIS_HALF_WIDTH, CHASSIS_RADIUS, CHASSIS_SIZE
 from mobimanip.training.evaluate import run_episode
 
 RES = 0.05

@@ -10,15 +10,9 @@ from typing import Any, ClassVar
 import numpy as np
 from gymnasium import spaces
 
+from mobimanip import robot_model
 from mobimanip.envs.base import MAP_RESOLUTION, MobimanipEnv, validate_action
-from mobimanip.envs.base_sensing import (
-    BASE_SENSING_KWARGS,
-    BaseSensing,
-    chassis_extent,
-    clear_disc,
-    footprint_collides,
-    uniform_pose,
-)
+from mobimanip.envs.base_sensing import BASE_SENSING_KWARGS, BaseSensing, clear_disc, pose_errors, uniform_pose
 from mobimanip.envs.config import (
     BaseConfig,
     KwargTable,
@@ -32,14 +26,12 @@ from mobimanip.envs.config import (
     document_kwargs,
     fail,
 )
-from mobimanip.geometry import wrap_angle
 from mobimanip.lidar_info import LidarInfo, write_lidar_info
-from mobimanip.maps.clearance import ClearanceMap
 from mobimanip.maps.geodesic import GeodesicField, GeodesicMap, polyline_length
 from mobimanip.sim.clutter import Clutter
 from mobimanip.sim.crowd import Crowd
 from mobimanip.sim.scenario import Box, Region
-from mobimanip.sim.world import rasterize, with_boxes
+from mobimanip.sim.world import points_in_obstacle, rasterize, with_boxes
 
 #: Clearance kept around the chassis' turning circle at the start and the goal, metres.
 TURN_MARGIN = 0.10
@@ -278,7 +270,7 @@ class ApproachEnv(MobimanipEnv):
         self.fixed_start = None if task.start is None else np.asarray(task.start, float)
         self.fixed_goal = None if task.goal is None else np.asarray(task.goal, float)
         self.start_prior = self._check_prior(task.start_prior)
-        self.radius, self.half_width = chassis_extent(self.robot)
+        self.radius = robot_model.CHASSIS_RADIUS
         # The free space at the map's resolution: what people avoid and where geodesic distances are taken.
         self.static_grid = rasterize(sc, MAP_RESOLUTION)
         self.crowd = Crowd(self.sim, self.static_grid, config.people.count, regions=sc.people_regions,
@@ -336,12 +328,9 @@ class ApproachEnv(MobimanipEnv):
         return files
 
     # -- sampling -------------------------------------------------------------------------------
-    def _static_clearance(self) -> ClearanceMap:
-        return self.world.collision_clearance
-
     def _sample_ends(self) -> tuple[np.ndarray, np.ndarray]:
         """Start and goal poses with room to turn on the spot (ground-truth grid)."""
-        clearance, turn = self._static_clearance(), self.radius + TURN_MARGIN
+        clearance, turn = self.world.collision_clearance, self.radius + TURN_MARGIN
         sc = self.scenario
         for _ in range(2000):
             start = self.fixed_start if self.fixed_start is not None else uniform_pose(self.start_region,
@@ -405,9 +394,9 @@ class ApproachEnv(MobimanipEnv):
         before = self.robot.pose.copy()
         self.robot.drive(command, dt, self.np_random)
         footprint = self.robot.footprint()
-        if footprint_collides(self._episode_grid, footprint):
+        if points_in_obstacle(self._episode_grid, footprint):
             self._collision = "static"
-        elif self.crowd.count and self.crowd.distance_to(footprint) <= 0.0:  # Crowd.touches
+        elif self.crowd.touches(footprint):
             self._collision = "person"
         if self._collision != "none":  # the bumper stops the robot where it touched
             self.robot.set_pose(before)
@@ -444,21 +433,15 @@ class ApproachEnv(MobimanipEnv):
         frame) are cycled through (default: the current pose). It walks the env's own people on (a bench resets
         the env afterwards).
         """
-        from mobimanip.geometry import yaw_quaternion
         from mobimanip.sim.client import RAY_GROUP
 
         lidar = self.sensing.lidar
-        poses = np.atleast_2d(self.robot.pose if poses is None else np.asarray(poses, float))
-        inputs = []
-        for x, y, th in poses:
-            ray_from, ray_to = (a.copy() for a in lidar.rays(self.robot.lidar_origin((x, y, th)), th))
-            inputs.append(((x, y, 0.0), yaw_quaternion(th), ray_from, ray_to))
-        counter = iter(range(1 << 62))
+        next_inputs = self.sensing.scan_replay(self.robot.pose if poses is None else poses)
         rng = np.random.default_rng(0)
         dt, radius, still = self.control_dt, self.radius, (0.0, 0.0)
 
         def call() -> None:
-            position, quaternion, ray_from, ray_to = inputs[next(counter) % len(inputs)]
+            position, quaternion, ray_from, ray_to = next_inputs()
             self.sim.set_base_pose("robot", position, quaternion)
             self.crowd.step(dt, rng, position[:2], still, radius)
             self.sim.raw_ray_test(ray_from, ray_to, RAY_GROUP, lidar.num_threads)
@@ -478,9 +461,7 @@ class ApproachEnv(MobimanipEnv):
 
     def _errors(self) -> tuple[float, float]:
         """True ``(position error m, heading error rad)`` of the robot against the goal."""
-        x, y, th = self.robot.pose.tolist()
-        gx, gy, gth = self.goal.tolist()
-        return math.hypot(x - gx, y - gy), abs(float(wrap_angle(th - gth)))
+        return pose_errors(self.robot.pose, self.goal)
 
     def _observe(self) -> dict[str, np.ndarray]:
         return {**self.sensing.observe(self.time, self.np_random), "goal": self._goal_f32.copy(),
@@ -496,7 +477,7 @@ class ApproachEnv(MobimanipEnv):
             "collision": self._collision,
             "path_length": self.path_length,
             "shortest_path_length": shortest,
-            "spl": float(spl) if self._success else 0.0,
+            "spl": float(spl),
             "time_to_goal": self.time,
             "min_person_distance": self.min_person_distance,
             "true_pose": (float(pose[0]), float(pose[1]), float(pose[2])),

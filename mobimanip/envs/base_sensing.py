@@ -7,13 +7,16 @@ start samplers ask of the ground-truth collision grid.
 
 from __future__ import annotations
 
+import math
+from collections.abc import Callable
+
 import numpy as np
 from gymnasium import spaces
 
 from mobimanip import robot_model
 from mobimanip.envs.config import LidarConfig, OdometryConfig, ReflectorSensorConfig
+from mobimanip.geometry import wrap_angle, yaw_quaternion
 from mobimanip.lidar_info import LidarInfo
-from mobimanip.maps import OccupancyMap
 from mobimanip.maps.clearance import ClearanceMap
 from mobimanip.sim import SimClient
 from mobimanip.sim.robot import MobileManipulator
@@ -100,6 +103,18 @@ class BaseSensing:
                          self.control_dt, tuple(float(v) for v in self.robot.lidar_offset), 0.0,
                          robot_model.LIDAR_LINK)
 
+    def scan_replay(self, poses: np.ndarray) -> Callable[[], tuple[tuple, tuple, np.ndarray, np.ndarray]]:
+        """The inputs of one step's simulator calls for each map-frame base pose of ``poses (k, 3)``, precomputed,
+        handed out in turn by the returned function: ``(base position, base quaternion, ray_from, ray_to)``.
+        ``raw_step_calls`` replays them so that the rays meet the scene as the env's do (one fixed pose would
+        keep the same BVH nodes in cache)."""
+        inputs = []
+        for x, y, th in np.atleast_2d(np.asarray(poses, float)):
+            ray_from, ray_to = (a.copy() for a in self.lidar.rays(self.robot.lidar_origin((x, y, th)), th))
+            inputs.append(((x, y, 0.0), yaw_quaternion(th), ray_from, ray_to))
+        counter = iter(range(1 << 62))
+        return lambda: inputs[next(counter) % len(inputs)]
+
     def observe(self, time: float, rng: np.random.Generator) -> dict[str, np.ndarray]:
         """One scan and the reflector returns at the robot's current pose, and the odometry pose."""
         pose = self.robot.pose
@@ -108,12 +123,6 @@ class BaseSensing:
         returns, mask = self.reflector_sensor.measure(origin[:2], pose[2], origin[2], los, time, rng)
         return {"lidar": ranges, "reflectors": returns, "reflector_mask": mask,
                 "odometry": self.odometry.pose.astype(np.float32)}
-
-
-def chassis_extent(robot: MobileManipulator) -> tuple[float, float]:
-    """``(circumscribed radius, half width)`` of the chassis outline, metres, from the robot's footprint."""
-    outline = robot.footprint(np.zeros(3))
-    return float(np.hypot(outline[:, 0], outline[:, 1]).max()), float(np.abs(outline[:, 1]).max())
 
 
 def uniform_pose(region: Region, rng: np.random.Generator) -> np.ndarray:
@@ -127,16 +136,11 @@ def clear_disc(clearance: ClearanceMap, xy: np.ndarray, radius: float) -> bool:
     return bool(clearance.clearance(np.asarray(xy, float)[:2]) >= radius)
 
 
-def footprint_collides(grid: OccupancyMap, points_xy: np.ndarray) -> bool:
-    """Whether any of the map-frame points ``(n, 2)`` lies in a cell of ``grid`` that is not free, or outside it."""
-    rows, cols = grid.shape
-    if (points_xy[:, 0] < grid.origin[0]).any() or (points_xy[:, 1] < grid.origin[1]).any():
-        return True  # astype truncates towards zero, so -0.5 maps to 0: test the coordinates, not just the indices
-    col = ((points_xy[:, 0] - grid.origin[0]) / grid.resolution).astype(np.intp)
-    row = ((points_xy[:, 1] - grid.origin[1]) / grid.resolution).astype(np.intp)
-    if (col >= cols).any() or (row >= rows).any():
-        return True
-    return bool(grid.grid[row, col].any())  # FREE is 0; occupied and unknown are not
+def pose_errors(pose: np.ndarray, target: np.ndarray) -> tuple[float, float]:
+    """``(position error m, heading error rad)`` of a map-frame pose ``(x, y, theta)`` against a target pose."""
+    x, y, th = (float(v) for v in pose)
+    tx, ty, tth = (float(v) for v in target)
+    return math.hypot(x - tx, y - ty), abs(wrap_angle(th - tth))
 
 
-__all__ = ["BASE_SENSING_KWARGS", "BaseSensing", "chassis_extent", "clear_disc", "footprint_collides", "uniform_pose"]
+__all__ = ["BASE_SENSING_KWARGS", "BaseSensing", "clear_disc", "pose_errors", "uniform_pose"]

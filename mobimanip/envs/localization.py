@@ -11,8 +11,9 @@ from typing import Any, ClassVar
 import numpy as np
 from gymnasium import spaces
 
+from mobimanip import robot_model
 from mobimanip.envs.base import MobimanipEnv, validate_action
-from mobimanip.envs.base_sensing import BASE_SENSING_KWARGS, BaseSensing, chassis_extent, clear_disc, uniform_pose
+from mobimanip.envs.base_sensing import BASE_SENSING_KWARGS, BaseSensing, clear_disc, pose_errors, uniform_pose
 from mobimanip.envs.config import (
     BaseConfig,
     KwargTable,
@@ -26,7 +27,7 @@ from mobimanip.envs.config import (
     document_kwargs,
     fail,
 )
-from mobimanip.geometry import wrap_angle, yaw_quaternion
+from mobimanip.geometry import wrap_angle
 from mobimanip.lidar_info import LidarInfo, write_lidar_info
 from mobimanip.maps.clearance import ClearanceMap
 
@@ -249,7 +250,7 @@ class LocalizationEnv(MobimanipEnv):
         Turning on the spot sweeps the disc of the chassis' circumscribed radius (not its footprint), kept
         with a margin of :data:`TURN_MARGIN`; driving straight sweeps a corridor of its half width.
         """
-        radius, half_width = chassis_extent(self.robot)
+        radius, half_width = robot_model.CHASSIS_RADIUS, robot_model.CHASSIS_HALF_WIDTH
         turn_radius = radius + TURN_MARGIN
         clearance = self._world_clearance
         if not (clear_disc(clearance, start[:2], turn_radius) and clear_disc(clearance, target[:2], turn_radius)):
@@ -321,15 +322,10 @@ class LocalizationEnv(MobimanipEnv):
         """
         from mobimanip.sim.client import RAY_GROUP
 
-        poses = np.atleast_2d(self.robot.pose if poses is None else np.asarray(poses, float))
-        inputs = []
-        for x, y, th in poses:
-            ray_from, ray_to = (a.copy() for a in self.lidar.rays(self.robot.lidar_origin((x, y, th)), th))
-            inputs.append(((x, y, 0.0), yaw_quaternion(th), ray_from, ray_to))
-        counter = iter(range(1 << 62))
+        next_inputs = self.sensing.scan_replay(self.robot.pose if poses is None else poses)
 
         def call() -> None:
-            position, quaternion, ray_from, ray_to = inputs[next(counter) % len(inputs)]
+            position, quaternion, ray_from, ray_to = next_inputs()
             self.sim.set_base_pose("robot", position, quaternion)
             self.sim.raw_ray_test(ray_from, ray_to, RAY_GROUP, self.lidar.num_threads)
 
@@ -338,9 +334,7 @@ class LocalizationEnv(MobimanipEnv):
     # -- helpers ----------------------------------------------------------------------------------
     def _errors(self) -> tuple[float, float]:
         """True ``(position error m, heading error rad)`` of the robot against the target."""
-        x, y, th = self.robot.pose.tolist()
-        tx, ty, tth = self.target.tolist()
-        return math.hypot(x - tx, y - ty), abs(wrap_angle(th - tth))
+        return pose_errors(self.robot.pose, self.target)
 
     def _observe(self) -> dict[str, np.ndarray]:
         obs = {**self.sensing.observe(self.time, self.np_random),

@@ -8,7 +8,6 @@ error and the odometry drift: the floor every localizer must beat.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -20,12 +19,7 @@ from mobimanip.geometry import compose
 from mobimanip.maps import OccupancyMap, load_occupancy_map
 from mobimanip.maps.clearance import ClearanceMap
 from mobimanip.policies.base import Policy
-from mobimanip.robot_model import CHASSIS_SIZE
-
-#: The chassis' circumscribed radius (half its diagonal), metres: the disc it sweeps turning on the spot.
-CHASSIS_RADIUS = 0.5 * math.hypot(CHASSIS_SIZE[0], CHASSIS_SIZE[1])
-#: Half the chassis' width, metres: the corridor it sweeps on either side of a straight leg.
-CHASSIS_HALF_WIDTH = 0.5 * CHASSIS_SIZE[1]
+from mobimanip.robot_model import CHASSIS_HALF_WIDTH, CHASSIS_RADIUS
 
 
 @dataclass
@@ -94,4 +88,4 @@ def make_dead_reckoning(env: gym.Env, **kwargs: Any) -> DeadReckoningNavigator:
                                   occupancy=occupancy, **kwargs)
 
 
-__all__ = ["CHASSIS_HALF_WIDTH", "CHASSIS_RADIUS", "DeadReckoningNavigator", "NavigatorState", "make_dead_reckoning"]
+__all__ = ["DeadReckoningNavigator", "NavigatorState", "make_dead_reckoning"]

@@ -55,9 +55,8 @@ from mobimanip.lidar_info import LidarInfo
 from mobimanip.maps import OCCUPIED, Landmarks, OccupancyMap
 from mobimanip.maps.clearance import ClearanceMap
 from mobimanip.policies.base import Policy
-from mobimanip.policies.dead_reckoning import CHASSIS_HALF_WIDTH, CHASSIS_RADIUS
 from mobimanip.policies.localizing import DOCKING_AMCL, _prior, _scanner
-from mobimanip.robot_model import CHASSIS_SIZE
+from mobimanip.robot_model import CHASSIS_HALF_WIDTH, CHASSIS_RADIUS, CHASSIS_SIZE
 
 #: The local planner may back up at up to this speed, m/s.
 REVERSE_SPEED = 0.15

@@ -19,6 +19,7 @@ pinocchio, no numpy).
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 __all__ = [
@@ -39,7 +40,9 @@ __all__ = [
     "CASTER_RADIUS",
     "CASTER_XYZ",
     "CHASSIS_GROUND_CLEARANCE",
+    "CHASSIS_HALF_WIDTH",
     "CHASSIS_LINK",
+    "CHASSIS_RADIUS",
     "CHASSIS_SIZE",
     "FINGER_JOINTS",
     "FINGER_LINKS",
@@ -139,6 +142,10 @@ WHEEL_WIDTH: float = 0.05
 """Drive-wheel width along its axle [m]."""
 CHASSIS_SIZE: tuple[float, float, float] = (0.810, 0.493, 0.671)
 """Chassis length (x), width (y) [m] and height of its top above the ground (z) [m]."""
+CHASSIS_RADIUS: float = 0.5 * math.hypot(CHASSIS_SIZE[0], CHASSIS_SIZE[1])
+"""The chassis' circumscribed radius (half its diagonal) [m]: the disc it sweeps turning on the spot."""
+CHASSIS_HALF_WIDTH: float = 0.5 * CHASSIS_SIZE[1]
+"""Half the chassis' width [m]: the corridor it sweeps on either side of a straight leg."""
 CHASSIS_GROUND_CLEARANCE: float = 0.05
 """Height of the chassis bottom above the ground [m]; the box spans z in [0.05, 0.671]."""
 CASTER_RADIUS: float = 0.04

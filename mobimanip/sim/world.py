@@ -139,6 +139,20 @@ def rasterize(scenario: Scenario, resolution: float, height: float | None = None
     return OccupancyMap(grid, resolution, occupancy.origin)
 
 
+def points_in_obstacle(grid: OccupancyMap, points_xy: np.ndarray) -> bool:
+    """Whether any of the map-frame points ``(n, 2)`` lies in a cell of ``grid`` that is not free, or outside it
+    (e.g. a chassis outline against the collision grid, with or without an episode's unmapped boxes)."""
+    rows, cols = grid.shape
+    col = ((points_xy[:, 0] - grid.origin[0]) / grid.resolution).astype(np.intp)
+    row = ((points_xy[:, 1] - grid.origin[1]) / grid.resolution).astype(np.intp)
+    # astype truncates towards zero, so -0.5 maps to 0: test the coordinates, not just the indices.
+    if (points_xy[:, 0] < grid.origin[0]).any() or (points_xy[:, 1] < grid.origin[1]).any():
+        return True
+    if (col >= cols).any() or (row >= rows).any():
+        return True
+    return bool(grid.grid[row, col].any())  # FREE is 0; occupied and unknown are not
+
+
 @functools.lru_cache(maxsize=8)
 def collision_clearance(scenario: Scenario, resolution: float) -> ClearanceMap:
     """The clearance of the ground-truth collision grid (:func:`rasterize` at ``resolution``), cached per scenario
@@ -227,17 +241,8 @@ class World:
         return np.asarray(self.scenario.reflector_positions, dtype=float)
 
     def footprint_collides(self, points_xy: np.ndarray) -> bool:
-        """Whether any of the map-frame points ``(n, 2)`` lies in an occupied or outside cell."""
-        grid = self.collision_grid
-        rows, cols = grid.shape
-        col = ((points_xy[:, 0] - grid.origin[0]) / grid.resolution).astype(np.intp)
-        row = ((points_xy[:, 1] - grid.origin[1]) / grid.resolution).astype(np.intp)
-        # astype truncates towards zero, so -0.5 maps to 0: test the coordinates, not just the indices.
-        if (points_xy[:, 0] < grid.origin[0]).any() or (points_xy[:, 1] < grid.origin[1]).any():
-            return True
-        if (col >= cols).any() or (row >= rows).any():
-            return True
-        return bool(grid.grid[row, col].any())  # FREE is 0; occupied and unknown are not
+        """Whether any of the map-frame points ``(n, 2)`` lies in an occupied or outside cell of the collision grid."""
+        return points_in_obstacle(self.collision_grid, points_xy)
 
     def export_map_files(self, directory: str | Path, resolution: float = 0.05, lidar_height: float = 0.30) -> Path:
         """Write ``map.yaml``, ``map.pgm`` and ``reflectors.yaml`` into ``directory``; returns it."""
