@@ -93,6 +93,13 @@ class Policy(ABC):
         return None
 
 
+def episode_rng(seed: int, observed: np.ndarray) -> np.random.Generator:
+    """A generator seeded from a policy's ``seed`` and the bits of an episode's first observed values (float32), so
+    that the same env seed gives the same run in any process and another episode another stream."""
+    return np.random.default_rng([int(seed), *np.frombuffer(np.asarray(observed, np.float32).tobytes(),
+                                                            np.uint32).tolist()])
+
+
 def _index(observation: Any, i: int) -> Any:
     if isinstance(observation, dict):
         return {k: v[i] for k, v in observation.items()}

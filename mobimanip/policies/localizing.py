@@ -28,6 +28,7 @@ from mobimanip.classical.localizers import (
 from mobimanip.classical.reflector_amcl import ReflectorAMCLParams
 from mobimanip.lidar_info import LidarInfo, read_lidar_info
 from mobimanip.maps import Landmarks, OccupancyMap, load_landmarks, load_occupancy_map
+from mobimanip.policies.base import episode_rng
 from mobimanip.policies.dead_reckoning import DeadReckoningNavigator, NavigatorState
 
 #: AMCL settings of the localization policies, where they differ from nav2's defaults: filter updates
@@ -82,9 +83,7 @@ class LocalizingNavigator(DeadReckoningNavigator):
     def estimate(self, observation: dict[str, np.ndarray], state: NavigatorState) -> np.ndarray:
         initial = np.asarray(observation["initial_pose"], float)
         if state.localizer is None:
-            entropy = [self.seed, *np.frombuffer(np.asarray(observation["initial_pose"], np.float32).tobytes(),
-                                                 np.uint32).tolist()]
-            state.localizer = self.make_localizer(np.random.default_rng(entropy))
+            state.localizer = self.make_localizer(episode_rng(self.seed, observation["initial_pose"]))
             state.localizer.reset(initial)
         mask = np.asarray(observation["reflector_mask"]).astype(bool)
         returns = np.asarray(observation["reflectors"], float)[mask]

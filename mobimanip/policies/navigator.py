@@ -54,7 +54,7 @@ from mobimanip.geometry import compose, inverse, wrap_angle
 from mobimanip.lidar_info import LidarInfo
 from mobimanip.maps import OCCUPIED, Landmarks, OccupancyMap
 from mobimanip.maps.clearance import ClearanceMap
-from mobimanip.policies.base import Policy
+from mobimanip.policies.base import Policy, episode_rng
 from mobimanip.policies.localizing import DOCKING_AMCL, _prior, _scanner
 from mobimanip.robot_model import CHASSIS_HALF_WIDTH, CHASSIS_RADIUS, CHASSIS_SIZE
 
@@ -267,9 +267,7 @@ class Navigator(Policy):
         prior = tuple(float(v) for v in observation["start_prior"])
         if prior not in self._prior_cells:
             self._prior_cells[prior] = free_cells_in_box(self.occupancy, prior[:2], prior[2:])
-        entropy = [self.seed, *np.frombuffer(np.asarray(observation["lidar"][:8], np.float32).tobytes(),
-                                             np.uint32).tolist()]
-        rng = np.random.default_rng(entropy)
+        rng = episode_rng(self.seed, observation["lidar"][:8])
         ranges = np.asarray(observation["lidar"], float)
         fix = localize_in_box(self.field, self._prior_cells[prior], self.occupancy.resolution, ranges, self.angles,
                               self.lidar.range_max, self.lidar.laser_pose, rng, self.params.global_search)
@@ -438,17 +436,8 @@ class Navigator(Policy):
 
     def _remaining(self, state: ApproachState) -> float:
         """Distance still to go along the path from the point of it nearest the robot, m."""
-        waypoints = state.path.waypoints
-        legs = np.hypot(*np.diff(waypoints, axis=0).T)
-        if not len(legs):
-            return float(np.hypot(*(waypoints[-1] - state.pose[:2])))
-        a, b = waypoints[:-1], waypoints[1:]
-        ab = b - a
-        t = np.clip(np.einsum("ij,ij->i", state.pose[:2] - a, ab) / np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-12),
-                    0.0, 1.0)
-        gaps = np.hypot(*(a + t[:, None] * ab - state.pose[:2]).T)
-        k = int(np.argmin(gaps))
-        return float(gaps[k] + (1.0 - t[k]) * legs[k] + legs[k + 1:].sum())
+        gap, arc = project_onto_polyline(state.pose[:2], state.path.waypoints)
+        return float(gap) + state.path.length - float(arc)
 
     def _blocked(self, state: ApproachState, command: np.ndarray) -> bool:
         """Whether an unexplained point or a person lies within the chassis' radius of the docking leg's next
