@@ -293,7 +293,7 @@ class LocalPlanner:
         samples = self._window(twist, float(np.hypot(*(goal[:2] - pose[:2]))))
         poses, gaps, ok, people_gap = self._check(pose, samples, obstacles_xy, people)
         if not ok.any():
-            return LocalPlan(self._brake(twist), False, "no collision-free rollout in the dynamic window: braking")
+            return LocalPlan(self.brake(twist), False, "no collision-free rollout in the dynamic window: braking")
 
         _, arc = project_onto_polyline(pose[:2], path_xy)
         carrot = point_along(path_xy, float(arc) + p.carrot_distance)
@@ -346,7 +346,7 @@ class LocalPlanner:
         pose, twist = np.asarray(pose, float).reshape(3), np.asarray(twist, float).reshape(1, 2)
         return bool(self._check(pose, twist, obstacles_xy, people)[2][0])
 
-    def _brake(self, twist: np.ndarray) -> np.ndarray:
+    def brake(self, twist: np.ndarray) -> np.ndarray:
         """The twist one period of maximum deceleration closer to a standstill."""
         p = self.params
         v, w = float(twist[0]), float(twist[1])

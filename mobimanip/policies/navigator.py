@@ -48,7 +48,7 @@ from mobimanip.classical.local_planner import (
 )
 from mobimanip.classical.navigation import GoToPoseController
 from mobimanip.classical.obstacle_memory import ObstacleMemory
-from mobimanip.classical.people_tracking import PeoplePerception
+from mobimanip.classical.people_tracking import PeoplePerception, Track
 from mobimanip.classical.reflector_amcl import ReflectorAMCL, ReflectorAMCLParams
 from mobimanip.geometry import compose, inverse, wrap_angle
 from mobimanip.lidar_info import LidarInfo
@@ -104,6 +104,11 @@ class NavigatorParams:
         person_radius: the radius given to a tracked person (m): a body's half width at the lidar's height.
         scan_gap: the clustering distance (m); the 1-degree scan's beams are 0.17 m apart at 10 m.
         backup_distance: how far the recovery backs up when the robot is stuck a second time, m.
+        blind_hold_time: a walker's track that stops being measured inside the scanner's blind disc (its
+            ``range_min`` plus ``person_radius`` around the scanner) may be a person standing or creeping beside
+            the robot, where no scan can see them: the robot brakes and stands for this long after their last
+            measurement (s). 2 s is about the time a walker at the crowd's slowest 0.8 m/s takes to cross that
+            disc, 2 x (0.5 + 0.25) m / 0.8 m/s = 1.9 s. Only with ``predict_people`` (it needs the tracks).
         shim_angle: the path direction more than this off the heading (rad): turn on the spot first (nav2's
             RotationShimController, whose default is 0.785 rad), down to a quarter of it.
         global_search: the global localization's settings.
@@ -126,6 +131,7 @@ class NavigatorParams:
     scan_gap: float = 0.25
     shim_angle: float = math.radians(45.0)
     backup_distance: float = 0.4
+    blind_hold_time: float = 2.0
     global_search: GlobalSearchParams = field(default_factory=GlobalSearchParams)
     local: LocalPlannerParams | None = None
 
@@ -133,7 +139,7 @@ class NavigatorParams:
         if self.localization not in LOCALIZATION_MODES:
             raise ValueError(f"localization must be one of {list(LOCALIZATION_MODES)}, got {self.localization!r}")
         for name in ("dock_distance", "dock_position_tolerance", "dock_heading_tolerance", "stuck_time",
-                     "progress_step", "person_radius", "scan_gap", "shim_angle", "backup_distance"):
+                     "progress_step", "person_radius", "scan_gap", "shim_angle", "backup_distance", "blind_hold_time"):
             value = getattr(self, name)
             if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
                 raise ValueError(f"NavigatorParams.{name} must be a positive number, got {value!r}")
@@ -164,6 +170,7 @@ class ApproachState:
     obstacles: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
     walkers: dict[int, float] = field(default_factory=dict)
     walking_streak: dict[int, int] = field(default_factory=dict)
+    hold_until: float = -math.inf
 
 
 class Navigator(Policy):
@@ -326,6 +333,10 @@ class Navigator(Policy):
             state.phase = "plan" if state.replans % 2 else "recover"
             state.recovery_start, state.recovery_time = state.pose.copy(), state.time
             return np.zeros(2)
+        if state.time < state.hold_until:
+            state.last_progress_time = state.time  # standing for someone unseen is not being stuck
+            state.reason = "holding: a walker's track was lost inside the scanner's blind disc"
+            return self.local.brake(state.twist)
         rotation = self._rotation_shim(state)
         if rotation is not None:
             return rotation
@@ -383,10 +394,24 @@ class Navigator(Policy):
                 if track.id in state.walkers and state.time - state.walkers[track.id] <= p.standing_time:
                     velocity = track.velocity.copy() if moving else np.zeros(2)
                     state.people.append((track.position.copy(), velocity, p.person_radius))
+                    self._hold_if_hidden(track, state)
         # The points stay obstacles either way: a track is not always a person (a box's cluster, seen from a
         # moving robot, can look as if it moved), and where someone stands now is not free now. The memory keeps
         # what the scanner's blind radius hides as the robot comes close.
         state.obstacles = state.memory.update(points, np.asarray(observation["lidar"], float), state.pose, state.time)
+
+    def _hold_if_hidden(self, track: Track, state: ApproachState) -> None:
+        """Hold the robot when a walker's coasting track (not measured this scan) lies inside the scanner's blind
+        disc, between its last measured and its predicted position (``blind_hold_time``)."""
+        if track.time_since_update <= 0.0:
+            return
+        sensor = compose(state.pose, np.asarray(self.lidar.laser_pose, float))[:2]
+        last_seen = track.position - track.time_since_update * track.velocity
+        a, ab = last_seen, track.position - last_seen
+        t = float(np.clip((sensor - a) @ ab / float(ab @ ab), 0.0, 1.0)) if float(ab @ ab) > 0 else 0.0
+        if float(np.hypot(*(a + t * ab - sensor))) < self.lidar.range_min + self.params.person_radius:
+            state.hold_until = max(state.hold_until,
+                                   state.time - track.time_since_update + self.params.blind_hold_time)
 
     def _rotation_shim(self, state: ApproachState) -> np.ndarray | None:
         """Turn on the spot towards the path first when it leaves more than ``shim_angle`` off the heading (nav2's
