@@ -178,6 +178,37 @@ def test_navigator_in_the_second_building() -> None:
     assert records[0]["is_success"], records[0]
 
 
+def test_navigator_holds_while_a_walker_is_hidden_in_the_blind_disc() -> None:
+    """A walker's track that coasts (no measurement this scan) inside the lidar's blind disc holds the robot for
+    ``blind_hold_time`` after the last measurement; one that is measured, or that coasts far away, does not."""
+    from mobimanip.classical.people_tracking import Track
+    from mobimanip.policies.navigator import ApproachState
+
+    env = gym.make(ENV_ID, num_people=0, num_obstacles=0)
+    try:
+        nav = policies.make("navigator", env)
+        hold = nav.params.blind_hold_time
+        blind = nav.lidar.range_min + nav.params.person_radius  # 0.75 m around the scanner
+
+        def track(position: tuple[float, float], velocity: tuple[float, float], coasting: float) -> Track:
+            return Track(1, np.array(position), np.array(velocity), np.eye(4) * 0.01, True, 5.0, coasting)
+
+        state = ApproachState(pose=np.zeros(3), time=10.0)
+        nav._hold_if_hidden(track((0.4, 0.0), (1.0, 0.0), 0.0), state)  # measured this scan
+        assert state.hold_until == -math.inf
+        nav._hold_if_hidden(track((3.0, 0.0), (1.0, 0.0), 0.25), state)  # coasting, far from the robot
+        assert state.hold_until == -math.inf
+        # Last measured at (blind + 0.1) m, coasted 0.25 s at 1 m/s: now inside the disc.
+        nav._hold_if_hidden(track((blind - 0.15, 0.0), (-1.0, 0.0), 0.25), state)
+        assert state.hold_until == pytest.approx(10.0 - 0.25 + hold)
+        # Coasted straight through the disc and out again: still held (the person may have stopped in it).
+        state = ApproachState(pose=np.zeros(3), time=10.0)
+        nav._hold_if_hidden(track((-1.0, 0.3), (-2.0, 0.0), 1.0), state)
+        assert state.hold_until == pytest.approx(9.0 + hold)
+    finally:
+        env.close()
+
+
 @pytest.mark.parametrize("env_id", ["mobimanip/Localization-v0", ENV_ID])
 def test_localizer_observation_adds_the_localizers_estimate(env_id: str) -> None:
     from mobimanip.policies import LocalizerObservation
