@@ -15,6 +15,7 @@ ENV_TABLE: dict[str, tuple[str, int]] = {
     "mobimanip/Localization-v0": ("mobimanip.envs.localization:LocalizationEnv", 800),
     "mobimanip/Approach-v0": ("mobimanip.envs.approach:ApproachEnv", 4000),
     "mobimanip/TrackGrasp-v0": ("mobimanip.envs.track_grasp:TrackGraspEnv", 400),
+    "mobimanip/TrackGraspGoal-v0": ("mobimanip.envs.track_grasp_goal:TrackGraspGoalEnv", 400),
 }
 
 

@@ -95,7 +95,9 @@ def test_training_config_env_kwargs_build_their_env() -> None:
             seen.add(key)
             env = gym.make(env_id, **kwargs)
             env.close()
-    assert len(seen) == 4  # Localization-v0, Approach-v0, TrackGrasp-v0 state and detection
+    # Localization-v0, Approach-v0, TrackGrasp-v0 state and detection, TrackGraspGoal-v0 state and detection with
+    # the sparse reward (HER) and the dense one (PPO)
+    assert len(seen) == 8
 
 
 def test_a_training_config_with_a_bad_key_names_it_and_the_close_match(tmp_path) -> None:
@@ -164,5 +166,5 @@ def test_setup_ships_the_configs_as_package_data() -> None:
     setup = (pathlib.Path(__file__).resolve().parent.parent / "setup.py").read_text()
     for pattern in ('"configs/*.yml"', '"configs/*/*.yml"'):
         assert pattern in setup
-    requires = re.search(r"install_requires=\[(.*?)\]", setup, re.S).group(1)
+    requires = re.search(r"install_requires=\[(.*?)\n    \]", setup, re.S).group(1)  # extras hold brackets
     assert '"scipy' in requires and '"pandas' in requires

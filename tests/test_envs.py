@@ -25,6 +25,8 @@ INFO_KEYS = {
                               "shortest_path_length", "spl", "time_to_goal", "min_person_distance"},
     "mobimanip/TrackGrasp-v0": {"true_pose", "tracking_error_px", "target_visible", "tracking_error_m",
                                 "manipulability", "grasped"},
+    "mobimanip/TrackGraspGoal-v0": {"true_pose", "tracking_error_px", "target_visible", "tracking_error_m",
+                                    "manipulability", "grasped"},
 }
 
 

@@ -42,3 +42,24 @@ mobimanip/TrackGrasp-v0:
     gae_lambda: 0.92
     n_epochs: 20
     policy_kwargs: {log_std_init: -2, ortho_init: false, net_arch: {pi: [256, 256], vf: [256, 256]}}
+mobimanip/TrackGraspGoal-v0:  # no HER for an on-policy algorithm: the dense goal reward instead
+  state:
+    env_kwargs: {obs_mode: state, control: ee_twist, reward_type: dense}
+    n_timesteps: 1000000
+    max_minutes: 85
+    policy: MultiInputPolicy
+    n_steps: 1024
+    gamma: 0.98
+    gae_lambda: 0.92
+    n_epochs: 20
+    policy_kwargs: {log_std_init: -2, ortho_init: false, net_arch: {pi: [256, 256], vf: [256, 256]}}
+  detection:
+    env_kwargs: {obs_mode: detection, control: ee_twist, reward_type: dense}
+    n_timesteps: 1000000
+    max_minutes: 85
+    policy: MultiInputPolicy
+    n_steps: 1024
+    gamma: 0.98
+    gae_lambda: 0.92
+    n_epochs: 20
+    policy_kwargs: {log_std_init: -2, ortho_init: false, net_arch: {pi: [256, 256], vf: [256, 256]}}

@@ -40,3 +40,24 @@ mobimanip/TrackGrasp-v0:
     gamma: 0.98
     tau: 0.02
     learning_starts: 5000
+mobimanip/TrackGraspGoal-v0:  # goal-conditioned (HER relabels the stored goals; the sparse reward of the env)
+  state:
+    env_kwargs: {obs_mode: state, control: ee_twist}
+    n_timesteps: 1000000
+    max_minutes: 85
+    policy: MultiInputPolicy
+    gamma: 0.98
+    tau: 0.02
+    learning_starts: 5000
+    replay_buffer_class: HerReplayBuffer
+    replay_buffer_kwargs: {n_sampled_goal: 4, goal_selection_strategy: future}
+  detection:
+    env_kwargs: {obs_mode: detection, control: ee_twist}
+    n_timesteps: 1000000
+    max_minutes: 85
+    policy: MultiInputPolicy
+    gamma: 0.98
+    tau: 0.02
+    learning_starts: 5000
+    replay_buffer_class: HerReplayBuffer
+    replay_buffer_kwargs: {n_sampled_goal: 4, goal_selection_strategy: future}

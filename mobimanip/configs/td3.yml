@@ -45,3 +45,28 @@ mobimanip/TrackGrasp-v0:
     learning_starts: 10000
     noise_type: normal
     noise_std: 0.1
+mobimanip/TrackGraspGoal-v0:  # goal-conditioned (HER relabels the stored goals; the sparse reward of the env)
+  state:
+    env_kwargs: {obs_mode: state, control: ee_twist}
+    n_timesteps: 1000000
+    max_minutes: 85
+    policy: MultiInputPolicy
+    buffer_size: 200000
+    gamma: 0.98
+    learning_starts: 10000
+    noise_type: normal
+    noise_std: 0.1
+    replay_buffer_class: HerReplayBuffer
+    replay_buffer_kwargs: {n_sampled_goal: 4, goal_selection_strategy: future}
+  detection:
+    env_kwargs: {obs_mode: detection, control: ee_twist}
+    n_timesteps: 1000000
+    max_minutes: 85
+    policy: MultiInputPolicy
+    buffer_size: 200000
+    gamma: 0.98
+    learning_starts: 10000
+    noise_type: normal
+    noise_std: 0.1
+    replay_buffer_class: HerReplayBuffer
+    replay_buffer_kwargs: {n_sampled_goal: 4, goal_selection_strategy: future}

@@ -3,5 +3,6 @@
 from mobimanip.envs.base import MobimanipEnv, validate_action
 from mobimanip.envs.localization import LocalizationEnv
 from mobimanip.envs.track_grasp import TrackGraspEnv
+from mobimanip.envs.track_grasp_goal import TrackGraspGoalEnv
 
-__all__ = ["LocalizationEnv", "MobimanipEnv", "TrackGraspEnv", "validate_action"]
+__all__ = ["LocalizationEnv", "MobimanipEnv", "TrackGraspEnv", "TrackGraspGoalEnv", "validate_action"]

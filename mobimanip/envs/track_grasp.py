@@ -303,6 +303,7 @@ class TrackGraspEnv(MobimanipEnv):
             obs["rgb"] = spaces.Box(0, 255, (h, w, 3), np.uint8)
             obs["depth"] = spaces.Box(0.0, self.camera.far * 1.1, (h, w, 1), np.float32)
         self.observation_space = spaces.Dict(obs)
+        self._sensor_space = self.observation_space  # what _observe builds and clips to (a subclass may re-present it)
         self.target_name = names[0]
         self.time = 0.0
 
@@ -422,7 +423,7 @@ class TrackGraspEnv(MobimanipEnv):
         position, rotation = self.robot.camera_pose()
         self._target_cam = rotation.T @ (self.sim.base_pose(self.target_name)[0] - position)
         q, qd = self.robot.arm_state()
-        space = self.observation_space
+        space = self._sensor_space
         obs = {"joint_pos": np.clip(q, space["joint_pos"].low, space["joint_pos"].high).astype(np.float32),
                "joint_vel": np.clip(qd, space["joint_vel"].low, space["joint_vel"].high).astype(np.float32),
                "gripper": np.array([np.clip(self.robot.gripper_opening(), 0.0, space["gripper"].high[0])],
