@@ -26,6 +26,9 @@ setup(
         "pettingzoo>=1.24",
         "torch>=2.0,<3",  # 2.13.0 (the CPU build) satisfies this: install it first
         "stable-baselines3>=2.3",
+        "sb3-contrib>=2.3",  # TQC
+        "minari[hdf5]>=0.5.4,<0.6",  # demonstrations (mobimanip record); 0.5.4's create_dataset_from_buffers
+        "tensorboard>=2.10",  # mobimanip train's logs
         "pyyaml>=6",
         "tqdm>=4.60",
         "matplotlib>=3.7",

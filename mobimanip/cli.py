@@ -1,4 +1,5 @@
-"""The ``mobimanip`` command: ``demo``, ``eval``, ``train``, ``bench``, ``policies``, ``reproduce``, ``export-map``.
+"""The ``mobimanip`` command: ``demo``, ``eval``, ``train``, ``record``, ``bc``, ``bench``, ``policies``, ``reproduce``,
+``export-map``.
 
 A user error (a bad flag value, a missing or malformed file, an unknown env kwarg, a policy that does not
 fit the env) ends in one line, ``mobimanip COMMAND: error: ...``, and exit status 2; Ctrl-C keeps what the
@@ -65,13 +66,55 @@ def _cmd_eval(args: argparse.Namespace) -> int:
 
 
 def _cmd_train(args: argparse.Namespace) -> int:
-    from mobimanip.training.train import train
+    from mobimanip.training.train import resume_training, train
 
-    record = train(args.algo, args.env, args.config, args.out, args.variant, args.seed, args.timesteps,
-                   args.max_minutes, progress=not args.quiet)
+    if args.resume:
+        if args.env or args.out:
+            raise ValueError("--resume DIR continues the run in DIR with its own env and config; drop --env/--out")
+        record = resume_training(args.resume, args.timesteps, args.max_minutes, progress=not args.quiet, log=print)
+        out = args.resume
+    else:
+        if not args.env or not args.out:
+            raise ValueError("train needs --env ID and --out DIR (or --resume DIR to continue a run)")
+        record = train(args.algo, args.env, args.config, args.out, args.variant, args.seed, args.timesteps,
+                       args.max_minutes, progress=not args.quiet, her=args.her, n_envs=args.n_envs,
+                       eval_freq=args.eval_freq, eval_episodes=args.eval_episodes, init_from=args.init_from,
+                       demos=args.demos, log=print)
+        out = args.out
     print(f"trained {record['algo']} on {record['env_id']} ({record['variant'] or 'default'}): "
           f"{record['timesteps']} steps in {record['wall_seconds']:.0f} s ({record['steps_per_s']:.1f} steps/s); "
-          f"model {args.out}/model.zip")
+          f"model {out}/model.zip")
+    return 0
+
+
+def _cmd_record(args: argparse.Namespace) -> int:
+    from mobimanip.training.evaluate import load_policy_kwargs
+    from mobimanip.training.record import record
+
+    _torch_one_thread()
+    env_kwargs, _ = _env_kwargs(args)
+    path = record(args.env, args.policy, args.episodes, args.seed, args.out, env_kwargs, args.dataset_id,
+                  progress=not args.quiet, overwrite=args.overwrite,
+                  policy_kwargs=load_policy_kwargs(args.policy_kwargs, args.env))
+    print(f"dataset written: {path}\nload it with MINARI_DATASETS_PATH={args.out} and minari.load_dataset(...)")
+    return 0
+
+
+def _cmd_bc(args: argparse.Namespace) -> int:
+    from mobimanip.training.imitation import behaviour_clone
+    from mobimanip.training.record import load_demonstrations, recorded_metadata
+    from mobimanip.training.train import RUN_KEYS, load_train_config
+
+    _torch_one_thread()
+    hyper = None
+    if args.config is not None or args.variant is not None:
+        env_id = recorded_metadata(load_demonstrations(args.dataset))["env_id"]
+        entry = load_train_config(args.config, env_id, args.variant, args.algo)
+        hyper = {k: v for k, v in entry.items() if k not in RUN_KEYS and k != "policy"}
+    path = behaviour_clone(args.dataset, args.algo, args.out, args.epochs, args.batch_size, args.seed,
+                           learning_rate=args.lr, hyperparameters=hyper, overwrite=args.overwrite,
+                           progress=not args.quiet)
+    print(f"cloned policy written: {path}")
     return 0
 
 
@@ -203,18 +246,59 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--quiet", action="store_true", help="no progress bar")
     ev.set_defaults(func=_cmd_eval)
 
-    tr = command("train", "train an SB3 agent from a packaged or given config; model, log and curve into --out")
-    tr.add_argument("--algo", default="sac", help="sac, td3 or ppo")
-    tr.add_argument("--env", required=True)
+    tr = command("train", "train an SB3 agent from a packaged or given config; model, log and curve into --out; "
+                          "--resume DIR continues a stopped run")
+    tr.add_argument("--algo", default="sac", help="ppo, sac, td3 or tqc (sb3-contrib)")
+    tr.add_argument("--env", default=None, help="registered env id")
     tr.add_argument("--config", default=None,
                     help="YAML keyed by env id: a path, or a packaged config by name (default: packaged <algo>.yml)")
     tr.add_argument("--variant", default=None, help="entry under the env id, e.g. state or detection")
-    tr.add_argument("--out", required=True, help="run directory")
+    tr.add_argument("--out", default=None, help="run directory")
+    tr.add_argument("--resume", default=None, metavar="DIR",
+                    help="continue the run in DIR from its last checkpoint (model, replay buffer, step count)")
+    tr.add_argument("--her", action="store_true",
+                    help="train on the env's goal-conditioned variant with HER (sac, td3, tqc)")
+    tr.add_argument("--n-envs", type=int, default=None, help="envs stepped in subprocesses (config: n_envs)")
+    tr.add_argument("--eval-freq", type=int, default=None,
+                    help="steps between evaluations on development seeds, 0 for none (default 10000)")
+    tr.add_argument("--eval-episodes", type=int, default=None, help="development seeds per evaluation (default 10)")
+    tr.add_argument("--init-from", default=None, metavar="MODEL",
+                    help="start from this cloned policy (a model zip or run directory from mobimanip bc)")
+    tr.add_argument("--demos", default=None, metavar="DATASET",
+                    help="put this dataset (from mobimanip record) into the replay buffer first")
     tr.add_argument("--seed", type=int, default=0, help="seed of the agent and the env")
     tr.add_argument("--timesteps", type=int, default=None, help="override the config's n_timesteps")
     tr.add_argument("--max-minutes", type=float, default=None, help="override the config's wall-clock budget")
     tr.add_argument("--quiet", action="store_true", help="no progress bar")
     tr.set_defaults(func=_cmd_train)
+
+    rec = command("record", "write a reference policy's episodes as a Minari dataset (demonstrations)")
+    rec.add_argument("--env", required=True, help="registered env id")
+    rec.add_argument("--policy", required=True, help="registered policy name")
+    rec.add_argument("--episodes", type=int, default=100, help="episodes, seeded --seed, --seed + 1, ...")
+    rec.add_argument("--seed", type=int, default=0, help="seed of the first episode (development seeds: 0-99)")
+    rec.add_argument("--out", required=True, help="datasets folder (Minari's MINARI_DATASETS_PATH)")
+    rec.add_argument("--dataset-id", default=None, help="Minari dataset id (default from env, obs mode and policy)")
+    rec.add_argument("--overwrite", action="store_true", help="replace an existing dataset of that id")
+    _add_env_kwargs_options(rec)
+    rec.add_argument("--policy-kwargs", default=None, help="YAML keyed by env id: a path, or a packaged config")
+    rec.add_argument("--quiet", action="store_true", help="no progress bar")
+    rec.set_defaults(func=_cmd_record)
+
+    bc = command("bc", "behaviour cloning: fit a SAC/TQC actor to a recorded dataset; model zip into --out")
+    bc.add_argument("--dataset", required=True, help="dataset folder or Minari id from mobimanip record")
+    bc.add_argument("--algo", default="sac", help="sac or tqc")
+    bc.add_argument("--out", required=True, help="run directory")
+    bc.add_argument("--epochs", type=int, default=100, help="passes over the transitions")
+    bc.add_argument("--batch-size", type=int, default=256, help="minibatch size")
+    bc.add_argument("--lr", type=float, default=1e-3, help="Adam learning rate")
+    bc.add_argument("--seed", type=int, default=0, help="seed of the network and the minibatch order")
+    bc.add_argument("--config", default=None,
+                    help="training config whose network to build (so that train --init-from can reuse it)")
+    bc.add_argument("--variant", default=None, help="entry under the env id of --config")
+    bc.add_argument("--overwrite", action="store_true", help="replace a model already in --out")
+    bc.add_argument("--quiet", action="store_true", help="no progress bar")
+    bc.set_defaults(func=_cmd_bc)
 
     bench = command("bench", "env steps/s beside the simulator's raw limits")
     bench.add_argument("--out", default=None, help="JSON path")

@@ -30,6 +30,13 @@ def scale_observation(observation: dict[str, Any], space: spaces.Dict) -> dict[s
             for key, value in observation.items()}
 
 
+def scaled_observation_space(space: spaces.Dict) -> spaces.Dict:
+    """The observation space that :func:`scale_observation` maps ``space`` onto: its bounded float boxes become
+    ``Box(-1, 1)`` of the same shape (float32); the other entries (images) are kept."""
+    return spaces.Dict({key: spaces.Box(-1.0, 1.0, sub.shape, np.float32) if _scalable(sub) else sub
+                        for key, sub in space.spaces.items()})
+
+
 class ScaledObservation(gym.ObservationWrapper):
     """Rescale a Dict observation's bounded float boxes to ``[-1, 1]`` by their bounds.
 
@@ -42,9 +49,7 @@ class ScaledObservation(gym.ObservationWrapper):
         if not isinstance(env.observation_space, spaces.Dict):
             raise TypeError(f"ScaledObservation expects a Dict observation space, got {env.observation_space}")
         self._source = env.observation_space
-        self.observation_space = spaces.Dict({
-            key: spaces.Box(-1.0, 1.0, space.shape, np.float32) if _scalable(space) else space
-            for key, space in env.observation_space.spaces.items()})
+        self.observation_space = scaled_observation_space(env.observation_space)
 
     def observation(self, observation: dict[str, Any]) -> dict[str, Any]:
         return scale_observation(observation, self._source)

@@ -15,8 +15,11 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-#: The SB3 algorithms the adapter loads.
-_ALGORITHMS = ("a2c", "ddpg", "dqn", "ppo", "sac", "td3")
+#: The algorithms the adapter loads: stable-baselines3's, and TQC from sb3-contrib.
+_ALGORITHMS = ("a2c", "ddpg", "dqn", "ppo", "sac", "td3", "tqc")
+
+#: The algorithms of :data:`_ALGORITHMS` that sb3-contrib provides (the others are stable-baselines3's).
+_CONTRIB_ALGORITHMS = ("tqc",)
 
 
 def observation_mode(env: gym.Env) -> str | None:
@@ -83,7 +86,7 @@ class SB3Policy:
 
     Args:
         path: the model zip.
-        algo: ``"ppo"``, ``"sac"``, ... or None to read it from ``train.json``.
+        algo: ``"ppo"``, ``"sac"``, ``"tqc"`` (sb3-contrib), ... or None to read it from ``train.json``.
         device: torch device for inference.
         observation_space: the unwrapped env's observation space (for the observation wrapper).
         env_id: the env id it is to run on (checked against ``train.json``; None: not checked).
@@ -122,10 +125,17 @@ class SB3Policy:
         return cls(path, **kwargs)
 
     def _load(self, device: str) -> Any:
-        import stable_baselines3
+        if self.algo in _CONTRIB_ALGORITHMS:
+            try:
+                import sb3_contrib as library
+            except ImportError as err:
+                raise ValueError(f"{self.path} is a {self.algo.upper()} model: it needs sb3-contrib "
+                                 f"(pip install sb3-contrib)") from err
+        else:
+            import stable_baselines3 as library
 
         try:
-            return getattr(stable_baselines3, self.algo.upper()).load(str(self.path), device=device)
+            return getattr(library, self.algo.upper()).load(str(self.path), device=device)
         except (zipfile.BadZipFile, KeyError, ValueError) as err:  # SB3 says ValueError for a non-zip
             raise ValueError(f"{self.path} is not a Stable-Baselines3 {self.algo.upper()} model zip: {err}") from err
 

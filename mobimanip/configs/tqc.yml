@@ -1,0 +1,63 @@
+# TQC hyper-parameters (sb3-contrib), keyed by env id (and, for TrackGrasp-v0, by variant), rl-baselines3-zoo
+# key names. Only what differs from sb3_contrib.TQC's defaults is named (tests/test_configs.py checks it), plus
+# n_timesteps, policy, env_kwargs and mobimanip's max_minutes. The values follow the zoo's TQC settings for
+# continuous-control PyBullet tasks (as SAC: gamma 0.98, tau 0.02, a warm-up of random steps), written from
+# memory of the zoo's hyperparams/tqc.yml, not tuned on these envs; the goal-conditioned entries follow its
+# panda-gym (HER) settings with smaller networks and batches for a 2-core CPU. Observations are scaled to [-1, 1]
+# by the env's own bounds (ScaledObservation), except the goal-conditioned ones (HER recomputes rewards from the
+# stored goals).
+# Use: mobimanip train --algo tqc --env mobimanip/TrackGrasp-v0 --variant state --out runs/tqc-state
+#      mobimanip train --algo tqc --her --env mobimanip/TrackGrasp-v0 --variant state --out runs/tqc-her-state
+mobimanip/Localization-v0:
+  n_timesteps: 1000000
+  max_minutes: 85
+  policy: MultiInputPolicy
+  buffer_size: 100000       # a transition holds two 1440-beam scans: 12 kB, 1.2 GB when full
+  tau: 0.02
+  learning_starts: 5000
+mobimanip/Approach-v0:
+  n_timesteps: 1000000
+  max_minutes: 85
+  policy: MultiInputPolicy
+  buffer_size: 300000       # a transition holds two 360-beam scans: 3 kB, 0.9 GB when full
+  gamma: 0.995              # 8 Hz and episodes of a minute or more: a horizon of about 25 s
+  tau: 0.02
+  learning_starts: 5000
+mobimanip/TrackGrasp-v0:
+  state:
+    env_kwargs: {obs_mode: state, control: ee_twist}
+    n_timesteps: 1000000
+    max_minutes: 85
+    policy: MultiInputPolicy
+    gamma: 0.98               # 20 Hz control: a horizon of about 2.5 s
+    tau: 0.02
+    learning_starts: 5000
+  detection:
+    env_kwargs: {obs_mode: detection, control: ee_twist}
+    n_timesteps: 1000000
+    max_minutes: 85
+    policy: MultiInputPolicy
+    gamma: 0.98
+    tau: 0.02
+    learning_starts: 5000
+mobimanip/TrackGraspGoal-v0:  # goal-conditioned (HER relabels the stored goals; the sparse reward of the env)
+  state:
+    env_kwargs: {obs_mode: state, control: ee_twist}
+    n_timesteps: 1000000
+    max_minutes: 85
+    policy: MultiInputPolicy
+    gamma: 0.98
+    tau: 0.02
+    learning_starts: 5000
+    replay_buffer_class: HerReplayBuffer
+    replay_buffer_kwargs: {n_sampled_goal: 4, goal_selection_strategy: future}
+  detection:
+    env_kwargs: {obs_mode: detection, control: ee_twist}
+    n_timesteps: 1000000
+    max_minutes: 85
+    policy: MultiInputPolicy
+    gamma: 0.98
+    tau: 0.02
+    learning_starts: 5000
+    replay_buffer_class: HerReplayBuffer
+    replay_buffer_kwargs: {n_sampled_goal: 4, goal_selection_strategy: future}
