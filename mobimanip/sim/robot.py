@@ -158,10 +158,12 @@ class MobileManipulator:
     def limit_twist(self, command: np.ndarray, dt: float) -> np.ndarray:
         """The twist ``(v m/s, omega rad/s)`` executed after ``dt`` seconds towards ``command``: the command
         clipped to the speed limits, reached from the current twist under the acceleration limits."""
-        limits = np.array([self.max_linear_speed, self.max_angular_speed])
-        accel = np.array([self.max_linear_accel, self.max_angular_accel]) * dt
-        target = np.clip(command, -limits, limits)
-        return self.twist + np.clip(target - self.twist, -accel, accel)
+        # Scalar arithmetic (the same IEEE operations as numpy's clip, at a fifth of the cost per step).
+        v0, w0 = float(self.twist[0]), float(self.twist[1])
+        v = min(max(float(command[0]), -self.max_linear_speed), self.max_linear_speed)
+        w = min(max(float(command[1]), -self.max_angular_speed), self.max_angular_speed)
+        dv, dw = self.max_linear_accel * dt, self.max_angular_accel * dt
+        return np.array([v0 + min(max(v - v0, -dv), dv), w0 + min(max(w - w0, -dw), dw)])
 
     def drive(self, command: np.ndarray, dt: float, rng: np.random.Generator) -> np.ndarray:
         """Execute the twist command ``(v m/s, omega rad/s)`` for ``dt`` seconds; returns the new true pose.

@@ -143,14 +143,12 @@ def points_in_obstacle(grid: OccupancyMap, points_xy: np.ndarray) -> bool:
     """Whether any of the map-frame points ``(n, 2)`` lies in a cell of ``grid`` that is not free, or outside it
     (e.g. a chassis outline against the collision grid, with or without an episode's unmapped boxes)."""
     rows, cols = grid.shape
-    col = ((points_xy[:, 0] - grid.origin[0]) / grid.resolution).astype(np.intp)
-    row = ((points_xy[:, 1] - grid.origin[1]) / grid.resolution).astype(np.intp)
-    # astype truncates towards zero, so -0.5 maps to 0: test the coordinates, not just the indices.
-    if (points_xy[:, 0] < grid.origin[0]).any() or (points_xy[:, 1] < grid.origin[1]).any():
+    cells = (points_xy - grid.origin[:2]) / grid.resolution  # (n, 2): column, row coordinates
+    # Outside the grid (astype truncates towards zero, so -0.5 would map to 0: test the coordinates themselves).
+    if cells.min() < 0.0 or cells[:, 0].max() >= cols or cells[:, 1].max() >= rows:
         return True
-    if (col >= cols).any() or (row >= rows).any():
-        return True
-    return bool(grid.grid[row, col].any())  # FREE is 0; occupied and unknown are not
+    index = cells.astype(np.intp)
+    return bool(grid.grid[index[:, 1], index[:, 0]].any())  # FREE is 0; occupied and unknown are not
 
 
 @functools.lru_cache(maxsize=8)

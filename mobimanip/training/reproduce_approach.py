@@ -7,7 +7,8 @@ obstacles), and ``navigator-dead-reckoning`` (the same global fix, then wheel od
 policy runs through :func:`mobimanip.training.evaluate.evaluate` on the same seeds (``seed, seed + 1, ...``;
 the documented test seeds start at 100). Outputs in ``--out``: one results file per policy (resumable: a rerun
 with the same arguments runs only the missing episodes), ``approach.md`` (success with its 95 % Wilson interval,
-SPL, collisions by kind, time to goal, minimum distance to a person, each mean with its bootstrap interval) and
+SPL, collisions by kind, time to goal, minimum distance to a person, each mean with its bootstrap interval, and the
+episodes that came within :data:`CLOSE_PASS` of a person) and
 ``approach_paths.png`` (a few episodes' paths on the map with the people's tracks).
 """
 
@@ -35,6 +36,10 @@ LABELS = {"navigator": "navigator (people predicted)", "navigator-static": "navi
           "navigator-dead-reckoning": "dead reckoning after the global fix"}
 
 
+#: A pass closer than this to a person (m, chassis outline to the body's disc) is counted as a close pass.
+CLOSE_PASS = 0.1
+
+
 def _mean_ci(values: Sequence[float], digits: int = 2) -> str:
     values = [float(v) for v in values]
     if not values:
@@ -60,6 +65,7 @@ def table_row(name: str, episodes: Sequence[dict[str, Any]]) -> dict[str, Any]:
         "time_text": _mean_ci([e["time_to_goal"] for e in successes], 1),
         "path_ratio_text": _mean_ci([e["path_length"] / e["shortest_path_length"] for e in successes]),
         "min_person_text": _mean_ci([e["min_person_distance"] for e in episodes]),
+        "close_passes": sum(e["min_person_distance"] < CLOSE_PASS for e in episodes),
     }
 
 
@@ -68,13 +74,13 @@ def markdown(rows: Sequence[dict[str, Any]], seeds: Sequence[int]) -> str:
     lines = [f"Approach-v0, seeds {seeds[0]}-{seeds[-1]} ({len(seeds)} episodes; 95 % intervals: Wilson for "
              "success, bootstrap for means)", "",
              "| policy | success | SPL | static / person collisions | timeouts | time to goal (s) | path / shortest "
-             "| min. person distance (m) |",
-             "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+             f"| min. person distance (m) | passes < {CLOSE_PASS:g} m |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for r in rows:
         lo, hi = r["success_ci"]
         lines.append(f"| {LABELS.get(r['policy'], r['policy'])} | {r['success']:.2f} [{lo:.2f}, {hi:.2f}] | "
                      f"{r['spl_text']} | {r['static_collisions']} / {r['person_collisions']} | {r['timeouts']} | "
-                     f"{r['time_text']} | {r['path_ratio_text']} | {r['min_person_text']} |")
+                     f"{r['time_text']} | {r['path_ratio_text']} | {r['min_person_text']} | {r['close_passes']} |")
     return "\n".join(lines) + "\n"
 
 
@@ -154,4 +160,5 @@ def reproduce_approach(episodes: int = 100, seed: int = 100, out: str | Path = "
     return markdown(rows, seeds)
 
 
-__all__ = ["ENV_ID", "POLICIES", "markdown", "plot_paths", "record_paths", "reproduce_approach", "table_row"]
+__all__ = ["CLOSE_PASS", "ENV_ID", "POLICIES", "markdown", "plot_paths", "record_paths", "reproduce_approach",
+           "table_row"]
