@@ -422,7 +422,7 @@ class ApproachEnv(MobimanipEnv):
         reward -= self.task.collision_penalty if self._collision != "none" else 0.0
         terminated = self._success or self._collision != "none"
         truncated = not terminated and self.time >= self.time_limit - 1e-9
-        return obs, float(reward), terminated, truncated, self._info()
+        return obs, float(reward), terminated, truncated, self._info((pos_err, head_err))
 
     def raw_step_calls(self, poses: np.ndarray | None = None) -> Any:
         """What simulating the world costs per step, with precomputed inputs: place the base, walk the people (their
@@ -467,8 +467,8 @@ class ApproachEnv(MobimanipEnv):
         return {**self.sensing.observe(self.time, self.np_random), "goal": self._goal_f32.copy(),
                 "start_prior": self._prior_f32.copy()}
 
-    def _info(self) -> dict[str, Any]:
-        pos_err, head_err = self._errors()
+    def _info(self, errors: tuple[float, float] | None = None) -> dict[str, Any]:
+        pos_err, head_err = self._errors() if errors is None else errors
         pose = self.robot.pose
         shortest = self.shortest_path_length
         spl = shortest / max(self.path_length, shortest) if self._success and shortest > 0 else float(self._success)

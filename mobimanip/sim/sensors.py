@@ -95,11 +95,13 @@ class Lidar:
         true_ranges = fraction[:n] * self.range_max
         invalid = (fraction[:n] >= 1.0) | (true_ranges < self.range_min)
         ranges = true_ranges + self.range_noise_std * rng.standard_normal(n) if self.range_noise_std else true_ranges
-        np.clip(ranges, self.range_min, self.range_max, out=ranges)
+        # np.clip's result by its two ufuncs, without its Python wrapper (a scan is on every step's path).
+        np.minimum(np.maximum(ranges, self.range_min, out=ranges), self.range_max, out=ranges)
         ranges[invalid] = self.range_max
         extra = np.empty(0)
         if len(self._extra):
-            lengths = np.linalg.norm(self._extra - origin_xyz, axis=1)
+            offset = self._extra - origin_xyz
+            lengths = np.sqrt(np.add.reduce(offset * offset, axis=1))  # what np.linalg.norm(axis=1) computes
             extra = np.where(fraction[n:] < 1.0, fraction[n:] * lengths, np.inf)
         return ranges.astype(np.float32), extra
 
