@@ -29,11 +29,13 @@ setup(
         "sb3-contrib>=2.3",  # TQC
         "minari[hdf5]>=0.5.4,<0.6",  # demonstrations (mobimanip record); 0.5.4's create_dataset_from_buffers
         "tensorboard>=2.10",  # mobimanip train's logs
+        "rliable>=1.2",  # the leaderboard's IQM across training seeds
+        "arch>=7,<8",  # rliable 1.2's bootstrap passes random_state=None, which arch 8 refuses
         "pyyaml>=6",
         "tqdm>=4.60",
         "matplotlib>=3.7",
         "scipy>=1.15",  # the results' Wilson and bootstrap intervals (stats.bootstrap's rng= is from 1.15)
-        "pandas>=1.5",  # stable_baselines3.common.monitor.load_results reads monitor.csv with it
+        "pandas>=1.5,<3",  # SB3's load_results reads monitor.csv with it; arch 7 does not import beside pandas 3
     ],
     extras_require={"test": ["pytest>=7", "hypothesis>=6", "ruff>=0.4"]},
     entry_points={"console_scripts": ["mobimanip=mobimanip.cli:main"]},

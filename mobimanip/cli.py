@@ -1,5 +1,5 @@
-"""The ``mobimanip`` command: ``demo``, ``eval``, ``train``, ``record``, ``bc``, ``bench``, ``policies``, ``reproduce``,
-``export-map``.
+"""The ``mobimanip`` command: ``demo``, ``eval``, ``train``, ``record``, ``bc``, ``leaderboard``, ``bench``,
+``policies``, ``reproduce``, ``export-map``.
 
 A user error (a bad flag value, a missing or malformed file, an unknown env kwarg, a policy that does not
 fit the env) ends in one line, ``mobimanip COMMAND: error: ...``, and exit status 2; Ctrl-C keeps what the
@@ -115,6 +115,28 @@ def _cmd_bc(args: argparse.Namespace) -> int:
                            learning_rate=args.lr, hyperparameters=hyper, overwrite=args.overwrite,
                            progress=not args.quiet)
     print(f"cloned policy written: {path}")
+    return 0
+
+
+def _cmd_leaderboard(args: argparse.Namespace) -> int:
+    from mobimanip.training.leaderboard import EPISODES, QUICK_EPISODES, add_results, build_leaderboard
+
+    _torch_one_thread()
+    episodes = args.episodes or (QUICK_EPISODES if args.quick else EPISODES)
+    results = args.results or ("leaderboard_results/quick" if args.quick else "leaderboard_results")
+    out = args.out or ("leaderboard_quick" if args.quick else ".")
+    for file in args.add or []:
+        print(f"added {add_results(file, results, episodes)}")
+    learned: dict[str, list[str]] = {}
+    for item in args.learned or []:
+        name, sep, dirs = item.partition("=")
+        if not sep or not name or not dirs:
+            raise ValueError(f"--learned expects NAME=RUN_DIR[,RUN_DIR...] (one run per training seed), got {item!r}")
+        learned[name] = dirs.split(",")
+    text = build_leaderboard(out, results, episodes, args.env, learned, run=not args.no_run,
+                             progress=not args.quiet, log=print)
+    print(text)
+    print(f"wrote {out}/LEADERBOARD.md")
     return 0
 
 
@@ -299,6 +321,21 @@ def build_parser() -> argparse.ArgumentParser:
     bc.add_argument("--overwrite", action="store_true", help="replace a model already in --out")
     bc.add_argument("--quiet", action="store_true", help="no progress bar")
     bc.set_defaults(func=_cmd_bc)
+
+    lb = command("leaderboard", "every policy on every stage env on the test seeds: LEADERBOARD.md and a PNG per stage")
+    lb.add_argument("--quick", action="store_true", help="5 episodes per policy, into leaderboard_quick/ (minutes)")
+    lb.add_argument("--episodes", type=int, default=None, help="test seeds per policy (default 100; --quick 5)")
+    lb.add_argument("--env", action="append", default=None, help="stage env id (repeatable; default: every stage)")
+    lb.add_argument("--out", default=None, help="where LEADERBOARD.md goes (default: . ; --quick: leaderboard_quick)")
+    lb.add_argument("--results", default=None,
+                    help="results files folder, reused when valid (default leaderboard_results[/quick])")
+    lb.add_argument("--learned", action="append", default=None, metavar="NAME=DIR,DIR,...",
+                    help="a learned row: its training runs, one per training seed (repeatable)")
+    lb.add_argument("--add", action="append", default=None, metavar="FILE.json",
+                    help="an outside results file to check and add as a row (repeatable)")
+    lb.add_argument("--no-run", action="store_true", help="build from the results files only; evaluate nothing")
+    lb.add_argument("--quiet", action="store_true", help="no progress bars")
+    lb.set_defaults(func=_cmd_leaderboard)
 
     bench = command("bench", "env steps/s beside the simulator's raw limits")
     bench.add_argument("--out", default=None, help="JSON path")

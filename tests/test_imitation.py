@@ -287,8 +287,8 @@ def test_fine_tuning_starts_from_the_cloned_actor_with_the_demos_in_the_buffer(r
         critic_before = [p.detach().clone() for p in model.policy.critic.parameters()]
         real(model, *args, **kwargs)
         seen["actor"] = {k: v.detach().clone() for k, v in model.policy.actor.state_dict().items()}
-        seen["critic_moved"] = any(not torch.equal(a, b) for a, b in zip(critic_before, model.policy.critic.parameters(),
-                                                                          strict=True))
+        after = model.policy.critic.parameters()
+        seen["critic_moved"] = any(not torch.equal(a, b) for a, b in zip(critic_before, after, strict=True))
         seen["buffer"] = model.replay_buffer.size()
         seen["learning_starts"] = model.learning_starts
 

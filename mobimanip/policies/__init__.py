@@ -1,5 +1,6 @@
 """Policies: the shared interface, the registry, the reference policies and the SB3 adapter."""
 
+from mobimanip import ENV_IDS
 from mobimanip.policies.base import Policy
 from mobimanip.policies.dead_reckoning import DeadReckoningNavigator, make_dead_reckoning
 from mobimanip.policies.ibvs import IBVSGraspPolicy, make_ibvs, make_ibvs_predictive
@@ -11,6 +12,7 @@ from mobimanip.policies.navigator import (
     make_navigator,
     make_navigator_static,
 )
+from mobimanip.policies.random_policy import RandomPolicy, make_random
 from mobimanip.policies.registry import (
     PolicySpec,
     get_spec,
@@ -36,6 +38,9 @@ register_policy("navigator-static", make_navigator_static, ("mobimanip/Approach-
 register_policy("navigator-dead-reckoning", make_dead_reckoning_navigator, ("mobimanip/Approach-v0",),
                 "the navigator on its global fix and wheel odometry alone (dead reckoning, for scale)")
 
+register_policy("random", make_random, tuple(ENV_IDS),
+                "uniform random actions (seeded per episode): the floor of every leaderboard table")
+
 register_policy("ibvs", make_ibvs, ("mobimanip/TrackGrasp-v0",),
                 "the paper's tracking grasp: IBVS on the detected box, approach along the optical axis, close, lift",
                 IBVS_ENV_KWARGS)
@@ -43,5 +48,18 @@ register_policy("ibvs-predictive", make_ibvs_predictive, ("mobimanip/TrackGrasp-
                 "ours: the IBVS grasp with a constant-velocity Kalman feed-forward of the target's motion",
                 IBVS_ENV_KWARGS)
 
-__all__ = ["DeadReckoningNavigator", "IBVSGraspPolicy", "LocalizerObservation", "LocalizingNavigator", "Navigator",
-           "Policy", "PolicySpec", "get_spec", "list_policies", "make", "register_policy", "required_env_kwargs"]
+__all__ = [
+    "DeadReckoningNavigator",
+    "IBVSGraspPolicy",
+    "LocalizerObservation",
+    "LocalizingNavigator",
+    "Navigator",
+    "Policy",
+    "PolicySpec",
+    "RandomPolicy",
+    "get_spec",
+    "list_policies",
+    "make",
+    "register_policy",
+    "required_env_kwargs",
+]

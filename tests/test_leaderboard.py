@@ -1,0 +1,101 @@
+"""``mobimanip leaderboard``: rebuilt exactly from results files, outside files checked before they are added, learned
+rows aggregated across training seeds with rliable, and a real (tiny) evaluation of every row of one stage."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from mobimanip.training.leaderboard import (
+    STAGES,
+    add_results,
+    board_seeds,
+    build_leaderboard,
+    check_results,
+    classical_rows,
+    iqm_interval,
+    learned_row,
+)
+
+ENV_ID = "mobimanip/TrackGrasp-v0"
+COMMIT = "0123456789abcdef0123456789abcdef01234567"
+
+
+def _doc(policy: str, successes: list[bool], env_id: str = ENV_ID, seeds: list[int] | None = None) -> dict:
+    seeds = board_seeds(len(successes)) if seeds is None else seeds
+    episodes = [{"seed": s, "is_success": ok, "tracking_error_px": 10.0 + i, "time": 5.0 + i, "return": 1.0}
+                for i, (s, ok) in enumerate(zip(seeds, successes, strict=True))]
+    return {"env_id": env_id, "env_kwargs": {}, "policy": policy, "policy_kwargs": {}, "seeds": seeds,
+            "episodes": episodes, "summary": {}, "complete": True, "version": "0.1.0", "commit": COMMIT}
+
+
+def _fixture(results: Path) -> None:
+    folder = results / "TrackGrasp-v0"
+    folder.mkdir(parents=True)
+    for policy, wins in (("ibvs", [True, True, False]), ("ibvs-predictive", [True, True, True]),
+                         ("random", [False, False, False])):
+        (folder / f"{policy}.json").write_text(json.dumps(_doc(policy, wins)))
+
+
+def test_the_board_is_rebuilt_exactly_from_the_results_files(tmp_path) -> None:
+    _fixture(tmp_path / "results")
+    first = build_leaderboard(tmp_path / "a", tmp_path / "results", episodes=3, env_ids=[ENV_ID], run=False)
+    second = build_leaderboard(tmp_path / "b", tmp_path / "results", episodes=3, env_ids=[ENV_ID], run=False)
+    assert first == second == (tmp_path / "a" / "LEADERBOARD.md").read_text()
+    rows = [line for line in first.splitlines() if line.startswith("| `")]
+    assert [r.split("|")[1].strip() for r in rows] == ["`ibvs-predictive`", "`ibvs`", "`random`"]  # best first
+    # 2 of 3: the Wilson interval [0.21, 0.94]; the px metric's mean of 10, 11, 12.
+    assert "| `ibvs` | classical | 0.67 [0.21, 0.94] | 11.0 [10.0, 12.0] |" in first
+    assert "test seeds 100-102" in first
+    assert (tmp_path / "a" / "docs" / "leaderboard" / "TrackGrasp-v0.png").is_file()
+
+
+def test_a_results_file_is_refused_for_another_version_seed_list_or_episode_count(tmp_path) -> None:
+    check_results(_doc("mine", [True] * 3), ENV_ID, 3)
+    cases = {
+        "version v1, the board has v0": _doc("mine", [True] * 4, env_id="mobimanip/TrackGrasp-v1"),
+        "not the board's test seeds": _doc("mine", [True] * 4, seeds=[0, 1, 2, 3]),
+        "3 episodes on 3 seeds; the board needs 4": _doc("mine", [True] * 3),
+        "incomplete": {**_doc("mine", [True] * 4), "complete": False},
+        "not a 40-digit git commit": {**_doc("mine", [True] * 4), "commit": "unknown"},
+    }
+    for message, doc in cases.items():
+        path = tmp_path / "outside.json"
+        path.write_text(json.dumps(doc))
+        with pytest.raises(ValueError, match=message):
+            add_results(path, tmp_path / "results", episodes=4)
+    assert not (tmp_path / "results").exists()  # nothing filed
+    path.write_text(json.dumps({**_doc("another-lab", [True, False, True, True])}))
+    filed = add_results(path, tmp_path / "results", episodes=4)
+    text = build_leaderboard(tmp_path, tmp_path / "results", episodes=4, env_ids=[ENV_ID], run=False)
+    assert filed.is_file() and "| `another-lab` | added | 0.75" in text
+
+
+def test_a_learned_row_is_the_iqm_across_training_seeds() -> None:
+    docs = [_doc("sac", [True, True, False, False]), _doc("sac", [True, True, True, False]),
+            _doc("sac", [True, True, True, True])]
+    row = learned_row(STAGES[ENV_ID], "sac-state", docs, [{"timesteps": 1000, "wall_seconds": 120.0}] * 3)
+    assert row["per_seed_success"] == [0.5, 0.75, 1.0]
+    # rliable's IQM of three runs is the mean of the middle third (scipy's trim_mean at 25 %): 0.75.
+    assert row["success"] == pytest.approx(0.75)
+    low, high = row["success_ci"]
+    assert 0.5 <= low <= 0.75 <= high <= 1.0
+    assert row["episodes"] == 12 and row["training"] == "3 seeds, 1k steps and 2 min each"
+    assert iqm_interval([0.5, 0.75, 1.0]) == iqm_interval([0.5, 0.75, 1.0])  # seeded bootstrap
+
+
+def test_every_stage_has_its_references_and_a_random_row() -> None:
+    assert {"ibvs", "ibvs-predictive", "random"} <= set(classical_rows(ENV_ID))
+    assert {"navigator", "navigator-static", "random"} <= set(classical_rows("mobimanip/Approach-v0"))
+    assert {"reflector-amcl", "amcl", "random"} <= set(classical_rows("mobimanip/Localization-v0"))
+
+
+def test_the_board_evaluates_what_has_no_valid_results_and_reuses_what_has(tmp_path) -> None:
+    text = build_leaderboard(tmp_path, tmp_path / "results", episodes=1, env_ids=[ENV_ID], progress=False)
+    files = sorted(p.name for p in (tmp_path / "results" / "TrackGrasp-v0").glob("*.json"))
+    assert files == ["ibvs-predictive.json", "ibvs.json", "random.json"]
+    stamp = {p: p.stat().st_mtime_ns for p in (tmp_path / "results" / "TrackGrasp-v0").glob("*.json")}
+    again = build_leaderboard(tmp_path, tmp_path / "results", episodes=1, env_ids=[ENV_ID], progress=False)
+    assert again == text and all(p.stat().st_mtime_ns == t for p, t in stamp.items())  # reused, not rerun
