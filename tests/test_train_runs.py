@@ -196,3 +196,32 @@ def test_her_trains_tqc_on_the_goal_conditioned_variant(tmp_path) -> None:
         assert type(model.replay_buffer).__name__ == "HerReplayBuffer" and model.replay_buffer.size() == 200
     finally:
         venv.close()
+
+
+def test_sigterm_checkpoints_like_ctrl_c(tmp_path) -> None:
+    """``kill PID`` (SIGTERM) ends a run with a whole checkpoint that resumes."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    config = tmp_path / "ppo.yml"
+    config.write_text(yaml.safe_dump({"mobimanip/Localization-v0": {
+        "policy": "MultiInputPolicy", "n_steps": 32, "batch_size": 32, "n_epochs": 1, "eval_freq": 0,
+        "policy_kwargs": {"net_arch": [16]}}}))
+    run = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-m", "mobimanip.cli", "train", "--algo", "ppo", "--env",
+                             "mobimanip/Localization-v0", "--config", str(config), "--timesteps", "100000", "--out",
+                             str(run), "--quiet"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 120
+    while not (run / "monitor.csv").is_file() and time.monotonic() < deadline:
+        time.sleep(0.5)
+    time.sleep(3.0)  # some steps
+    os.kill(proc.pid, signal.SIGTERM)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    assert "continue with: mobimanip train --resume" in err
+    steps = read_state(checkpoint_dir(run))["timesteps"]
+    assert steps > 0
+    assert resume_training(run, n_timesteps=steps + 64, progress=False)["timesteps"] >= steps + 64

@@ -16,14 +16,17 @@ observation wrapper), ``evaluations.json``, ``checkpoint/`` (model, replay buffe
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import difflib
 import importlib
 import inspect
 import json
 import math
+import signal
+import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -63,6 +66,9 @@ GOAL_VARIANTS = {"mobimanip/TrackGrasp-v0": "mobimanip/TrackGraspGoal-v0"}
 
 #: Defaults of the periodic evaluation on development seeds (steps between evaluations, episodes).
 EVAL_FREQ, EVAL_EPISODES = 10_000, 10
+
+#: A checkpoint is also written after this many wall-clock seconds without one (a slow run loses at most that).
+CHECKPOINT_SECONDS = 600.0
 
 #: SB3 constructor arguments that ``train`` sets itself, so a config may not.
 _SET_BY_TRAIN = ("self", "policy", "env", "seed", "verbose", "device", "action_noise", "_init_setup_model",
@@ -251,7 +257,8 @@ _BAR_FORMAT = "{desc}: {percentage:3.0f}%|{bar}| {n_fmt}/{total_fmt} steps [{ela
 
 def _budget_callback(total: int, max_seconds: float, save: Callable[[], None], checkpoint_every: int,
                      progress: bool, previous_seconds: float = 0.0) -> Any:
-    """An SB3 callback: a tqdm bar, a wall-clock budget and a checkpoint every ``checkpoint_every`` steps.
+    """An SB3 callback: a tqdm bar, a wall-clock budget and a checkpoint every ``checkpoint_every`` steps or
+    :data:`CHECKPOINT_SECONDS`, whichever comes first.
 
     ``total`` and ``max_seconds`` are the whole run's; a resumed run starts its bar at the model's step count
     and counts ``previous_seconds`` (the earlier parts' wall time) against the budget.
@@ -263,6 +270,7 @@ def _budget_callback(total: int, max_seconds: float, save: Callable[[], None], c
             self.start = time.perf_counter() - previous_seconds
             self.first_steps = self.num_timesteps
             self.last_checkpoint = self.num_timesteps
+            self.last_checkpoint_time = time.perf_counter()
             self.bar = progress_bar(total=total, initial=self.num_timesteps, unit="step", desc="train",
                                     disable=not progress, mininterval=2.0, bar_format=_BAR_FORMAT)
             self.successes: list[float] = []
@@ -281,8 +289,10 @@ def _budget_callback(total: int, max_seconds: float, save: Callable[[], None], c
                                            max_seconds - previous_seconds)
                 self.bar.set_postfix(self.stats, left=f"{_clock(seconds)} ({limit})", refresh=False)
             self.bar.update(self.num_timesteps - self.bar.n)
-            if self.num_timesteps - self.last_checkpoint >= checkpoint_every:
-                self.last_checkpoint = self.num_timesteps
+            now = time.perf_counter()
+            if (self.num_timesteps - self.last_checkpoint >= checkpoint_every
+                    or now - self.last_checkpoint_time >= CHECKPOINT_SECONDS):
+                self.last_checkpoint, self.last_checkpoint_time = self.num_timesteps, now
                 save()
             # The step limit is learn()'s own (stopping here would drop the step's transition from the buffer);
             # the budget stops mid-rollout (PPO would finish it), losing that one transition.
@@ -631,6 +641,26 @@ def resume_training(run_dir: str | Path, n_timesteps: int | None = None, max_min
     return _learn(record, run_dir, checkpoint, checkpoint_every, progress, log)
 
 
+@contextlib.contextmanager
+def _terminate_as_interrupt() -> Iterator[None]:
+    """Within the block SIGTERM (``kill PID``, a scheduler's stop) raises KeyboardInterrupt, so that the run
+    checkpoints as on Ctrl-C; and SIGINT does so too where a shell started the run in the background with SIGINT
+    ignored. Only in the main thread (signal handlers can be set nowhere else)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def interrupt(signum: int, frame: Any) -> None:
+        raise KeyboardInterrupt(f"signal {signum}")
+
+    previous = {sig: signal.signal(sig, interrupt) for sig in (signal.SIGTERM, signal.SIGINT)}
+    try:
+        yield
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+
 def _learn(record: dict[str, Any], out: Path, checkpoint: Path | None, checkpoint_every: int, progress: bool,
            log: Callable[[str], None] | None) -> dict[str, Any]:
     """Build (or load) the model and train it until the record's step count or budget; checkpoint throughout."""
@@ -688,9 +718,10 @@ def _learn(record: dict[str, Any], out: Path, checkpoint: Path | None, checkpoin
                                                       normalizer, history, log))
         remaining = max(total - int(model.num_timesteps), 0)
         try:
-            if remaining and previous < budget:
-                model.learn(total_timesteps=remaining, callback=CallbackList(callbacks), reset_num_timesteps=False,
-                            tb_log_name=algo)
+            with _terminate_as_interrupt():
+                if remaining and previous < budget:
+                    model.learn(total_timesteps=remaining, callback=CallbackList(callbacks),
+                                reset_num_timesteps=False, tb_log_name=algo)
         except KeyboardInterrupt as stop:
             save()
             raise Interrupted(f"stopped at {model.num_timesteps} of {total} steps; checkpoint kept in {out}; "
