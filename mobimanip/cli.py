@@ -141,6 +141,19 @@ def _cmd_leaderboard(args: argparse.Namespace) -> int:
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
+    if args.training:
+        import json
+        from pathlib import Path
+
+        from mobimanip.training.bench_training import bench_training, format_training
+
+        report = bench_training(args.env[0] if args.env else "mobimanip/TrackGrasp-v0",
+                                None if args.env else {"obs_mode": "state"})
+        print(format_training(report))
+        if args.out:
+            Path(args.out).write_text(json.dumps({"training": report}, indent=2) + "\n")
+            print(f"wrote {args.out}")
+        return 0
     from mobimanip.training.bench import run_bench
 
     run_bench(args.env, args.seconds, args.out, progress=not args.quiet)
@@ -341,6 +354,9 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--out", default=None, help="JSON path")
     bench.add_argument("--env", action="append", default=None, help="env id (repeatable; default: all)")
     bench.add_argument("--seconds", type=float, default=3.0, help="measuring time per item")
+    bench.add_argument("--training", action="store_true",
+                       help="training throughput instead: PPO with 2 subprocess envs against their raw step rate, "
+                            "SAC/TQC steps/s and their share of time in gradient steps")
     bench.add_argument("--quiet", action="store_true", help="no progress bar")
     bench.set_defaults(func=_cmd_bench)
 

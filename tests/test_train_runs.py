@@ -80,7 +80,9 @@ def _mean_return(run: Path, algo: str) -> float:
         venv.close()
 
 
-@pytest.mark.parametrize("algo,steps", [("ppo", 6000), ("sac", 2500), ("td3", 2500), ("tqc", 2500)])
+@pytest.mark.parametrize("algo,steps", [
+    pytest.param("ppo", 6000, marks=pytest.mark.slow), pytest.param("sac", 2500, marks=pytest.mark.slow),
+    pytest.param("td3", 2500, marks=pytest.mark.slow), ("tqc", 2500)])  # 45-70 s each: one in the default run
 def test_every_algorithm_learns_a_trivial_task(tmp_path, algo: str, steps: int) -> None:
     config = _config(tmp_path, algo)
     train(algo, POINT_ID, config, tmp_path / "early", seed=0, n_timesteps=1 if algo != "ppo" else 256,
@@ -225,3 +227,14 @@ def test_sigterm_checkpoints_like_ctrl_c(tmp_path) -> None:
     steps = read_state(checkpoint_dir(run))["timesteps"]
     assert steps > 0
     assert resume_training(run, n_timesteps=steps + 64, progress=False)["timesteps"] >= steps + 64
+
+
+@pytest.mark.slow
+def test_the_training_bench_reports_ppo_against_the_raw_rate_and_the_gradient_share() -> None:
+    from mobimanip.training.bench_training import bench_training, format_training
+
+    report = bench_training(ppo_steps=512, off_policy_steps=100)
+    assert report["raw_vec_env_steps_per_s"] > 0 and 0 < report["ppo_fraction_of_raw"] < 1.5
+    for algo in ("sac", "tqc"):
+        assert report[algo]["steps_per_s"] > 0 and 0 < report[algo]["gradient_share"] < 1
+    assert "% of the raw rate" in format_training(report)
