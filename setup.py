@@ -15,7 +15,7 @@ setup(
     packages=find_packages(include=["mobimanip", "mobimanip.*"]),
     package_data={
         "mobimanip": ["scenarios/*.yaml", "maps/*/*.yaml", "maps/*/*.pgm", "robot_model/*.urdf", "configs/*.yml",
-                      "configs/*/*.yml"],
+                      "configs/*/*.yml", "policies/models/*/*"],
     },
     install_requires=[
         "numpy>=1.24",

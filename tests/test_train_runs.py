@@ -238,3 +238,27 @@ def test_the_training_bench_reports_ppo_against_the_raw_rate_and_the_gradient_sh
     for algo in ("sac", "tqc"):
         assert report[algo]["steps_per_s"] > 0 and 0 < report[algo]["gradient_share"] < 1
     assert "% of the raw rate" in format_training(report)
+
+
+def test_a_shipped_model_has_a_card_and_loads_by_name(tmp_path, monkeypatch) -> None:
+    from mobimanip.policies import shipped
+    from mobimanip.training.evaluate import evaluate
+
+    config = tmp_path / "sac.yml"
+    config.write_text(yaml.safe_dump({"mobimanip/TrackGrasp-v0": {"state": {
+        "env_kwargs": {"obs_mode": "state"}, "policy": "MultiInputPolicy", "learning_starts": 20, "buffer_size": 500,
+        "batch_size": 16, "eval_freq": 0, "policy_kwargs": {"net_arch": [16]}}}}))
+    train("sac", "mobimanip/TrackGrasp-v0", config, tmp_path / "run", "state", n_timesteps=40, progress=False)
+    doc = evaluate("mobimanip/TrackGrasp-v0", str(tmp_path / "run" / "model.zip"), 1, 100, progress=False)
+    folder = shipped.write_model_card("tiny-sac", tmp_path / "run", doc, "test machine", target=tmp_path / "models")
+    card = (folder / "MODEL_CARD.md").read_text()
+    assert "`mobimanip/TrackGrasp-v0`" in card and "40 steps" in card and "test seeds 100-100" in card
+    monkeypatch.setattr(shipped, "MODELS_DIR", tmp_path / "models")
+    assert set(shipped.shipped_models()) == {"tiny-sac"}
+    env = gym.make("mobimanip/TrackGrasp-v0", obs_mode="state")
+    try:
+        policy = shipped.make_shipped("tiny-sac")(env)
+        obs, _ = env.reset(seed=100)
+        assert env.action_space.contains(policy.predict(obs)[0])
+    finally:
+        env.close()

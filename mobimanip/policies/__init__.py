@@ -21,6 +21,7 @@ from mobimanip.policies.registry import (
     register_policy,
     required_env_kwargs,
 )
+from mobimanip.policies.shipped import make_shipped, shipped_models
 
 #: What the IBVS grasps need of TrackGrasp-v0: the detected box of the target (they servo on it).
 IBVS_ENV_KWARGS = {"obs_mode": "detection"}
@@ -37,6 +38,11 @@ register_policy("navigator-static", make_navigator_static, ("mobimanip/Approach-
                 "the navigator with people treated as static obstacles (no prediction)")
 register_policy("navigator-dead-reckoning", make_dead_reckoning_navigator, ("mobimanip/Approach-v0",),
                 "the navigator on its global fix and wheel odometry alone (dead reckoning, for scale)")
+
+for _model, _record in shipped_models().items():
+    register_policy(_model, make_shipped(_model), (_record["env_id"],),
+                    f"learned: {_record['algo'].upper()} shipped model (see its MODEL_CARD.md)",
+                    _record.get("env_kwargs"))
 
 register_policy("random", make_random, tuple(ENV_IDS),
                 "uniform random actions (seeded per episode): the floor of every leaderboard table")

@@ -143,10 +143,13 @@ def _resumable(path: Path, env_id: str, policy: str, episodes: int) -> bool:
 
 
 def classical_rows(env_id: str) -> list[str]:
-    """The registered policies that fit ``env_id`` (the references and ``random``), by name."""
+    """The registered policies that fit ``env_id`` (the references and ``random``), by name; shipped learned models
+    are not among them (a learned row is its training seeds', ``learned=``)."""
     from mobimanip.policies import list_policies
+    from mobimanip.policies.shipped import shipped_models
 
-    return [spec.name for spec in list_policies() if env_id in spec.env_ids]
+    shipped = shipped_models()
+    return [spec.name for spec in list_policies() if env_id in spec.env_ids and spec.name not in shipped]
 
 
 # ------------------------------------------------------------------------------------------------ rows
