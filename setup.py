@@ -37,7 +37,8 @@ setup(
         "scipy>=1.15",  # the results' Wilson and bootstrap intervals (stats.bootstrap's rng= is from 1.15)
         "pandas>=1.5,<3",  # SB3's load_results reads monitor.csv with it; arch 7 does not import beside pandas 3
     ],
-    extras_require={"test": ["pytest>=7", "hypothesis>=6", "ruff>=0.4"]},
+    extras_require={"test": ["pytest>=7", "hypothesis>=6", "ruff>=0.4"],
+                    "distributed": ["ray[tune]>=2.9"]},  # mobimanip sweep --ray
     entry_points={"console_scripts": ["mobimanip=mobimanip.cli:main"]},
     classifiers=[
         "Programming Language :: Python :: 3",

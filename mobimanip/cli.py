@@ -1,5 +1,5 @@
 """The ``mobimanip`` command: ``demo``, ``eval``, ``train``, ``record``, ``bc``, ``leaderboard``, ``bench``,
-``policies``, ``reproduce``, ``export-map``.
+``sweep``, ``policies``, ``reproduce``, ``export-map``.
 
 A user error (a bad flag value, a missing or malformed file, an unknown env kwarg, a policy that does not
 fit the env) ends in one line, ``mobimanip COMMAND: error: ...``, and exit status 2; Ctrl-C keeps what the
@@ -137,6 +137,17 @@ def _cmd_leaderboard(args: argparse.Namespace) -> int:
                              progress=not args.quiet, log=print)
     print(text)
     print(f"wrote {out}/LEADERBOARD.md")
+    return 0
+
+
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    from mobimanip.training.sweep import run_sweep
+
+    _torch_one_thread()
+    rows = run_sweep(args.config, args.ray, progress=not args.quiet, log=print)
+    for r in rows:
+        print(f"{r['row']:24s} seed {r['seed']}: success {r['success_rate']:.2f} after {r['timesteps']} steps "
+              f"({r['results_file']})")
     return 0
 
 
@@ -349,6 +360,14 @@ def build_parser() -> argparse.ArgumentParser:
     lb.add_argument("--no-run", action="store_true", help="build from the results files only; evaluate nothing")
     lb.add_argument("--quiet", action="store_true", help="no progress bars")
     lb.set_defaults(func=_cmd_leaderboard)
+
+    sw = command("sweep", "an env x algorithm x seed grid of training runs and their test-seed evaluations, "
+                          "here in order or as Ray Tune trials")
+    sw.add_argument("--config", required=True, help="sweep YAML (see mobimanip/configs/sweeps/)")
+    sw.add_argument("--ray", default=None, metavar="ADDRESS",
+                    help="run the trials on Ray Tune: a cluster address, or 'local' (needs the distributed extra)")
+    sw.add_argument("--quiet", action="store_true", help="no progress bars")
+    sw.set_defaults(func=_cmd_sweep)
 
     bench = command("bench", "env steps/s beside the simulator's raw limits")
     bench.add_argument("--out", default=None, help="JSON path")
