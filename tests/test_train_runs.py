@@ -262,3 +262,38 @@ def test_a_shipped_model_has_a_card_and_loads_by_name(tmp_path, monkeypatch) -> 
         assert env.action_space.contains(policy.predict(obs)[0])
     finally:
         env.close()
+
+
+def test_an_agent_trained_on_the_localizer_wrapper_evaluates_with_the_same_localizer(tmp_path) -> None:
+    """``env_wrapper: LocalizerObservation`` in training; ``mobimanip eval`` on the raw env runs the same localizer
+    for the model (the adapter re-applies it), so the model sees what it was trained on."""
+    from mobimanip import policies
+    from mobimanip.envs.wrappers import ScaledObservation
+    from mobimanip.policies import LocalizerObservation
+    from mobimanip.training.evaluate import evaluate
+
+    config = tmp_path / "ppo.yml"
+    config.write_text(yaml.safe_dump({"mobimanip/Localization-v0": {
+        "policy": "MultiInputPolicy", "n_steps": 32, "batch_size": 32, "n_epochs": 1, "eval_freq": 0,
+        "env_kwargs": {"max_episode_steps": 20}, "policy_kwargs": {"net_arch": [16]},
+        "env_wrapper": [{"mobimanip.policies.LocalizerObservation": {"localizer": "reflector-amcl"}}]}}))
+    train("ppo", "mobimanip/Localization-v0", config, tmp_path / "run", n_timesteps=64, progress=False)
+    model_path = str(tmp_path / "run" / "model.zip")
+    doc = evaluate("mobimanip/Localization-v0", model_path, 1, 100, progress=False)
+    assert doc["complete"] and len(doc["episodes"]) == 1
+    raw = gym.make("mobimanip/Localization-v0", max_episode_steps=20)
+    wrapped = ScaledObservation(LocalizerObservation(gym.make("mobimanip/Localization-v0", max_episode_steps=20),
+                                                     "reflector-amcl"))
+    try:
+        policy = policies.make(model_path, raw)
+        obs, _ = raw.reset(seed=100)
+        expected_obs, _ = wrapped.reset(seed=100)
+        for step in range(3):
+            action, _ = policy.predict(obs, episode_start=np.array([step == 0]))
+            expected, _ = policy.model.predict(expected_obs, deterministic=True)
+            np.testing.assert_array_equal(action, expected)
+            obs, *_ = raw.step(action)
+            expected_obs, *_ = wrapped.step(action)
+    finally:
+        raw.close()
+        wrapped.close()

@@ -4,7 +4,7 @@ from mobimanip import ENV_IDS
 from mobimanip.policies.base import Policy
 from mobimanip.policies.dead_reckoning import DeadReckoningNavigator, make_dead_reckoning
 from mobimanip.policies.ibvs import IBVSGraspPolicy, make_ibvs, make_ibvs_predictive
-from mobimanip.policies.localizer_observation import LocalizerObservation
+from mobimanip.policies.localizer_observation import LocalizerEstimate, LocalizerObservation
 from mobimanip.policies.localizing import LOCALIZATION_POLICIES, LocalizingNavigator
 from mobimanip.policies.navigator import (
     Navigator,
@@ -57,6 +57,7 @@ register_policy("ibvs-predictive", make_ibvs_predictive, ("mobimanip/TrackGrasp-
 __all__ = [
     "DeadReckoningNavigator",
     "IBVSGraspPolicy",
+    "LocalizerEstimate",
     "LocalizerObservation",
     "LocalizingNavigator",
     "Navigator",

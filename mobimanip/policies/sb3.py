@@ -27,6 +27,15 @@ def observation_mode(env: gym.Env) -> str | None:
     return getattr(env.unwrapped, "obs_mode", None)
 
 
+def _wrappers(value: Any) -> list[tuple[str, dict[str, Any]]]:
+    """The zoo's ``env_wrapper`` entry of a ``train.json`` as ``(dotted path, kwargs)`` pairs (no imports)."""
+    if not value:
+        return []
+    items = value if isinstance(value, list) else [value]
+    return [(item, {}) if isinstance(item, str) else (str(next(iter(item))), dict(next(iter(item.values())) or {}))
+            for item in items]
+
+
 def read_training_record(path: Path) -> dict[str, Any]:
     """The ``train.json`` that ``mobimanip train`` writes beside a model zip, or ``{}`` when there is none."""
     record = Path(path).with_name("train.json")
@@ -115,14 +124,34 @@ class SB3Policy:
         self.model = self._load(device)
         self._check_spaces()
         self.name = f"sb3:{self.algo}:{self.path.name}"
+        self.transform: Any = None  # an observation transform re-applying a training wrapper (for_env)
 
     @classmethod
     def for_env(cls, path: str | Path, env: gym.Env, **kwargs: Any) -> SB3Policy:
-        """The model at ``path`` for ``env``: its observation space, env id and observation mode filled in."""
-        kwargs.setdefault("observation_space", env.observation_space)
+        """The model at ``path`` for ``env``: its observation space, env id and observation mode filled in, and the
+        env wrappers of its training (``env_wrapper`` in ``train.json``) re-applied to the raw observations.
+
+        Only wrappers that act on observations alone can be re-applied: ``LocalizerObservation`` (the adapter runs
+        the same localizer on the raw observations, :class:`~mobimanip.policies.LocalizerEstimate`).
+
+        Raises:
+            ValueError: for a model trained with another env wrapper.
+        """
+        transform = None
+        for path_name, wrapper_kwargs in _wrappers(read_training_record(Path(path)).get("env_wrapper")):
+            if path_name.rpartition(".")[2] != "LocalizerObservation":
+                raise ValueError(f"{path} was trained inside env wrapper {path_name!r}, which the adapter cannot "
+                                 f"re-apply to observations; evaluate it in an env wrapped the same way")
+            from mobimanip.policies.localizer_observation import LocalizerEstimate
+
+            transform = LocalizerEstimate(env, **wrapper_kwargs)
+        kwargs.setdefault("observation_space", env.observation_space if transform is None
+                          else transform.observation_space)
         kwargs.setdefault("env_id", env.spec.id if env.spec is not None else None)
         kwargs.setdefault("obs_mode", observation_mode(env))
-        return cls(path, **kwargs)
+        policy = cls(path, **kwargs)
+        policy.transform = transform
+        return policy
 
     def _load(self, device: str) -> Any:
         if self.algo in _CONTRIB_ALGORITHMS:
@@ -149,6 +178,10 @@ class SB3Policy:
 
     def predict(self, observation: Any, state: Any = None, episode_start: np.ndarray | None = None,
                 deterministic: bool = True) -> tuple[np.ndarray, Any]:
+        if self.transform is not None:  # one env: the localizer keeps one episode's state
+            if episode_start is not None and bool(np.asarray(episode_start).reshape(-1)[0]):
+                self.transform.start()
+            observation = self.transform.add(observation)
         if self.wrapper == "ScaledObservation":
             from mobimanip.envs.wrappers import scale_observation
 
@@ -157,7 +190,9 @@ class SB3Policy:
                                   deterministic=deterministic)
 
     def reset(self) -> None:
-        """SB3 feed-forward policies keep no state between calls."""
+        """SB3 feed-forward policies keep no state between calls; a re-applied localizer starts a new episode."""
+        if self.transform is not None:
+            self.transform.start()
 
     def pose_estimate(self, env_index: int = 0) -> None:
         return None
