@@ -46,8 +46,8 @@ def test_the_board_is_rebuilt_exactly_from_the_results_files(tmp_path) -> None:
     assert first == second == (tmp_path / "a" / "LEADERBOARD.md").read_text()
     rows = [line for line in first.splitlines() if line.startswith("| `")]
     assert [r.split("|")[1].strip() for r in rows] == ["`ibvs-predictive`", "`ibvs`", "`random`"]  # best first
-    # 2 of 3: the Wilson interval [0.21, 0.94]; the px metric's mean of 10, 11, 12.
-    assert "| `ibvs` | classical | 0.67 [0.21, 0.94] | 11.0 [10.0, 12.0] |" in first
+    # 2 of 3: the Wilson interval [0.21, 0.94]; the mean time of 5, 6 and 7 s.
+    assert "| `ibvs` | classical | 0.67 [0.21, 0.94] | 6.00 [5.00, 7.00] |" in first
     assert "test seeds 100-102" in first
     assert (tmp_path / "a" / "docs" / "leaderboard" / "TrackGrasp-v0.png").is_file()
 

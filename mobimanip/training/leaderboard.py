@@ -60,13 +60,15 @@ class Stage:
     counts: tuple[tuple[str, str], ...] = field(default=())
 
 
-#: The stage envs and what their tables show.
+#: The stage envs and what their tables show. TrackGrasp-v0's per-episode tracking errors are those of the last
+#: step, when the lifted target is usually out of view (the error then reads the image's half-diagonal): time to
+#: success and the return say more.
 STAGES: dict[str, Stage] = {
     "mobimanip/Localization-v0": Stage("mobimanip/Localization-v0", ("position_error", "heading_error", "time")),
     "mobimanip/Approach-v0": Stage("mobimanip/Approach-v0", ("spl", "time_to_goal", "min_person_distance"),
                                    successes_only=("time_to_goal",),
                                    counts=(("static collisions", "static"), ("person collisions", "person"))),
-    "mobimanip/TrackGrasp-v0": Stage("mobimanip/TrackGrasp-v0", ("tracking_error_px", "time"),
+    "mobimanip/TrackGrasp-v0": Stage("mobimanip/TrackGrasp-v0", ("time", "return"),
                                      variants=("mobimanip/TrackGraspGoal-v0",)),
 }
 
@@ -207,8 +209,14 @@ def learned_row(stage: Stage, name: str, docs: Sequence[Mapping[str, Any]],
     episodes = [e for d in docs for e in d["episodes"]]
     steps = [int(t.get("timesteps", 0)) for t in trainings]
     minutes = [float(t.get("wall_seconds", 0.0)) / 60 for t in trainings]
-    training = (f"{len(docs)} seeds, {np.mean(steps) / 1e3:.0f}k steps and {np.mean(minutes):.0f} min each"
-                if trainings else f"{len(docs)} seeds")
+    if not trainings:
+        training = f"{len(docs)} seeds"
+    elif all(t.get("init") == "behaviour cloning" for t in trainings):
+        training = (f"{len(docs)} seeds, behaviour cloning: {trainings[0].get('epochs')} epochs on "
+                    f"{trainings[0].get('dataset_transitions')} transitions of `{trainings[0].get('dataset_policy')}`, "
+                    f"{np.mean(minutes):.1f} min each")
+    else:
+        training = f"{len(docs)} seeds, {np.mean(steps) / 1e3:.0f}k steps and {np.mean(minutes):.0f} min each"
     return {"policy": name, "kind": "learned", "success": iqm, "success_ci": ci,
             "success_text": f"{iqm:.2f} [{ci[0]:.2f}, {ci[1]:.2f}] (IQM)", "episodes": len(episodes),
             "training": training, "commit": ", ".join(sorted({str(d["commit"])[:7] for d in docs})),

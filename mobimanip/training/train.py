@@ -256,7 +256,7 @@ _BAR_FORMAT = "{desc}: {percentage:3.0f}%|{bar}| {n_fmt}/{total_fmt} steps [{ela
 
 
 def _budget_callback(total: int, max_seconds: float, save: Callable[[], None], checkpoint_every: int,
-                     progress: bool, previous_seconds: float = 0.0) -> Any:
+                     progress: bool, previous_seconds: float = 0.0, off_policy: bool = True) -> Any:
     """An SB3 callback: a tqdm bar, a wall-clock budget and a checkpoint every ``checkpoint_every`` steps or
     :data:`CHECKPOINT_SECONDS`, whichever comes first.
 
@@ -294,9 +294,10 @@ def _budget_callback(total: int, max_seconds: float, save: Callable[[], None], c
                     or now - self.last_checkpoint_time >= CHECKPOINT_SECONDS):
                 self.last_checkpoint, self.last_checkpoint_time = self.num_timesteps, now
                 save()
-            # The step limit is learn()'s own (stopping here would drop the step's transition from the buffer);
-            # the budget stops mid-rollout (PPO would finish it), losing that one transition.
-            return elapsed < max_seconds
+            # Off-policy: the step limit is learn()'s own (stopping here would drop the step's transition from the
+            # buffer); the budget stops mid-step, losing that one transition. PPO would finish its rollout of
+            # n_steps past the limit: it stops here.
+            return elapsed < max_seconds and (off_policy or self.num_timesteps < total)
 
         def _on_training_end(self) -> None:
             self.bar.close()
@@ -712,7 +713,7 @@ def _learn(record: dict[str, Any], out: Path, checkpoint: Path | None, checkpoin
 
         from stable_baselines3.common.callbacks import CallbackList
 
-        callbacks = [_budget_callback(total, budget, save, checkpoint_every, progress, previous)]
+        callbacks = [_budget_callback(total, budget, save, checkpoint_every, progress, previous, algo in OFF_POLICY)]
         if eval_env is not None:
             callbacks.append(_dev_evaluation_callback(eval_env, list(DEV_SEEDS[:eval_episodes]), eval_freq, out,
                                                       normalizer, history, log))
