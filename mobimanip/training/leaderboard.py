@@ -257,7 +257,7 @@ def plot_stage(stage: Stage, rows: Sequence[Mapping[str, Any]], path: Path) -> P
             ax.plot(rate, i, "o", color="k", ms=3)
     ax.set_yticks(range(len(ordered)), [r["policy"] for r in ordered])
     ax.set_xlim(0, 1.02)
-    ax.set_xlabel("success on the test seeds (95 % interval; learned rows: IQM over training seeds, dots per seed)")
+    ax.set_xlabel("success on the test seeds (95 % interval; learned: IQM, a dot per training seed)", fontsize=9)
     ax.set_title(stage.env_id)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
