@@ -78,6 +78,12 @@ def write_model_card(name: str, run_dir: str | Path, evaluation: Mapping[str, An
         algorithm += f", fine-tuned from {record['init_from']} with {record.get('demos')}"
     training = (f"{record.get('timesteps', 0)} steps, {record.get('wall_seconds', 0) / 60:.0f} min wall clock, "
                 f"seed {record.get('seed')}, commit `{str(record.get('commit'))[:7]}`")
+    if record.get("init") == "behaviour cloning":
+        algorithm = f"behaviour cloning into a {record['algo'].upper()} actor"
+        training = (f"{record.get('epochs')} epochs on {record.get('dataset_transitions')} transitions of "
+                    f"`{record.get('dataset_policy')}` (`{record.get('dataset_id')}`), "
+                    f"{record.get('wall_seconds', 0) / 60:.1f} min wall clock, seed {record.get('seed')}, "
+                    f"commit `{str(record.get('commit'))[:7]}`")
     result = (f"success {summary['success_rate']:.2f} [{low:.2f}, {high:.2f}] (95 % Wilson) on test seeds "
               f"{seeds[0]}-{seeds[-1]}, commit `{str(evaluation.get('commit'))[:7]}`")
     card = f"""# {name}
