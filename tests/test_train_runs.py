@@ -276,14 +276,15 @@ def test_an_agent_trained_on_the_localizer_wrapper_evaluates_with_the_same_local
     config.write_text(yaml.safe_dump({"mobimanip/Localization-v0": {
         "policy": "MultiInputPolicy", "n_steps": 32, "batch_size": 32, "n_epochs": 1, "eval_freq": 0,
         "env_kwargs": {"max_episode_steps": 20}, "policy_kwargs": {"net_arch": [16]},
-        "env_wrapper": [{"mobimanip.policies.LocalizerObservation": {"localizer": "reflector-amcl"}}]}}))
+        "env_wrapper": [{"mobimanip.policies.LocalizerObservation": {"localizer": "reflector-amcl"}},
+                        {"gymnasium.wrappers.FilterObservation": {"filter_keys": ["pose_estimate", "target"]}}]}}))
     train("ppo", "mobimanip/Localization-v0", config, tmp_path / "run", n_timesteps=64, progress=False)
     model_path = str(tmp_path / "run" / "model.zip")
     doc = evaluate("mobimanip/Localization-v0", model_path, 1, 100, progress=False)
     assert doc["complete"] and len(doc["episodes"]) == 1
     raw = gym.make("mobimanip/Localization-v0", max_episode_steps=20)
-    wrapped = ScaledObservation(LocalizerObservation(gym.make("mobimanip/Localization-v0", max_episode_steps=20),
-                                                     "reflector-amcl"))
+    wrapped = ScaledObservation(gym.wrappers.FilterObservation(LocalizerObservation(
+        gym.make("mobimanip/Localization-v0", max_episode_steps=20), "reflector-amcl"), ["pose_estimate", "target"]))
     try:
         policy = policies.make(model_path, raw)
         obs, _ = raw.reset(seed=100)
@@ -292,6 +293,7 @@ def test_an_agent_trained_on_the_localizer_wrapper_evaluates_with_the_same_local
             action, _ = policy.predict(obs, episode_start=np.array([step == 0]))
             expected, _ = policy.model.predict(expected_obs, deterministic=True)
             np.testing.assert_array_equal(action, expected)
+            assert set(expected_obs) == {"pose_estimate", "target"}
             obs, *_ = raw.step(action)
             expected_obs, *_ = wrapped.step(action)
     finally:

@@ -27,6 +27,39 @@ def observation_mode(env: gym.Env) -> str | None:
     return getattr(env.unwrapped, "obs_mode", None)
 
 
+class _KeepKeys:
+    """gymnasium's ``FilterObservation`` on observations: only ``keys`` of a Dict observation, in that order."""
+
+    def __init__(self, space: gym.spaces.Dict, keys: Any) -> None:
+        missing = [k for k in keys if k not in space.spaces]
+        if missing:
+            raise ValueError(f"FilterObservation keeps {missing}, which the observation lacks ({list(space.spaces)})")
+        self.keys = list(keys)
+        self.observation_space = gym.spaces.Dict({k: space[k] for k in self.keys})
+
+    def start(self) -> None:
+        """Nothing to forget."""
+
+    def add(self, observation: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        return {k: observation[k] for k in self.keys}
+
+
+class _Chain:
+    """Observation transforms applied in training order (``start`` at an episode's beginning, ``add`` per step)."""
+
+    def __init__(self, transforms: list[Any], space: gym.spaces.Dict) -> None:
+        self.transforms, self.observation_space = transforms, space
+
+    def start(self) -> None:
+        for t in self.transforms:
+            t.start()
+
+    def add(self, observation: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        for t in self.transforms:
+            observation = t.add(observation)
+        return observation
+
+
 def _wrappers(value: Any) -> list[tuple[str, dict[str, Any]]]:
     """The zoo's ``env_wrapper`` entry of a ``train.json`` as ``(dotted path, kwargs)`` pairs (no imports)."""
     if not value:
@@ -132,19 +165,28 @@ class SB3Policy:
         env wrappers of its training (``env_wrapper`` in ``train.json``) re-applied to the raw observations.
 
         Only wrappers that act on observations alone can be re-applied: ``LocalizerObservation`` (the adapter runs
-        the same localizer on the raw observations, :class:`~mobimanip.policies.LocalizerEstimate`).
+        the same localizer on the raw observations, :class:`~mobimanip.policies.LocalizerEstimate`) and gymnasium's
+        ``FilterObservation`` (it keeps the same keys), in the order of training.
 
         Raises:
             ValueError: for a model trained with another env wrapper.
         """
-        transform = None
+        transforms: list[Any] = []
+        space = env.observation_space
         for path_name, wrapper_kwargs in _wrappers(read_training_record(Path(path)).get("env_wrapper")):
-            if path_name.rpartition(".")[2] != "LocalizerObservation":
+            name = path_name.rpartition(".")[2]
+            if name == "LocalizerObservation":
+                from mobimanip.policies.localizer_observation import LocalizerEstimate
+
+                transforms.append(LocalizerEstimate(env, **wrapper_kwargs))
+                space = transforms[-1].observation_space
+            elif name == "FilterObservation":
+                transforms.append(_KeepKeys(space, wrapper_kwargs["filter_keys"]))
+                space = transforms[-1].observation_space
+            else:
                 raise ValueError(f"{path} was trained inside env wrapper {path_name!r}, which the adapter cannot "
                                  f"re-apply to observations; evaluate it in an env wrapped the same way")
-            from mobimanip.policies.localizer_observation import LocalizerEstimate
-
-            transform = LocalizerEstimate(env, **wrapper_kwargs)
+        transform = _Chain(transforms, space) if transforms else None
         kwargs.setdefault("observation_space", env.observation_space if transform is None
                           else transform.observation_space)
         kwargs.setdefault("env_id", env.spec.id if env.spec is not None else None)
