@@ -198,6 +198,14 @@ def test_her_trains_tqc_on_the_goal_conditioned_variant(tmp_path) -> None:
         assert type(model.replay_buffer).__name__ == "HerReplayBuffer" and model.replay_buffer.size() == 200
     finally:
         venv.close()
+    from mobimanip import policies  # the adapter loads a HER model without its env (acting needs no buffer)
+
+    env = gym.make("mobimanip/TrackGraspGoal-v0", obs_mode="state")
+    try:
+        obs, _ = env.reset(seed=100)
+        assert env.action_space.contains(policies.make(str(tmp_path / "run" / "model.zip"), env).predict(obs)[0])
+    finally:
+        env.close()
 
 
 def test_sigterm_checkpoints_like_ctrl_c(tmp_path) -> None:

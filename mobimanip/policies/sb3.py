@@ -205,8 +205,12 @@ class SB3Policy:
         else:
             import stable_baselines3 as library
 
+        # A HER model's buffer needs the env at load time; acting needs no buffer: load it with a plain one.
+        inference_only = {"replay_buffer_class": None, "replay_buffer_kwargs": {}, "buffer_size": 1} \
+            if self.training.get("her") else None
         try:
-            return getattr(library, self.algo.upper()).load(str(self.path), device=device)
+            return getattr(library, self.algo.upper()).load(str(self.path), device=device,
+                                                            custom_objects=inference_only)
         except (zipfile.BadZipFile, KeyError, ValueError) as err:  # SB3 says ValueError for a non-zip
             raise ValueError(f"{self.path} is not a Stable-Baselines3 {self.algo.upper()} model zip: {err}") from err
 
