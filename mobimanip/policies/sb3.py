@@ -60,13 +60,28 @@ class _Chain:
         return observation
 
 
-def _wrappers(value: Any) -> list[tuple[str, dict[str, Any]]]:
-    """The zoo's ``env_wrapper`` entry of a ``train.json`` as ``(dotted path, kwargs)`` pairs (no imports)."""
+def parse_env_wrapper(value: Any, where: str = "env_wrapper") -> list[tuple[str, dict[str, Any]]]:
+    """The zoo's ``env_wrapper`` entry as ``(dotted class path, kwargs)`` pairs, outermost last (no imports).
+
+    The zoo writes one dotted class path, or a list of paths and one-key mappings ``{path: {kwarg: value}}``,
+    e.g. ``[{mobimanip.policies.LocalizerObservation: {localizer: reflector-amcl}}]``.
+
+    Raises:
+        ValueError: naming ``where`` for a malformed item.
+    """
     if not value:
         return []
-    items = value if isinstance(value, list) else [value]
-    return [(item, {}) if isinstance(item, str) else (str(next(iter(item))), dict(next(iter(item.values())) or {}))
-            for item in items]
+    pairs = []
+    for item in value if isinstance(value, list) else [value]:
+        if isinstance(item, str):
+            pairs.append((item, {}))
+        elif isinstance(item, dict) and len(item) == 1:
+            path, kwargs = next(iter(item.items()))
+            pairs.append((str(path), dict(kwargs or {})))
+        else:
+            raise ValueError(f"{where}: env_wrapper items must be 'module.Class' or {{'module.Class': {{kwargs}}}}, "
+                             f"got {item!r}")
+    return pairs
 
 
 def read_training_record(path: Path) -> dict[str, Any]:
@@ -173,7 +188,8 @@ class SB3Policy:
         """
         transforms: list[Any] = []
         space = env.observation_space
-        for path_name, wrapper_kwargs in _wrappers(read_training_record(Path(path)).get("env_wrapper")):
+        trained_inside = read_training_record(Path(path)).get("env_wrapper")
+        for path_name, wrapper_kwargs in parse_env_wrapper(trained_inside, str(path)):
             name = path_name.rpartition(".")[2]
             if name == "LocalizerObservation":
                 from mobimanip.policies.localizer_observation import LocalizerEstimate

@@ -37,7 +37,7 @@ from tqdm.auto import tqdm as _tqdm
 import mobimanip
 from mobimanip.configs import SUFFIX, config_path, resolve_config
 from mobimanip.envs.wrappers import ScaledObservation
-from mobimanip.policies.sb3 import observation_mode
+from mobimanip.policies.sb3 import observation_mode, parse_env_wrapper
 from mobimanip.protocol import DEV_SEEDS
 from mobimanip.training.progress import progress_bar
 from mobimanip.training.results import Interrupted, git_commit, write_json_atomic
@@ -154,28 +154,16 @@ def validate_train_entry(algo: str, entry: dict[str, Any], where: str) -> None:
 
 
 def wrapper_specs(value: Any, where: str = "env_wrapper") -> list[tuple[type, dict[str, Any]]]:
-    """The zoo's ``env_wrapper`` entry as ``(wrapper class, kwargs)`` pairs, outermost last.
-
-    The zoo writes one dotted class path, or a list of paths and one-key mappings ``{path: {kwarg: value}}``,
-    e.g. ``[{mobimanip.policies.LocalizerObservation: {localizer: reflector-amcl}}]``.
+    """The zoo's ``env_wrapper`` entry (:func:`~mobimanip.policies.sb3.parse_env_wrapper`) as ``(wrapper class,
+    kwargs)`` pairs, outermost last.
 
     Raises:
         ValueError: naming ``where`` for a malformed entry, a path that does not import, or a class that is no
             ``gymnasium.Wrapper``.
     """
-    if value is None:
-        return []
     specs = []
-    for item in value if isinstance(value, list) else [value]:
-        if isinstance(item, str):
-            path, kwargs = item, {}
-        elif isinstance(item, dict) and len(item) == 1:
-            path, kwargs = next(iter(item.items()))
-            kwargs = dict(kwargs or {})
-        else:
-            raise ValueError(f"{where}: env_wrapper items must be 'module.Class' or {{'module.Class': {{kwargs}}}}, "
-                             f"got {item!r}")
-        module, _, name = str(path).rpartition(".")
+    for path, kwargs in parse_env_wrapper(value, where):
+        module, _, name = path.rpartition(".")
         try:
             cls = getattr(importlib.import_module(module), name)
         except (ImportError, AttributeError, ValueError) as err:
