@@ -175,22 +175,17 @@ def demonstrations_to_buffer(dataset: Any, replay_buffer: Any, env: Any) -> int:
 
 
 def bc_algorithm_class(algo: str) -> type:
-    """The class of a behaviour-cloning algorithm: ``"sac"`` (stable-baselines3) or ``"tqc"`` (sb3-contrib).
+    """The class of a behaviour-cloning algorithm: ``"sac"`` (stable-baselines3) or ``"tqc"`` (sb3-contrib), as
+    ``mobimanip train`` builds it (:func:`~mobimanip.training.train.algorithm_class`).
 
     Raises:
-        ValueError: for another name, or ``"tqc"`` without sb3-contrib installed.
+        ValueError: for another name.
     """
+    from mobimanip.training.train import algorithm_class
+
     if algo not in BC_ALGORITHMS:
         raise ValueError(f"behaviour cloning builds one of {BC_ALGORITHMS}, got {algo!r}")
-    if algo == "tqc":
-        try:
-            import sb3_contrib
-        except ImportError as err:
-            raise ValueError("algo 'tqc' needs sb3-contrib (pip install sb3-contrib)") from err
-        return sb3_contrib.TQC
-    import stable_baselines3
-
-    return stable_baselines3.SAC
+    return algorithm_class(algo)
 
 
 def bc_negative_log_likelihood(actor: Any, observations: Any, actions: Any, min_log_std: float = MIN_LOG_STD) -> Any:
