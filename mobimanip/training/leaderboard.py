@@ -118,8 +118,8 @@ def check_results(doc: Mapping[str, Any], env_id: str, episodes: int, source: st
                          f"which code made them")
 
 
-def _reuse_or_run(path: Path, env_id: str, policy: str, episodes: int, progress: bool,
-                  log: Callable[[str], None] | None) -> dict[str, Any]:
+def reuse_or_run(path: Path, env_id: str, policy: str, episodes: int, progress: bool = True,
+                 log: Callable[[str], None] | None = None) -> dict[str, Any]:
     """The results file at ``path`` when it is a valid board entry, else a fresh evaluation written there."""
     if path.is_file():
         try:
@@ -333,7 +333,7 @@ def build_leaderboard(out: str | Path = ".", results: str | Path = "leaderboard_
             path = folder / f"{policy}.json"
             if not run and not path.is_file():
                 continue
-            doc = _reuse_or_run(path, stage.env_id, policy, episodes, progress, log) if run else _read(path)
+            doc = reuse_or_run(path, stage.env_id, policy, episodes, progress, log) if run else _read(path)
             check_results(doc, stage.env_id, episodes, str(path))
             rows.append(classical_row(stage, doc, "random" if policy == "random" else "classical"))
         for row_name, run_dirs in (learned or {}).items():
@@ -345,7 +345,7 @@ def build_leaderboard(out: str | Path = ".", results: str | Path = "leaderboard_
                 if env_id != stage.env_id and env_id not in stage.variants:
                     break  # a row of another stage
                 path = folder / row_name / f"seed{k}.json"
-                docs.append(_reuse_or_run(path, env_id, str(zip_path), episodes, progress, log) if run
+                docs.append(reuse_or_run(path, env_id, str(zip_path), episodes, progress, log) if run
                             else _read(path))
                 trainings.append(training)
             if docs:
@@ -412,4 +412,5 @@ def write_results(doc: Mapping[str, Any], path: Path) -> Path:
 
 
 __all__ = ["EPISODES", "QUICK_EPISODES", "STAGES", "Stage", "add_results", "board_seeds", "build_leaderboard",
-           "check_results", "classical_rows", "env_version", "iqm_interval", "learned_row", "stage_table"]
+           "check_results", "classical_rows", "env_version", "iqm_interval", "learned_row", "reuse_or_run",
+           "stage_table"]

@@ -115,8 +115,7 @@ def run_trial(trial: Trial, progress: bool = False, log: Callable[[str], None] |
     """Train (or resume, or skip when done) and evaluate one trial; returns ``{"row", "seed", "success_rate"}``."""
     import json
 
-    from mobimanip.training.evaluate import evaluate
-    from mobimanip.training.leaderboard import board_seeds, check_results
+    from mobimanip.training.leaderboard import reuse_or_run
     from mobimanip.training.run_dir import checkpoint_dir
     from mobimanip.training.train import resume_training, train
 
@@ -128,21 +127,10 @@ def run_trial(trial: Trial, progress: bool = False, log: Callable[[str], None] |
         record = json.loads((run_dir / "train.json").read_text())
         if record["timesteps"] < record["requested_timesteps"] and record["wall_seconds"] < 60 * record["max_minutes"]:
             record = resume_training(run_dir, progress=progress, log=log)
-    results_file, model = Path(trial.results_file), str(run_dir / "model.zip")
-    doc = None
-    if results_file.is_file():
-        try:
-            doc = json.loads(results_file.read_text())
-            check_results(doc, record["env_id"], trial.episodes, str(results_file))
-            doc = doc if doc["policy"] == model else None
-        except (ValueError, json.JSONDecodeError):
-            doc = None
-    if doc is None:
-        results_file.parent.mkdir(parents=True, exist_ok=True)
-        doc = evaluate(record["env_id"], model, trial.episodes, board_seeds(trial.episodes)[0], out=results_file,
-                       progress=progress)
+    doc = reuse_or_run(Path(trial.results_file), record["env_id"], str(run_dir / "model.zip"), trial.episodes,
+                       progress, log)
     return {"row": trial.row, "seed": trial.seed, "success_rate": float(doc["summary"]["success_rate"]),
-            "timesteps": int(record["timesteps"]), "results_file": str(results_file)}
+            "timesteps": int(record["timesteps"]), "results_file": trial.results_file}
 
 
 def _tune_trial(config: Mapping[str, Any]) -> None:
