@@ -344,7 +344,7 @@ def build_leaderboard(out: str | Path = ".", results: str | Path = "leaderboard_
                 env_id = training.get("env_id", stage.env_id)
                 if env_id != stage.env_id and env_id not in stage.variants:
                     break  # a row of another stage
-                path = folder / row_name / f"seed{k}.json"
+                path = folder / row_name / f"seed{training.get('seed', k)}.json"  # as the sweep names it
                 docs.append(reuse_or_run(path, env_id, str(zip_path), episodes, progress, log) if run
                             else _read(path))
                 trainings.append(training)
