@@ -118,6 +118,26 @@ def _cmd_bc(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_dagger(args: argparse.Namespace) -> int:
+    from mobimanip.training.dagger import DaggerConfig, dagger
+    from mobimanip.training.train import load_train_config
+
+    _torch_one_thread()
+    if args.resume is not None:
+        path = dagger("", "", args.resume, {}, DaggerConfig(), 0, resume=True, progress=not args.quiet)
+    else:
+        if args.env is None or args.expert is None or args.out is None:
+            raise ValueError("mobimanip dagger needs --env, --expert and --out (or --resume DIR)")
+        entry = load_train_config(args.config, args.env, args.variant, args.algo)
+        config = DaggerConfig(iterations=args.iterations, episodes=args.episodes, beta_decay=args.beta_decay,
+                              epochs=args.epochs, batch_size=args.batch_size, learning_rate=args.lr,
+                              dev_episodes=args.dev_episodes, max_minutes=args.max_minutes)
+        path = dagger(args.env, args.expert, args.out, entry, config, args.seed, algo=args.algo,
+                      overwrite=args.overwrite, progress=not args.quiet)
+    print(f"learned policy written: {path}")
+    return 0
+
+
 def _cmd_leaderboard(args: argparse.Namespace) -> int:
     from mobimanip.training.leaderboard import EPISODES, QUICK_EPISODES, add_results, build_leaderboard
 
@@ -152,6 +172,18 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
+    if args.peers:
+        import json
+        from pathlib import Path
+
+        from mobimanip.training.bench_peers import bench_peers, format_peers
+
+        report = bench_peers(seconds=max(args.seconds, 1.0))
+        print(format_peers(report))
+        if args.out:
+            Path(args.out).write_text(json.dumps({"peers": report}, indent=2) + "\n")
+            print(f"wrote {args.out}")
+        return 0
     if args.training:
         import json
         from pathlib import Path
@@ -346,6 +378,29 @@ def build_parser() -> argparse.ArgumentParser:
     bc.add_argument("--quiet", action="store_true", help="no progress bar")
     bc.set_defaults(func=_cmd_bc)
 
+    dg = command("dagger", "DAgger: a reference policy labels the states a SAC/TQC actor visits (iteration 0 clones "
+                           "the expert's episodes); model zip into --out; --resume DIR continues a stopped run")
+    dg.add_argument("--env", default=None, help="registered env id")
+    dg.add_argument("--expert", default=None, help="registered reference policy that labels the states")
+    dg.add_argument("--out", default=None, help="run directory")
+    dg.add_argument("--resume", default=None, metavar="DIR", help="continue the run in DIR")
+    dg.add_argument("--algo", default="sac", help="sac or tqc: the model whose actor learns")
+    dg.add_argument("--config", default=None,
+                    help="training config of the student (env kwargs, env_wrapper, network; default <algo>.yml)")
+    dg.add_argument("--variant", default=None, help="entry under the env id of --config, e.g. state")
+    dg.add_argument("--iterations", type=int, default=5, help="rounds of collection and fitting")
+    dg.add_argument("--episodes", type=int, default=40, help="episodes per iteration")
+    dg.add_argument("--beta-decay", type=float, default=0.5, help="expert's share of actions: decay**iteration")
+    dg.add_argument("--epochs", type=int, default=20, help="passes over all data after each iteration")
+    dg.add_argument("--batch-size", type=int, default=256, help="minibatch size")
+    dg.add_argument("--lr", type=float, default=1e-3, help="Adam learning rate")
+    dg.add_argument("--dev-episodes", type=int, default=20, help="development seeds evaluated after each iteration")
+    dg.add_argument("--max-minutes", type=float, default=60.0, help="wall-clock budget of the run")
+    dg.add_argument("--seed", type=int, default=0, help="training seed")
+    dg.add_argument("--overwrite", action="store_true", help="start afresh in a folder that holds a run")
+    dg.add_argument("--quiet", action="store_true", help="no progress bars")
+    dg.set_defaults(func=_cmd_dagger)
+
     lb = command("leaderboard", "every policy on every stage env on the test seeds: LEADERBOARD.md and a PNG per stage")
     lb.add_argument("--quick", action="store_true", help="5 episodes per policy, into leaderboard_quick/ (minutes)")
     lb.add_argument("--episodes", type=int, default=None, help="test seeds per policy (default 100; --quick 5)")
@@ -376,6 +431,9 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--training", action="store_true",
                        help="training throughput instead: PPO with 2 subprocess envs against their raw step rate, "
                             "SAC/TQC steps/s and their share of time in gradient steps")
+    bench.add_argument("--peers", action="store_true",
+                       help="TrackGrasp-v0 beside panda-gym's PandaPickAndPlace-v3 in simulated seconds per second "
+                            "(needs panda-gym: pip install \"mobimanip[peers]\")")
     bench.add_argument("--quiet", action="store_true", help="no progress bar")
     bench.set_defaults(func=_cmd_bench)
 

@@ -86,6 +86,18 @@ def test_a_learned_row_is_the_iqm_across_training_seeds() -> None:
     assert iqm_interval([0.5, 0.75, 1.0]) == iqm_interval([0.5, 0.75, 1.0])  # seeded bootstrap
 
 
+def test_a_learned_rows_training_says_how_it_was_imitated() -> None:
+    docs = [_doc("dagger", [True, False, True, True])] * 3
+    dagger = {"init": "DAgger", "dataset_policy": "ibvs", "dagger_iterations": 6, "dataset_transitions": 41_000,
+              "wall_seconds": 1800.0}
+    cloned = {"init": "behaviour cloning", "dataset_policy": "ibvs", "epochs": 100, "dataset_transitions": 42855,
+              "wall_seconds": 150.0}
+    assert learned_row(STAGES[ENV_ID], "d", docs, [dagger] * 3)["training"] == \
+        "3 seeds, DAgger from `ibvs`: 6 iterations, 41k labelled transitions and 30 min each"
+    assert learned_row(STAGES[ENV_ID], "b", docs, [cloned] * 3)["training"] == \
+        "3 seeds, behaviour cloning: 100 epochs on 42855 transitions of `ibvs`, 2.5 min each"
+
+
 def test_every_stage_has_its_references_and_a_random_row() -> None:
     assert {"ibvs", "ibvs-predictive", "random"} <= set(classical_rows(ENV_ID))
     assert {"navigator", "navigator-static", "random"} <= set(classical_rows("mobimanip/Approach-v0"))

@@ -43,6 +43,13 @@ CONTACT_CHECK_EVERY = 3
 #: ``target_cam`` is clipped to this many metres per axis (the desk lies well inside it).
 TARGET_CAM_RANGE = 3.0
 
+
+def target_cam_space() -> spaces.Box:
+    """A new space of ``target_cam``, the target's centre in the wrist camera's optical frame (m); each env gets
+    its own (a space carries its own sampling generator)."""
+    return spaces.Box(-TARGET_CAM_RANGE, TARGET_CAM_RANGE, (3,), np.float32)
+
+
 #: The base parks this far (m) before the desk centre, facing it: ``ARM_DESK_VIEW`` is calibrated for it.
 DESK_STANDOFF = 0.75
 
@@ -295,7 +302,7 @@ class TrackGraspEnv(MobimanipEnv):
         }
         w, h = self.camera.width, self.camera.height
         if task.obs_mode == "state":
-            obs["target_cam"] = spaces.Box(-TARGET_CAM_RANGE, TARGET_CAM_RANGE, (3,), np.float32)
+            obs["target_cam"] = target_cam_space()
         elif task.obs_mode == "detection":
             obs["detection"] = spaces.Box(np.zeros(6, np.float32),
                                           np.array([w, h, w, h, self.camera.far, 1.0], np.float32), dtype=np.float32)
@@ -429,7 +436,7 @@ class TrackGraspEnv(MobimanipEnv):
                "gripper": np.array([np.clip(self.robot.gripper_opening(), 0.0, space["gripper"].high[0])],
                                    np.float32)}
         if self.obs_mode == "state":
-            obs["target_cam"] = np.clip(self._target_cam, -TARGET_CAM_RANGE, TARGET_CAM_RANGE).astype(np.float32)
+            obs["target_cam"] = self._target_cam_observation()
             return obs
         frame = self.camera.capture(position, rotation, self.np_random, segmentation=self.obs_mode == "detection")
         if self.obs_mode == "detection":
@@ -440,6 +447,24 @@ class TrackGraspEnv(MobimanipEnv):
             obs["rgb"] = frame.rgb
             obs["depth"] = np.clip(frame.depth, 0.0, space["depth"].high.max())[..., None]
         return obs
+
+    def _target_cam_observation(self) -> np.ndarray:
+        return np.clip(self._target_cam, -TARGET_CAM_RANGE, TARGET_CAM_RANGE).astype(np.float32)
+
+    def state_observation_space(self) -> spaces.Dict:
+        """The observation space of ``obs_mode="state"``, whatever this env's mode (see :meth:`state_observation`)."""
+        keys = ("joint_pos", "joint_vel", "gripper")
+        return spaces.Dict({**{k: self._sensor_space[k] for k in keys}, "target_cam": target_cam_space()})
+
+    def state_observation(self, observation: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        """What ``obs_mode="state"`` would have observed at this step, given the step's ``observation`` in this
+        env's mode: its joint and gripper readings plus ``target_cam`` (the simulator's ground truth).
+
+        Privileged information for teacher-student training (a teacher that needs the detection, a student that
+        sees the state; :mod:`mobimanip.training.dagger`); no policy of the env's own mode may read it.
+        """
+        keys = ("joint_pos", "joint_vel", "gripper")
+        return {**{k: observation[k] for k in keys}, "target_cam": self._target_cam_observation()}
 
     def _tracking_error_px(self) -> tuple[float, bool]:
         """``(distance of the target centre's projection from the principal point in px, whether it is in the

@@ -226,6 +226,75 @@ def _evaluate(actor: Any, observations: Any, targets: Any, scaled: Any, min_log_
     return nll / n, squared / n
 
 
+def cloned_model_record(algo: str, env_id: str, obs_mode: str | None, env_kwargs: Mapping[str, Any],
+                        hyperparameters: Mapping[str, Any], policy: str, seed: int, wall_seconds: float,
+                        env_wrapper: Any = None, commit: str | None = None) -> dict[str, Any]:
+    """The keys of ``train.json`` that ``mobimanip train`` writes, for a model fitted by imitation (no RL steps):
+    what the SB3 adapter needs to rebuild its env (env kwargs, ``env_wrapper``, ``ScaledObservation``) and what
+    the leaderboard reports; ``commit``: the code's (default: this checkout's). The caller adds its own keys
+    (``init`` and how the actor was fitted)."""
+    described = json.loads(json.dumps(jsonable(dict(hyperparameters)), default=repr))  # classes by name
+    env_kwargs = dict(env_kwargs)
+    entry = {"policy": policy, "env_kwargs": env_kwargs, **described}
+    if env_wrapper is not None:
+        entry["env_wrapper"] = env_wrapper
+    return {"algo": algo, "env_id": env_id, "obs_mode": obs_mode, "variant": None,
+            "env_kwargs": env_kwargs, "config": None, "observation_wrapper": "ScaledObservation",
+            "env_wrapper": env_wrapper, "normalize": False, "frame_stack": 1, "n_envs": 1, "her": False,
+            "hyperparameters": described, "policy": policy, "seed": int(seed), "requested_timesteps": 0,
+            "entry": entry, "version": mobimanip.__version__, "commit": commit or git_commit(), "timesteps": 0,
+            "wall_seconds": round(wall_seconds, 1), "steps_per_s": 0.0}
+
+
+def clip_for_likelihood(scaled_actions: Any) -> Any:
+    """Scaled actions pulled :data:`ACTION_MARGIN` inside ``(-1, 1)``, the targets of the likelihood (a tensor)."""
+    return scaled_actions.clamp(-1.0 + ACTION_MARGIN, 1.0 - ACTION_MARGIN)
+
+
+def fit_actor(model: Any, observations: Any, targets: Any, epochs: int, batch_size: int, optimizer: Any,
+              generator: Any, min_log_std: float = MIN_LOG_STD, desc: str = "behaviour cloning",
+              progress: bool = True) -> list[float]:
+    """Maximise the likelihood of ``targets`` under ``model``'s actor: ``epochs`` shuffled passes in minibatches.
+
+    Args:
+        model: an SB3 ``SAC`` / sb3-contrib ``TQC`` model.
+        observations: scaled observations as tensors (``policy.obs_to_tensor``), a leading transition axis.
+        targets: ``(n, action_dim)`` scaled actions inside ``(-1, 1)`` (:func:`clip_for_likelihood`).
+        epochs: passes over the transitions.
+        batch_size: transitions per gradient step.
+        optimizer: a torch optimizer over the actor's parameters.
+        generator: the ``torch.Generator`` of the minibatch order.
+        min_log_std: the floor of the fitted log standard deviation.
+        desc: the progress bar's label.
+        progress: show a progress bar over the epochs.
+
+    Returns:
+        the mean negative log-likelihood of each epoch (nats per transition). The model is left in eval mode.
+    """
+    import torch
+
+    actor, n = model.actor, len(targets)
+    losses: list[float] = []
+    bar = progress_bar(total=int(epochs), desc=desc, unit="epoch", disable=not progress, mininterval=0.5)
+    try:
+        for _ in range(int(epochs)):
+            model.policy.set_training_mode(True)
+            total = 0.0
+            for rows in torch.randperm(n, generator=generator).to(model.device).split(int(batch_size)):
+                loss = bc_negative_log_likelihood(actor, _index(observations, rows), targets[rows], min_log_std)
+                optimizer.zero_grad()
+                loss.backward()
+                optimizer.step()
+                total += loss.item() * len(rows)
+            losses.append(total / n)
+            bar.update(1)
+            bar.set_postfix(nll=f"{losses[-1]:.3f}", refresh=False)
+    finally:
+        bar.close()
+        model.policy.set_training_mode(False)
+    return losses
+
+
 def behaviour_clone(dataset_path_or_id: str | Path | Any, algo: str, out_dir: str | Path, epochs: int,
                     batch_size: int, seed: int, learning_rate: float = 1e-3,
                     hyperparameters: Mapping[str, Any] | None = None, policy: str = "MultiInputPolicy",
@@ -312,43 +381,19 @@ def behaviour_clone(dataset_path_or_id: str | Path | Any, algo: str, out_dir: st
         data = dataset_transitions(dataset)
         observations, _ = model.policy.obs_to_tensor(scale_observation(data["observations"], dataset.observation_space))
         scaled = torch.as_tensor(scale_action(data["actions"], dataset.action_space), device=model.device)
-        targets = scaled.clamp(-1.0 + ACTION_MARGIN, 1.0 - ACTION_MARGIN)
+        targets = clip_for_likelihood(scaled)
         actor = model.actor
         optimizer = torch.optim.Adam(actor.parameters(), lr=learning_rate)
         generator = torch.Generator().manual_seed(int(seed))
         n = len(targets)
         model.policy.set_training_mode(False)
         loss_initial, mse_initial = _evaluate(actor, observations, targets, scaled, min_log_std, batch_size)
-        losses: list[float] = []
-        bar = progress_bar(total=int(epochs), desc=f"behaviour cloning {algo} on {env_id}", unit="epoch",
-                           disable=not progress, mininterval=0.5)
-        try:
-            for _ in range(int(epochs)):
-                model.policy.set_training_mode(True)
-                total = 0.0
-                for rows in torch.randperm(n, generator=generator).to(model.device).split(int(batch_size)):
-                    loss = bc_negative_log_likelihood(actor, _index(observations, rows), targets[rows], min_log_std)
-                    optimizer.zero_grad()
-                    loss.backward()
-                    optimizer.step()
-                    total += loss.item() * len(rows)
-                losses.append(total / n)
-                bar.update(1)
-                bar.set_postfix(nll=f"{losses[-1]:.3f}", refresh=False)
-        finally:
-            bar.close()
-        model.policy.set_training_mode(False)
+        losses = fit_actor(model, observations, targets, int(epochs), int(batch_size), optimizer, generator,
+                           min_log_std, f"behaviour cloning {algo} on {env_id}", progress)
         loss_final, mse_final = _evaluate(actor, observations, targets, scaled, min_log_std, batch_size)
         elapsed = time.perf_counter() - start
-        described = json.loads(json.dumps(jsonable(hyper), default=repr))  # classes (activation_fn) by name
-        record: dict[str, Any] = {
-            "algo": algo, "env_id": env_id, "obs_mode": observation_mode(env), "variant": None,
-            "env_kwargs": env_kwargs, "config": None, "observation_wrapper": "ScaledObservation",
-            "env_wrapper": None, "normalize": False, "frame_stack": 1, "n_envs": 1, "her": False,
-            "hyperparameters": described, "policy": policy, "seed": int(seed), "requested_timesteps": 0,
-            "entry": {"policy": policy, "env_kwargs": env_kwargs, **described},
-            "version": mobimanip.__version__, "commit": git_commit(), "timesteps": 0,
-            "wall_seconds": round(elapsed, 1), "steps_per_s": 0.0,
+        record = cloned_model_record(algo, env_id, observation_mode(env), env_kwargs, hyper, policy, seed, elapsed)
+        record.update({
             "init": INIT, "dataset_id": dataset.spec.dataset_id, "dataset_path": str(dataset.spec.data_path),
             "dataset_policy": meta.get("policy"), "dataset_seeds": meta.get("seeds"),
             "dataset_transitions": n, "epochs": int(epochs), "batch_size": int(batch_size),
@@ -356,7 +401,7 @@ def behaviour_clone(dataset_path_or_id: str | Path | Any, algo: str, out_dir: st
             "min_log_std": float(min_log_std), "action_margin": ACTION_MARGIN,
             "bc_loss_initial": loss_initial, "bc_loss": loss_final, "bc_losses": losses,
             "bc_action_mse_initial": mse_initial, "bc_action_mse": mse_final,
-        }
+        })
         out_dir.mkdir(parents=True, exist_ok=True)
         staged = out_dir / ".model.tmp.zip"
         model.save(str(staged))

@@ -215,6 +215,11 @@ def learned_row(stage: Stage, name: str, docs: Sequence[Mapping[str, Any]],
         training = (f"{len(docs)} seeds, behaviour cloning: {trainings[0].get('epochs')} epochs on "
                     f"{trainings[0].get('dataset_transitions')} transitions of `{trainings[0].get('dataset_policy')}`, "
                     f"{np.mean(minutes):.1f} min each")
+    elif all(t.get("init") == "DAgger" for t in trainings):
+        transitions = [int(t.get("dataset_transitions", 0)) for t in trainings]
+        training = (f"{len(docs)} seeds, DAgger from `{trainings[0].get('dataset_policy')}`: "
+                    f"{trainings[0].get('dagger_iterations')} iterations, {np.mean(transitions) / 1e3:.0f}k labelled "
+                    f"transitions and {np.mean(minutes):.0f} min each")
     else:
         training = f"{len(docs)} seeds, {np.mean(steps) / 1e3:.0f}k steps and {np.mean(minutes):.0f} min each"
     return {"policy": name, "kind": "learned", "success": iqm, "success_ci": ci,

@@ -631,7 +631,7 @@ def resume_training(run_dir: str | Path, n_timesteps: int | None = None, max_min
 
 
 @contextlib.contextmanager
-def _terminate_as_interrupt() -> Iterator[None]:
+def terminate_as_interrupt() -> Iterator[None]:
     """Within the block SIGTERM (``kill PID``, a scheduler's stop) raises KeyboardInterrupt, so that the run
     checkpoints as on Ctrl-C; and SIGINT does so too where a shell started the run in the background with SIGINT
     ignored. Only in the main thread (signal handlers can be set nowhere else)."""
@@ -707,7 +707,7 @@ def _learn(record: dict[str, Any], out: Path, checkpoint: Path | None, checkpoin
                                                       normalizer, history, log))
         remaining = max(total - int(model.num_timesteps), 0)
         try:
-            with _terminate_as_interrupt():
+            with terminate_as_interrupt():
                 if remaining and previous < budget:
                     model.learn(total_timesteps=remaining, callback=CallbackList(callbacks),
                                 reset_num_timesteps=False, tb_log_name=algo)

@@ -1,0 +1,169 @@
+"""DAgger (``mobimanip.training.dagger``): the teacher-student env chain, the iterations' bookkeeping, the model it
+saves (run like any trained model, in the student's own env), and a resume that gives the uninterrupted run.
+
+The runs are tiny: TrackGrasp-v0 with the ``ibvs`` expert (which needs ``obs_mode="detection"``) teaching a
+student in ``obs_mode="state"``, episodes cut at 40 steps, one or two episodes per iteration.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+
+import mobimanip  # noqa: F401  (registers the envs)
+from mobimanip import policies
+from mobimanip.protocol import DEV_SEEDS, TEST_SEEDS
+from mobimanip.training import dagger as dagger_module
+from mobimanip.training.dagger import DaggerConfig, StateView, build_envs, dagger, rollout_seed
+from mobimanip.training.results import Interrupted
+
+torch.set_num_threads(1)
+
+ENV_ID = "mobimanip/TrackGrasp-v0"
+ENTRY = {"policy": "MultiInputPolicy", "env_kwargs": {"obs_mode": "state", "max_episode_steps": 40},
+         "policy_kwargs": {"net_arch": [32, 32]}}
+TINY = DaggerConfig(iterations=2, episodes=1, epochs=2, batch_size=64, dev_episodes=0)
+
+
+def test_state_view_shows_what_the_state_mode_observes():
+    """At the same seed the detection env seen through StateView and the state-mode env agree on every key."""
+    teacher = StateView(gym.make(ENV_ID, obs_mode="detection"))
+    student = gym.make(ENV_ID, obs_mode="state")
+    try:
+        assert teacher.observation_space == student.observation_space
+        seen, _ = teacher.reset(seed=7)
+        truth, _ = student.reset(seed=7)
+        assert set(seen) == set(truth) == {"joint_pos", "joint_vel", "gripper", "target_cam"}
+        for key in truth:
+            np.testing.assert_array_equal(seen[key], truth[key])
+        assert np.linalg.norm(truth["target_cam"]) > 0.1  # the target is in front of the camera, not at zero
+    finally:
+        teacher.close()
+        student.close()
+
+
+def test_state_view_refuses_an_env_without_a_state_observation():
+    env = gym.make("mobimanip/Localization-v0")
+    try:
+        with pytest.raises(ValueError, match="only TrackGrasp"):
+            StateView(env)
+    finally:
+        env.close()
+
+
+def test_build_envs_gives_the_expert_its_mode_and_the_student_the_state():
+    envs = build_envs(ENV_ID, "ibvs", ENTRY)
+    try:
+        obs, _ = envs.student.reset(seed=3)
+        assert "detection" in envs.tap.observation and "target_cam" not in envs.tap.observation
+        assert set(obs) == {"joint_pos", "joint_vel", "gripper", "target_cam"}
+        assert all(np.all(np.abs(v) <= 1.0) for v in obs.values())  # scaled as mobimanip train scales
+    finally:
+        envs.close()
+
+
+def test_rollout_seeds_are_never_development_or_test_seeds():
+    seeds = {rollout_seed(s, i, j) for s in range(3) for i in range(10) for j in (0, 999)}
+    assert not seeds & set(DEV_SEEDS) and not seeds & set(TEST_SEEDS)
+    assert rollout_seed(0, 1, 0) != rollout_seed(1, 0, 0) != rollout_seed(0, 0, 1)
+
+
+@pytest.mark.parametrize(("field", "value", "match"), [
+    ("iterations", 0, "iterations must be an integer >= 1"),
+    ("episodes", 1000, "episodes must be an integer in"),
+    ("beta_decay", 1.5, "beta_decay must lie in"),
+    ("dev_episodes", 101, "dev_episodes must be"),
+    ("learning_rate", 0.0, "learning_rate must be > 0"),
+])
+def test_bad_settings_are_refused_with_their_value(field, value, match):
+    with pytest.raises(ValueError, match=match):
+        DaggerConfig(**{field: value})
+
+
+def test_beta_halves_after_the_expert_only_first_iteration():
+    config = DaggerConfig()
+    assert [config.beta(i) for i in range(4)] == [1.0, 0.5, 0.25, 0.125]
+
+
+def test_a_run_labels_the_learners_states_and_saves_a_model_that_runs_in_the_state_env(tmp_path):
+    path = dagger(ENV_ID, "ibvs", tmp_path / "run", ENTRY, TINY, seed=0, progress=False, log=None)
+    state = json.loads((tmp_path / "run" / "dagger.json").read_text())
+    first, second = state["iterations"]
+    assert first["beta"] == 1.0 and first["expert_share"] == 1.0
+    assert second["beta"] == 0.5 and 0.0 < second["expert_share"] < 1.0
+    assert second["total_transitions"] == first["transitions"] + second["transitions"]
+    assert first["seeds"] == [rollout_seed(0, 0, 0)] * 2 and second["seeds"] == [rollout_seed(0, 1, 0)] * 2
+    with np.load(tmp_path / "run" / "data_01.npz") as data:
+        assert data["actions"].shape == (second["transitions"], 7)
+        assert data["obs/target_cam"].shape == (second["transitions"], 3)
+    record = json.loads((tmp_path / "run" / "train.json").read_text())
+    assert record["init"] == "DAgger" and record["dataset_policy"] == "ibvs"
+    assert record["env_kwargs"]["obs_mode"] == "state" and record["dagger_iterations"] == 2
+
+    env = gym.make(ENV_ID, obs_mode="state")
+    try:
+        learner = policies.make(str(path), env)
+        obs, _ = env.reset(seed=0)
+        action, _ = learner.predict(obs)
+        assert env.action_space.contains(np.asarray(action, np.float32))
+    finally:
+        env.close()
+
+
+def test_an_interrupted_run_resumes_to_the_uninterrupted_result(tmp_path, monkeypatch):
+    dagger(ENV_ID, "ibvs", tmp_path / "whole", ENTRY, TINY, seed=1, progress=False, log=None)
+
+    real_collect, calls = dagger_module.collect, []
+
+    def collect_then_stop(*args, **kwargs):
+        calls.append(1)
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+        return real_collect(*args, **kwargs)
+
+    monkeypatch.setattr(dagger_module, "collect", collect_then_stop)
+    with pytest.raises(Interrupted, match="1 DAgger iteration"):
+        dagger(ENV_ID, "ibvs", tmp_path / "parts", ENTRY, TINY, seed=1, progress=False, log=None)
+    assert len(json.loads((tmp_path / "parts" / "dagger.json").read_text())["iterations"]) == 1
+    monkeypatch.setattr(dagger_module, "collect", real_collect)
+    dagger("", "", tmp_path / "parts", {}, DaggerConfig(), 0, resume=True, progress=False, log=None)
+
+    whole = json.loads((tmp_path / "whole" / "dagger.json").read_text())["iterations"]
+    parts = json.loads((tmp_path / "parts" / "dagger.json").read_text())["iterations"]
+    assert [it["nll"] for it in parts] == [it["nll"] for it in whole]
+    with np.load(tmp_path / "whole" / "data_01.npz") as a, np.load(tmp_path / "parts" / "data_01.npz") as b:
+        np.testing.assert_array_equal(a["actions"], b["actions"])
+
+
+def test_a_run_folder_is_not_overwritten_and_a_missing_run_not_resumed(tmp_path):
+    (tmp_path / "run").mkdir()
+    (tmp_path / "run" / "dagger.json").write_text("{}")
+    with pytest.raises(ValueError, match="already holds a DAgger run"):
+        dagger(ENV_ID, "ibvs", tmp_path / "run", ENTRY, TINY, seed=0, progress=False, log=None)
+    with pytest.raises(ValueError, match="holds no DAgger run"):
+        dagger("", "", tmp_path / "empty", {}, DaggerConfig(), 0, resume=True, progress=False, log=None)
+
+
+def test_an_expert_for_another_env_is_refused(tmp_path):
+    with pytest.raises(ValueError, match="policy 'navigator' is for"):
+        dagger(ENV_ID, "navigator", tmp_path / "run", ENTRY, TINY, seed=0, progress=False, log=None)
+
+
+def test_the_cli_trains_and_says_where(tmp_path, capsys):
+    from mobimanip.cli import main
+
+    config = tmp_path / "student.yml"
+    config.write_text(f"{ENV_ID}:\n  policy: MultiInputPolicy\n"
+                      "  env_kwargs: {obs_mode: state, max_episode_steps: 20}\n  policy_kwargs: {net_arch: [16]}\n")
+    status = main(["dagger", "--env", ENV_ID, "--expert", "ibvs", "--config", str(config), "--iterations", "1",
+                   "--episodes", "1", "--epochs", "1", "--dev-episodes", "1", "--out", str(tmp_path / "run"),
+                   "--quiet"])
+    assert status == 0
+    assert "learned policy written" in capsys.readouterr().out
+    assert Path(tmp_path / "run" / "model.zip").is_file()
+    assert main(["dagger", "--env", ENV_ID, "--out", str(tmp_path / "other")]) == 2
