@@ -38,7 +38,8 @@ setup(
         "pandas>=1.5,<3",  # SB3's load_results reads monitor.csv with it; arch 7 does not import beside pandas 3
     ],
     extras_require={"test": ["pytest>=7", "hypothesis>=6", "ruff>=0.4"],
-                    "distributed": ["ray[tune]>=2.9"]},  # mobimanip sweep --ray
+                    "distributed": ["ray[tune]>=2.9"],  # mobimanip sweep --ray
+                    "peers": ["panda-gym>=3.0.7,<4"]},  # mobimanip bench --peers
     entry_points={"console_scripts": ["mobimanip=mobimanip.cli:main"]},
     classifiers=[
         "Programming Language :: Python :: 3",

@@ -259,6 +259,17 @@ class SimClient:
         pos, quat = self.pb.getBasePositionAndOrientation(self.bodies[name])
         return np.asarray(pos), np.asarray(quat)
 
+    def put_to_sleep(self, name: str) -> None:
+        """Let a body sleep (Bullet's deactivation): the solver skips it until something touches it. It changes
+        how a resting body settles, so no v0 env uses it; ``mobimanip bench --peers`` measures what it saves."""
+        body = self.bodies[name]
+        self.pb.changeDynamics(body, -1, activationState=pybullet.ACTIVATION_STATE_ENABLE_SLEEPING)
+        self.pb.changeDynamics(body, -1, activationState=pybullet.ACTIVATION_STATE_SLEEP)
+
+    def remove(self, name: str) -> None:
+        """Remove a body from the world (and from :attr:`bodies`)."""
+        self.pb.removeBody(self.bodies.pop(name))
+
     def set_base_pose(self, name: str, position: Sequence[float], quaternion: Sequence[float]) -> None:
         self.pb.resetBasePositionAndOrientation(self.bodies[name], position, quaternion)
 
