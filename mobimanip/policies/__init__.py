@@ -22,6 +22,7 @@ from mobimanip.policies.registry import (
     required_env_kwargs,
 )
 from mobimanip.policies.shipped import make_shipped, shipped_models
+from mobimanip.policies.state_servo import StateServoPolicy, make_state_servo
 
 #: What the IBVS grasps need of TrackGrasp-v0: the detected box of the target (they servo on it).
 IBVS_ENV_KWARGS = {"obs_mode": "detection"}
@@ -53,6 +54,9 @@ register_policy("ibvs", make_ibvs, ("mobimanip/TrackGrasp-v0",),
 register_policy("ibvs-predictive", make_ibvs_predictive, ("mobimanip/TrackGrasp-v0",),
                 "ours: the IBVS grasp with a constant-velocity Kalman feed-forward of the target's motion",
                 IBVS_ENV_KWARGS)
+register_policy("state-servo", make_state_servo, ("mobimanip/TrackGrasp-v0",),
+                "position-based servoing on the target's true position (obs_mode=state), close, lift: the state "
+                "table's reference and the teacher of learned state agents", {"obs_mode": "state"})
 
 __all__ = [
     "DeadReckoningNavigator",
@@ -64,6 +68,7 @@ __all__ = [
     "Policy",
     "PolicySpec",
     "RandomPolicy",
+    "StateServoPolicy",
     "get_spec",
     "list_policies",
     "make",
