@@ -36,7 +36,10 @@ def _fixture(results: Path) -> None:
     folder.mkdir(parents=True)
     for policy, wins in (("ibvs", [True, True, False]), ("ibvs-predictive", [True, True, True]),
                          ("random", [False, False, False])):
-        (folder / f"{policy}.json").write_text(json.dumps(_doc(policy, wins)))
+        doc = _doc(policy, wins)
+        if policy.startswith("ibvs"):
+            doc["env_kwargs"] = {"obs_mode": "detection"}  # as eval applies the policy's required env kwargs
+        (folder / f"{policy}.json").write_text(json.dumps(doc))
 
 
 def test_the_board_is_rebuilt_exactly_from_the_results_files(tmp_path) -> None:
@@ -46,8 +49,9 @@ def test_the_board_is_rebuilt_exactly_from_the_results_files(tmp_path) -> None:
     assert first == second == (tmp_path / "a" / "LEADERBOARD.md").read_text()
     rows = [line for line in first.splitlines() if line.startswith("| `")]
     assert [r.split("|")[1].strip() for r in rows] == ["`ibvs-predictive`", "`ibvs`", "`random`"]  # best first
-    # 2 of 3: the Wilson interval [0.21, 0.94]; the mean time of 5, 6 and 7 s.
-    assert "| `ibvs` | classical | 0.67 [0.21, 0.94] | 6.00 [5.00, 7.00] |" in first
+    # 2 of 3: the Wilson interval [0.21, 0.94]; the mean time of 5, 6 and 7 s; seen through the detection.
+    assert "| `ibvs` | classical | detection | 0.67 [0.21, 0.94] | 6.00 [5.00, 7.00] |" in first
+    assert "| `random` | random | state | 0.00" in first  # the env's default observation
     assert "test seeds 100-102" in first
     assert (tmp_path / "a" / "docs" / "leaderboard" / "TrackGrasp-v0.png").is_file()
 
@@ -70,7 +74,7 @@ def test_a_results_file_is_refused_for_another_version_seed_list_or_episode_coun
     path.write_text(json.dumps({**_doc("another-lab", [True, False, True, True])}))
     filed = add_results(path, tmp_path / "results", episodes=4)
     text = build_leaderboard(tmp_path, tmp_path / "results", episodes=4, env_ids=[ENV_ID], run=False)
-    assert filed.is_file() and "| `another-lab` | added | 0.75" in text
+    assert filed.is_file() and "| `another-lab` | added | state | 0.75" in text
 
 
 def test_a_learned_row_is_the_iqm_across_training_seeds() -> None:
@@ -107,7 +111,7 @@ def test_every_stage_has_its_references_and_a_random_row() -> None:
 def test_the_board_evaluates_what_has_no_valid_results_and_reuses_what_has(tmp_path) -> None:
     text = build_leaderboard(tmp_path, tmp_path / "results", episodes=1, env_ids=[ENV_ID], progress=False)
     files = sorted(p.name for p in (tmp_path / "results" / "TrackGrasp-v0").glob("*.json"))
-    assert files == ["ibvs-predictive.json", "ibvs.json", "random.json"]
+    assert files == ["ibvs-predictive.json", "ibvs.json", "random.json", "state-servo.json"]
     stamp = {p: p.stat().st_mtime_ns for p in (tmp_path / "results" / "TrackGrasp-v0").glob("*.json")}
     again = build_leaderboard(tmp_path, tmp_path / "results", episodes=1, env_ids=[ENV_ID], progress=False)
     assert again == text and all(p.stat().st_mtime_ns == t for p, t in stamp.items())  # reused, not rerun

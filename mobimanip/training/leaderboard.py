@@ -51,6 +51,9 @@ class Stage:
         variants: env ids whose learned rows belong in this table (a goal-conditioned variant of the same task,
             evaluated on the same seeds).
         successes_only: metrics averaged over successful episodes only (``time_to_goal``).
+        counts: ``(column label, collision kind)``: columns counting the episodes that ended in that collision.
+        observation_modes: the env's default ``obs_mode`` where rows may see different observations (a column
+            "observation" then says which each row saw, from its results' env kwargs); None: no such column.
     """
 
     env_id: str
@@ -58,6 +61,7 @@ class Stage:
     variants: tuple[str, ...] = ()
     successes_only: tuple[str, ...] = ()
     counts: tuple[tuple[str, str], ...] = field(default=())
+    observation_modes: str | None = None
 
 
 #: The stage envs and what their tables show. TrackGrasp-v0's per-episode tracking errors are those of the last
@@ -69,7 +73,7 @@ STAGES: dict[str, Stage] = {
                                    successes_only=("time_to_goal",),
                                    counts=(("static collisions", "static"), ("person collisions", "person"))),
     "mobimanip/TrackGrasp-v0": Stage("mobimanip/TrackGrasp-v0", ("time", "return"),
-                                     variants=("mobimanip/TrackGraspGoal-v0",)),
+                                     variants=("mobimanip/TrackGraspGoal-v0",), observation_modes="state"),
 }
 
 _VERSION = re.compile(r"-v(\d+)$")
@@ -178,6 +182,12 @@ def _metric_columns(stage: Stage, episodes: Sequence[Mapping[str, Any]]) -> dict
     return columns
 
 
+def _observation(stage: Stage, docs: Sequence[Mapping[str, Any]]) -> str:
+    """The observation mode(s) the results were made in (``stage.observation_modes`` when not set)."""
+    modes = sorted({str((d.get("env_kwargs") or {}).get("obs_mode", stage.observation_modes)) for d in docs})
+    return ", ".join(modes)
+
+
 def classical_row(stage: Stage, doc: Mapping[str, Any], kind: str) -> dict[str, Any]:
     """A table row from one results document: success with its Wilson interval and the stage's metrics."""
     episodes = doc["episodes"]
@@ -185,7 +195,8 @@ def classical_row(stage: Stage, doc: Mapping[str, Any], kind: str) -> dict[str, 
     low, high = wilson_interval(wins, len(episodes))
     return {"policy": doc["policy"], "kind": kind, "success": wins / len(episodes), "success_ci": [low, high],
             "success_text": f"{wins / len(episodes):.2f} [{low:.2f}, {high:.2f}]", "episodes": len(episodes),
-            "training": "-", "commit": str(doc["commit"])[:7], **_metric_columns(stage, episodes)}
+            "training": "-", "commit": str(doc["commit"])[:7], "observation": _observation(stage, [doc]),
+            **_metric_columns(stage, episodes)}
 
 
 def iqm_interval(success_rates: Sequence[float], seed: int = 0) -> tuple[float, list[float]]:
@@ -225,21 +236,23 @@ def learned_row(stage: Stage, name: str, docs: Sequence[Mapping[str, Any]],
     return {"policy": name, "kind": "learned", "success": iqm, "success_ci": ci,
             "success_text": f"{iqm:.2f} [{ci[0]:.2f}, {ci[1]:.2f}] (IQM)", "episodes": len(episodes),
             "training": training, "commit": ", ".join(sorted({str(d["commit"])[:7] for d in docs})),
-            "per_seed_success": rates, **_metric_columns(stage, episodes)}
+            "per_seed_success": rates, "observation": _observation(stage, docs), **_metric_columns(stage, episodes)}
 
 
 # ----------------------------------------------------------------------------------------------- output
 def stage_table(stage: Stage, rows: Sequence[Mapping[str, Any]]) -> str:
     """The Markdown table of one stage, best success first."""
     extra = [label for label, _ in stage.counts]
-    heads = ["policy", "kind", "success [95 % CI]"]
+    observed = ["observation"] if stage.observation_modes else []
+    heads = ["policy", "kind", *observed, "success [95 % CI]"]
     heads += [f"{k} ({DISPLAY_UNITS.get(k, ('', 1))[0]})" if DISPLAY_UNITS.get(k, ("",))[0] else k
               for k in stage.metrics]
     heads += [*extra, "episodes", "training", "commit"]
     lines = ["| " + " | ".join(heads) + " |", "|" + " --- |" * len(heads)]
     for r in sorted(rows, key=lambda r: (-r["success"], r["policy"])):
-        cells = [f"`{r['policy']}`", r["kind"], r["success_text"], *(r[k] for k in stage.metrics),
-                 *(r[label] for label in extra), str(r["episodes"]), r["training"], r["commit"]]
+        cells = [f"`{r['policy']}`", r["kind"], *(r.get(k, "-") for k in observed), r["success_text"],
+                 *(r[k] for k in stage.metrics), *(r[label] for label in extra), str(r["episodes"]), r["training"],
+                 r["commit"]]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
