@@ -38,18 +38,25 @@ def test_it_grasps_and_lifts_the_moving_target(control):
         env.close()
 
 
-def test_its_action_depends_on_the_observations_only():
-    """Two policies fed the same observations act alike, whoever moved the arm: what a DAgger teacher needs."""
+def test_it_takes_over_from_states_another_policy_led_to():
+    """DAgger's teacher must act well where the learner went: after 1.5 s of random arm motion (the policy watching
+    but not acting), it still grasps and lifts the target."""
     env = gym.make(ENV_ID, obs_mode="state")
     try:
-        a, b = policies.make("state-servo", env), policies.make("state-servo", env)
-        obs, _ = env.reset(seed=4)
-        rng = np.random.default_rng(0)
-        for step in range(30):
-            act_a, _ = a.predict(obs, episode_start=np.array([step == 0]))
-            act_b, _ = b.predict(obs, episode_start=np.array([step == 0]))
-            np.testing.assert_array_equal(act_a, act_b)
-            obs, *_ = env.step(env.action_space.sample() if rng.random() < 0.5 else act_a)
+        policy = policies.make("state-servo", env)
+        env.action_space.seed(0)
+        obs, _ = env.reset(seed=1)
+        q_start = obs["joint_pos"].copy()
+        for step in range(400):
+            action, _ = policy.predict(obs, episode_start=np.array([step == 0]))
+            if step < 30:
+                action = env.action_space.sample()
+            obs, _, terminated, truncated, info = env.step(action)
+            if step == 29:
+                assert np.linalg.norm(obs["joint_pos"] - q_start) > 0.05  # the arm was led elsewhere
+            if terminated or truncated:
+                break
+        assert info["is_success"], (info["target"], info["lift_height"])
     finally:
         env.close()
 
