@@ -67,6 +67,26 @@ def test_build_envs_gives_the_expert_its_mode_and_the_student_the_state():
         envs.close()
 
 
+def test_a_privileged_teacher_sees_the_state_while_the_student_sees_the_detection():
+    envs = build_envs(ENV_ID, "state-servo", {"policy": "MultiInputPolicy", "env_kwargs": {"obs_mode": "detection"}})
+    try:
+        obs, _ = envs.student.reset(seed=3)
+        assert "detection" in obs and "target_cam" not in obs
+        teacher = envs.expert_observation()
+        assert set(teacher) == {"joint_pos", "joint_vel", "gripper", "target_cam"}
+        assert envs.student_mode == "detection"
+        expert = policies.make("state-servo", envs.expert_env)
+        action, _ = expert.predict(teacher)
+        assert envs.student.action_space.contains(np.asarray(action, np.float32))
+    finally:
+        envs.close()
+
+
+def test_two_modes_neither_of_them_the_state_are_refused():
+    with pytest.raises(ValueError, match="only 'state' can be derived"):
+        build_envs(ENV_ID, "ibvs", {"policy": "MultiInputPolicy", "env_kwargs": {"obs_mode": "rgbd"}})
+
+
 def test_rollout_seeds_are_never_development_or_test_seeds():
     seeds = {rollout_seed(s, i, j) for s in range(3) for i in range(10) for j in (0, 999)}
     assert not seeds & set(DEV_SEEDS) and not seeds & set(TEST_SEEDS)

@@ -9,12 +9,13 @@ the current learner's otherwise (``beta_0 = 1``: iteration 0 is plain behaviour 
 the data set, and fits the learner again on all of it.
 
 **Teacher and student may observe differently.** The expert acts on the observation of the env it needs (its
-registered env kwargs: ``ibvs`` needs ``obs_mode="detection"``); the learner sees the training config's
-observation: the same env with the config's ``env_wrapper`` (``LocalizerObservation``) on top, and, for
-TrackGrasp-v0 trained in ``obs_mode="state"`` from an expert that needs the detection, the state the env would
-have observed (:class:`StateView`, the simulator's ground truth). The learned model is saved with the student's
-env kwargs and wrappers, so that it is evaluated in the student's own env (``obs_mode="state"``) by the same code
-as every other policy.
+registered env kwargs: ``ibvs`` needs ``obs_mode="detection"``, ``state-servo`` ``"state"``); the learner sees the
+training config's observation: the same env with the config's ``env_wrapper`` (``LocalizerObservation``) on top.
+Where the two modes of TrackGrasp-v0 differ, the env runs in the other one and the state is derived from it
+(:class:`StateView`, the simulator's ground truth): for a state-mode student of ``ibvs``, or for a detection-mode
+student of ``state-servo`` (a privileged teacher, as in Chen et al., *Learning by Cheating*, CoRL 2019). The
+learned model is saved with the student's env kwargs and wrappers, so that it is evaluated in the student's own
+env by the same code as every other policy.
 
 The learner is the actor of an SB3 ``SAC`` / sb3-contrib ``TQC`` model, fitted by the likelihood of the expert's
 actions (:func:`~mobimanip.training.imitation.fit_actor`, as behaviour cloning fits it), so that it loads and runs
@@ -162,11 +163,20 @@ class StateView(gym.ObservationWrapper):
 
 @dataclass
 class Envs:
-    """The teacher-student env chain: ``student`` (what the learner sees, scaled) over ``tap`` (the expert's view)."""
+    """The teacher-student env chain: ``student`` (what the learner sees, scaled) over ``tap`` (the env's own
+    observation), ``expert_env`` (the env as the expert is built on: its spaces and files) and ``expert_view``
+    (the expert's observation from the tapped one; None: the tapped one itself)."""
 
     tap: ObservationTap
     student: gym.Env
-    student_mode: str | None = None
+    student_mode: str | None
+    expert_env: gym.Env
+    expert_view: StateView | None = None
+
+    def expert_observation(self) -> Any:
+        """What the expert sees of the last step."""
+        observation = self.tap.observation
+        return observation if self.expert_view is None else self.expert_view.observation(observation)
 
     def close(self) -> None:
         self.student.close()
@@ -178,24 +188,36 @@ def teacher_env_kwargs(expert: str, student_kwargs: Mapping[str, Any]) -> dict[s
 
 
 def build_envs(env_id: str, expert: str, entry: Mapping[str, Any]) -> Envs:
-    """The env the expert needs, tapped, seen through the student's view, the config's wrappers and
-    ``ScaledObservation`` (as ``mobimanip train`` wraps its envs)."""
+    """The env both observe, tapped; the student's view of it (the config's wrappers and ``ScaledObservation``,
+    as ``mobimanip train`` wraps its envs) and the expert's.
+
+    Where the two need different observation modes, the env runs in the one that is not ``"state"`` and the
+    state is derived from it (:class:`StateView`, the simulator's ground truth): a state-mode student of a
+    detection-mode expert (``ibvs``), or a detection-mode student of a state-mode expert (``state-servo``, a
+    privileged teacher).
+
+    Raises:
+        ValueError: for two modes neither of which is ``"state"``.
+    """
     from mobimanip.training.train import wrapper_specs
 
     student_kwargs = dict(entry.get("env_kwargs") or {})
     teacher_kwargs = teacher_env_kwargs(expert, student_kwargs)
-    tap = ObservationTap(make_env(env_id, teacher_kwargs))
-    env: gym.Env = tap
-    student_mode, teacher_mode = student_kwargs.get("obs_mode"), teacher_kwargs.get("obs_mode")
+    teacher_mode = teacher_kwargs.get("obs_mode")
+    student_mode = student_kwargs.get("obs_mode", teacher_mode)  # unnamed: the mode the expert needs
+    if student_mode != teacher_mode and "state" not in (student_mode, teacher_mode):
+        raise ValueError(f"the expert {expert!r} needs obs_mode={teacher_mode!r}; a student in "
+                         f"obs_mode={student_mode!r} cannot be shown it (only 'state' can be derived)")
+    teacher_sees_state = teacher_mode == "state" and student_mode != teacher_mode
+    base_kwargs = {**teacher_kwargs, "obs_mode": student_mode} if teacher_sees_state else teacher_kwargs
+    tap = ObservationTap(make_env(env_id, base_kwargs))
     try:
-        if student_mode != teacher_mode:
-            if student_mode != "state":
-                raise ValueError(f"the expert {expert!r} needs obs_mode={teacher_mode!r}; a student in "
-                                 f"obs_mode={student_mode!r} cannot be shown it (only 'state' can be derived)")
-            env = StateView(env)
+        env: gym.Env = StateView(tap) if student_mode == "state" and student_mode != teacher_mode else tap
         for cls, kwargs in wrapper_specs(entry.get("env_wrapper"), env_id):
             env = cls(env, **kwargs)
-        return Envs(tap, ScaledObservation(env), "state" if student_mode != teacher_mode else observation_mode(tap.env))
+        expert_view = StateView(tap) if teacher_sees_state else None
+        return Envs(tap, ScaledObservation(env), observation_mode(tap.env) if student_mode is None else student_mode,
+                    expert_view if expert_view is not None else tap.env, expert_view)
     except BaseException:
         tap.close()
         raise
@@ -237,7 +259,7 @@ def collect(envs: Envs, expert: Any, model: Any, beta: float, seeds: list[int], 
             expert.reset()
             start, done, info = True, False, {}
             while not done:
-                label, _ = expert.predict(envs.tap.observation, episode_start=np.array([start]))
+                label, _ = expert.predict(envs.expert_observation(), episode_start=np.array([start]))
                 start = False
                 label = np.asarray(label, np.float32).reshape(envs.student.action_space.shape)
                 observations.append(obs)
@@ -351,7 +373,7 @@ def dagger(env_id: str, expert: str, out_dir: str | Path, entry: Mapping[str, An
     deadline = started + config.max_minutes * 60 - spent
     envs = build_envs(env_id, expert, entry)
     try:
-        expert_policy = policies.make(expert, envs.tap.env)
+        expert_policy = policies.make(expert, envs.expert_env)
         done_iterations = len(state["iterations"])
         if done_iterations:
             model = cls.load(str(out / "model.zip"), env=envs.student, device="cpu")
