@@ -124,14 +124,17 @@ def _cmd_dagger(args: argparse.Namespace) -> int:
 
     _torch_one_thread()
     if args.resume is not None:
-        path = dagger("", "", args.resume, {}, DaggerConfig(), 0, resume=True, progress=not args.quiet)
+        path = dagger("", "", args.resume, {}, DaggerConfig(), 0, resume=True, progress=not args.quiet,
+                      more={"iterations": args.iterations, "max_minutes": args.max_minutes})
     else:
         if args.env is None or args.expert is None or args.out is None:
             raise ValueError("mobimanip dagger needs --env, --expert and --out (or --resume DIR)")
         entry = load_train_config(args.config, args.env, args.variant, args.algo)
-        config = DaggerConfig(iterations=args.iterations, episodes=args.episodes, beta_decay=args.beta_decay,
-                              epochs=args.epochs, batch_size=args.batch_size, learning_rate=args.lr,
-                              dev_episodes=args.dev_episodes, max_minutes=args.max_minutes)
+        defaults = DaggerConfig()
+        config = DaggerConfig(iterations=args.iterations or defaults.iterations, episodes=args.episodes,
+                              beta_decay=args.beta_decay, epochs=args.epochs, batch_size=args.batch_size,
+                              learning_rate=args.lr, dev_episodes=args.dev_episodes,
+                              max_minutes=args.max_minutes or defaults.max_minutes)
         path = dagger(args.env, args.expert, args.out, entry, config, args.seed, algo=args.algo,
                       overwrite=args.overwrite, progress=not args.quiet)
     print(f"learned policy written: {path}")
@@ -388,14 +391,16 @@ def build_parser() -> argparse.ArgumentParser:
     dg.add_argument("--config", default=None,
                     help="training config of the student (env kwargs, env_wrapper, network; default <algo>.yml)")
     dg.add_argument("--variant", default=None, help="entry under the env id of --config, e.g. state")
-    dg.add_argument("--iterations", type=int, default=5, help="rounds of collection and fitting")
+    dg.add_argument("--iterations", type=int, default=None,
+                    help="rounds of collection and fitting (default 5; with --resume: the new total)")
     dg.add_argument("--episodes", type=int, default=40, help="episodes per iteration")
     dg.add_argument("--beta-decay", type=float, default=0.5, help="expert's share of actions: decay**iteration")
     dg.add_argument("--epochs", type=int, default=20, help="passes over all data after each iteration")
     dg.add_argument("--batch-size", type=int, default=256, help="minibatch size")
     dg.add_argument("--lr", type=float, default=1e-3, help="Adam learning rate")
     dg.add_argument("--dev-episodes", type=int, default=20, help="development seeds evaluated after each iteration")
-    dg.add_argument("--max-minutes", type=float, default=60.0, help="wall-clock budget of the run")
+    dg.add_argument("--max-minutes", type=float, default=None,
+                    help="wall-clock budget of the run (default 60; with --resume: the new total)")
     dg.add_argument("--seed", type=int, default=0, help="training seed")
     dg.add_argument("--overwrite", action="store_true", help="start afresh in a folder that holds a run")
     dg.add_argument("--quiet", action="store_true", help="no progress bars")

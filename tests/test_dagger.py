@@ -160,6 +160,18 @@ def test_an_interrupted_run_resumes_to_the_uninterrupted_result(tmp_path, monkey
         np.testing.assert_array_equal(a["actions"], b["actions"])
 
 
+def test_a_finished_run_goes_on_for_more_iterations(tmp_path):
+    one = DaggerConfig(iterations=1, episodes=1, epochs=2, batch_size=64, dev_episodes=0)
+    dagger(ENV_ID, "ibvs", tmp_path / "run", ENTRY, one, seed=2, progress=False, log=None)
+    dagger("", "", tmp_path / "run", {}, DaggerConfig(), 0, resume=True, progress=False, log=None,
+           more={"iterations": 2})
+    state = json.loads((tmp_path / "run" / "dagger.json").read_text())
+    assert [it["beta"] for it in state["iterations"]] == [1.0, 0.5] and state["settings"]["config"]["iterations"] == 2
+    with pytest.raises(ValueError, match="may change iterations and max_minutes only"):
+        dagger("", "", tmp_path / "run", {}, DaggerConfig(), 0, resume=True, progress=False, log=None,
+               more={"epochs": 5})
+
+
 def test_a_run_folder_is_not_overwritten_and_a_missing_run_not_resumed(tmp_path):
     (tmp_path / "run").mkdir()
     (tmp_path / "run" / "dagger.json").write_text("{}")

@@ -315,7 +315,7 @@ def _dev_success(model: Any, env_id: str, entry: Mapping[str, Any], count: int) 
 
 def dagger(env_id: str, expert: str, out_dir: str | Path, entry: Mapping[str, Any], config: DaggerConfig,
            seed: int, algo: str = "sac", overwrite: bool = False, resume: bool = False, progress: bool = True,
-           log: Callable[[str], None] | None = print) -> Path:
+           log: Callable[[str], None] | None = print, more: Mapping[str, Any] | None = None) -> Path:
     """Train a learner by DAgger from the reference policy ``expert`` on ``env_id``; returns ``model.zip``.
 
     Args:
@@ -329,7 +329,10 @@ def dagger(env_id: str, expert: str, out_dir: str | Path, entry: Mapping[str, An
             the rollout seeds (:func:`rollout_seed`).
         algo: ``"sac"`` or ``"tqc"``: the model whose actor is the learner.
         overwrite: start afresh in a folder that already holds a run.
-        resume: continue the run in ``out_dir`` from its last finished iteration (its settings are kept).
+        resume: continue the run in ``out_dir`` from its last finished iteration (its settings are kept, but
+            for those in ``more``).
+        more: with ``resume``: settings to change for the rest of the run, ``iterations`` (more rounds) and
+            ``max_minutes`` (a larger budget).
         progress: show progress bars.
         log: where one line per iteration goes (None: nowhere).
 
@@ -357,6 +360,10 @@ def dagger(env_id: str, expert: str, out_dir: str | Path, entry: Mapping[str, An
         state = json.loads(state_path.read_text())
         settings = state["settings"]
         env_id, expert, algo, seed = settings["env_id"], settings["expert"], settings["algo"], settings["seed"]
+        unknown = sorted(set(more or {}) - {"iterations", "max_minutes"})
+        if unknown:
+            raise ValueError(f"a resumed DAgger run may change iterations and max_minutes only, got {unknown}")
+        settings["config"].update({k: v for k, v in (more or {}).items() if v is not None})
         entry, config = dict(settings["entry"]), DaggerConfig(**settings["config"])
     else:
         if state_path.is_file() and not overwrite:
