@@ -364,6 +364,9 @@ def dagger(env_id: str, expert: str, out_dir: str | Path, entry: Mapping[str, An
         if unknown:
             raise ValueError(f"a resumed DAgger run may change iterations and max_minutes only, got {unknown}")
         settings["config"].update({k: v for k, v in (more or {}).items() if v is not None})
+        commits = state.setdefault("commits", [state.get("commit", "unknown")])
+        if git_commit() != commits[-1]:
+            commits.append(git_commit())  # the code of each part of the run, in order
         entry, config = dict(settings["entry"]), DaggerConfig(**settings["config"])
     else:
         if state_path.is_file() and not overwrite:
@@ -450,6 +453,7 @@ def training_record(state: Mapping[str, Any]) -> dict[str, Any]:
                                  int(settings["seed"]), float(state["wall_seconds"]),
                                  env_wrapper=entry.get("env_wrapper"), commit=state.get("commit"))
     record.update({"init": INIT, "dataset_policy": settings["expert"],
+                   "commits": state.get("commits", [record["commit"]]),
                    "dataset_transitions": iterations[-1]["total_transitions"] if iterations else 0,
                    "dagger_iterations": len(iterations), "epochs": settings["config"]["epochs"],
                    "dagger": {**settings["config"], "iterations_done": list(iterations)}})
