@@ -199,3 +199,15 @@ def test_the_cli_trains_and_says_where(tmp_path, capsys):
     assert "learned policy written" in capsys.readouterr().out
     assert Path(tmp_path / "run" / "model.zip").is_file()
     assert main(["dagger", "--env", ENV_ID, "--out", str(tmp_path / "other")]) == 2
+
+
+def test_an_interrupt_while_an_iteration_is_written_waits_for_the_whole_of_it():
+    import os
+    import signal
+
+    written = []
+    with pytest.raises(KeyboardInterrupt, match=f"signal {int(signal.SIGTERM)}"), dagger_module._deferred_interrupts():
+        os.kill(os.getpid(), signal.SIGTERM)
+        written.append("data")
+        written.append("state")
+    assert written == ["data", "state"]

@@ -34,6 +34,8 @@ import contextlib
 import copy
 import json
 import os
+import signal
+import threading
 import time
 from collections.abc import Callable, Iterator, Mapping
 from dataclasses import asdict, dataclass
@@ -418,16 +420,18 @@ def dagger(env_id: str, expert: str, out_dir: str | Path, entry: Mapping[str, An
                            "total_transitions": len(actions), "collection_success": float(np.mean(data["successes"])),
                            "expert_share": data["expert_share"], "nll": losses[-1], "dev_success": dev,
                            "wall_seconds": round(wall, 1)}
-                _save_data(out / f"data_{iteration:02d}.npz", data)
-                _save_model(model, out / "model.zip")
-                if dev is not None and dev > best:
-                    best = dev
-                    _save_model(model, out / "best_model.zip")
-                state["iterations"].append(summary)
-                state["wall_seconds"] = wall
-                state["student_obs_mode"] = envs.student_mode
-                write_json_atomic(jsonable(training_record(state)), out / "train.json")
-                write_json_atomic(jsonable(state), state_path)
+                improved = dev is not None and dev > best
+                best = dev if improved else best
+                with _deferred_interrupts():  # an iteration's files and its entry in the state go together
+                    _save_data(out / f"data_{iteration:02d}.npz", data)
+                    _save_model(model, out / "model.zip")
+                    if improved:
+                        _save_model(model, out / "best_model.zip")
+                    state["iterations"].append(summary)
+                    state["wall_seconds"] = wall
+                    state["student_obs_mode"] = envs.student_mode
+                    write_json_atomic(jsonable(training_record(state)), out / "train.json")
+                    write_json_atomic(jsonable(state), state_path)
                 say(f"DAgger iteration {iteration}: beta {beta:.2f}, {summary['episodes']} episodes "
                     f"(success {summary['collection_success']:.2f}), {len(actions)} transitions, nll {losses[-1]:.3f}"
                     + ("" if dev is None else f", dev success {dev:.2f}") + f", {wall / 60:.1f} min")
@@ -458,6 +462,24 @@ def training_record(state: Mapping[str, Any]) -> dict[str, Any]:
                    "dagger_iterations": len(iterations), "epochs": settings["config"]["epochs"],
                    "dagger": {**settings["config"], "iterations_done": list(iterations)}})
     return record
+
+
+@contextlib.contextmanager
+def _deferred_interrupts() -> Iterator[None]:
+    """Hold Ctrl-C and SIGTERM until the block has run, then raise KeyboardInterrupt (main thread only)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    caught: list[int] = []
+    previous = {sig: signal.signal(sig, lambda signum, _frame: caught.append(signum))
+                for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+    if caught:
+        raise KeyboardInterrupt(f"signal {caught[0]}")
 
 
 @contextlib.contextmanager
