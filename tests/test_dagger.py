@@ -121,6 +121,7 @@ def test_a_run_labels_the_learners_states_and_saves_a_model_that_runs_in_the_sta
     with np.load(tmp_path / "run" / "data_01.npz") as data:
         assert data["actions"].shape == (second["transitions"], 7)
         assert data["obs/target_cam"].shape == (second["transitions"], 3)
+    assert (tmp_path / "run" / "learning_curve.png").stat().st_size > 10_000
     record = json.loads((tmp_path / "run" / "train.json").read_text())
     assert record["init"] == "DAgger" and record["dataset_policy"] == "ibvs"
     assert record["env_kwargs"]["obs_mode"] == "state" and record["dagger_iterations"] == 2

@@ -23,7 +23,8 @@ like any trained model and can be fine-tuned with ``mobimanip train --init-from`
 
 A run folder holds ``dagger.json`` (the settings and one entry per finished iteration), ``data_NN.npz`` (each
 iteration's labelled states, scaled as the learner sees them), ``model.zip`` and ``train.json`` (the learner after
-the last finished iteration) and ``best_model.zip`` (the best on the development seeds). Everything is written when
+the last finished iteration), ``best_model.zip`` (the best on the development seeds) and ``learning_curve.png``
+(success per iteration). Everything is written when
 an iteration ends, atomically; ``resume`` redoes an interrupted iteration from the last finished one, on the same
 rollout seeds, and gives the run an uninterrupted one would have given.
 """
@@ -432,6 +433,7 @@ def dagger(env_id: str, expert: str, out_dir: str | Path, entry: Mapping[str, An
                     state["student_obs_mode"] = envs.student_mode
                     write_json_atomic(jsonable(training_record(state)), out / "train.json")
                     write_json_atomic(jsonable(state), state_path)
+                plot_dagger_curve(state, out / "learning_curve.png")
                 say(f"DAgger iteration {iteration}: beta {beta:.2f}, {summary['episodes']} episodes "
                     f"(success {summary['collection_success']:.2f}), {len(actions)} transitions, nll {losses[-1]:.3f}"
                     + ("" if dev is None else f", dev success {dev:.2f}") + f", {wall / 60:.1f} min")
@@ -440,6 +442,33 @@ def dagger(env_id: str, expert: str, out_dir: str | Path, entry: Mapping[str, An
     if not state["iterations"]:
         raise ValueError(f"DAgger finished no iteration in {out} (budget {config.max_minutes} min)")
     return out / "model.zip"
+
+
+def plot_dagger_curve(state: Mapping[str, Any], out: Path) -> Path:
+    """Success per iteration: the learner's on the development seeds and the executed mixture's while collecting,
+    with the expert's share of the actions (``beta``) for scale; written to ``out`` (PNG)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    iterations = state["iterations"]
+    x = [it["iteration"] for it in iterations]
+    fig, ax = plt.subplots(figsize=(6, 3.6))
+    dev = [(i, it["dev_success"]) for i, it in zip(x, iterations, strict=True) if it["dev_success"] is not None]
+    if dev:
+        ax.plot(*zip(*dev, strict=True), "-o", color="tab:green", label="learner, development seeds")
+    ax.plot(x, [it["collection_success"] for it in iterations], "-s", ms=4, color="tab:blue",
+            label="mixture while collecting")
+    ax.plot(x, [it["beta"] for it in iterations], "--", color="tab:gray", label="expert's share (beta)")
+    settings = state["settings"]
+    ax.set(xlabel="DAgger iteration", ylabel="success", ylim=(-0.05, 1.05),
+           title=f"DAgger from {settings['expert']} on {settings['env_id']} (seed {settings['seed']})")
+    ax.legend(loc="best", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out
 
 
 def training_record(state: Mapping[str, Any]) -> dict[str, Any]:
