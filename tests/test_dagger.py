@@ -126,6 +126,13 @@ def test_a_run_labels_the_learners_states_and_saves_a_model_that_runs_in_the_sta
     assert record["init"] == "DAgger" and record["dataset_policy"] == "ibvs"
     assert record["env_kwargs"]["obs_mode"] == "state" and record["dagger_iterations"] == 2
 
+    from mobimanip.policies import shipped
+
+    evaluation = {"summary": {"success_rate": 0.5, "success_ci": [0.1, 0.9]}, "seeds": [100, 101], "commit": "abc"}
+    card = shipped.write_model_card("tiny-dagger", tmp_path / "run", evaluation, "test machine",
+                                    target=tmp_path / "models") / "MODEL_CARD.md"
+    assert "DAgger from `ibvs` into a SAC actor" in card.read_text() and "2 iterations" in card.read_text()
+
     env = gym.make(ENV_ID, obs_mode="state")
     try:
         learner = policies.make(str(path), env)

@@ -84,6 +84,12 @@ def write_model_card(name: str, run_dir: str | Path, evaluation: Mapping[str, An
                     f"`{record.get('dataset_policy')}` (`{record.get('dataset_id')}`), "
                     f"{record.get('wall_seconds', 0) / 60:.1f} min wall clock, seed {record.get('seed')}, "
                     f"commit `{str(record.get('commit'))[:7]}`")
+    if record.get("init") == "DAgger":
+        algorithm = f"DAgger from `{record.get('dataset_policy')}` into a {record['algo'].upper()} actor"
+        training = (f"{record.get('dagger_iterations')} iterations, {record.get('dataset_transitions')} labelled "
+                    f"transitions, {record.get('epochs')} epochs per iteration, "
+                    f"{record.get('wall_seconds', 0) / 60:.0f} min wall clock, seed {record.get('seed')}, "
+                    f"commits `{', '.join(str(c)[:7] for c in record.get('commits', [record.get('commit')]))}`")
     result = (f"success {summary['success_rate']:.2f} [{low:.2f}, {high:.2f}] (95 % Wilson) on test seeds "
               f"{seeds[0]}-{seeds[-1]}, commit `{str(evaluation.get('commit'))[:7]}`")
     card = f"""# {name}
