@@ -115,3 +115,18 @@ def test_the_board_evaluates_what_has_no_valid_results_and_reuses_what_has(tmp_p
     stamp = {p: p.stat().st_mtime_ns for p in (tmp_path / "results" / "TrackGrasp-v0").glob("*.json")}
     again = build_leaderboard(tmp_path, tmp_path / "results", episodes=1, env_ids=[ENV_ID], progress=False)
     assert again == text and all(p.stat().st_mtime_ns == t for p, t in stamp.items())  # reused, not rerun
+
+
+def test_results_of_a_saved_model_are_reused_only_for_the_same_file(tmp_path) -> None:
+    """A model retrained at the same path (a resumed run) is evaluated again, not read from its old results."""
+    from mobimanip.training.leaderboard import _same_model
+    from mobimanip.training.results import file_sha256
+
+    model = tmp_path / "model.zip"
+    model.write_bytes(b"first training")
+    doc = {**_doc(str(model), [True]), "model_sha256": file_sha256(model)}
+    assert _same_model(doc, str(model))
+    model.write_bytes(b"trained for longer")
+    assert not _same_model(doc, str(model))
+    assert not _same_model({k: v for k, v in doc.items() if k != "model_sha256"}, str(model))  # unknown: run it
+    assert _same_model(_doc("ibvs", [True]), "ibvs")  # a registered policy is its code's, named by the commit

@@ -225,7 +225,9 @@ def test_sigterm_checkpoints_like_ctrl_c(tmp_path) -> None:
                              "mobimanip/Localization-v0", "--config", str(config), "--timesteps", "100000", "--out",
                              str(run), "--quiet"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 120
-    while not (run / "monitor.csv").is_file() and time.monotonic() < deadline:
+    # tb/ appears once learn() has begun, inside the block that turns SIGTERM into a checkpoint (monitor.csv is
+    # written when the env is built, earlier: on a loaded machine a signal then found no handler yet).
+    while not (run / "tb").is_dir() and time.monotonic() < deadline:
         time.sleep(0.5)
     time.sleep(3.0)  # some steps
     os.kill(proc.pid, signal.SIGTERM)

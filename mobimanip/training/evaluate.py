@@ -23,8 +23,9 @@ import yaml
 import mobimanip
 from mobimanip import policies
 from mobimanip.configs import resolve_config
+from mobimanip.policies.registry import is_model_path
 from mobimanip.training.progress import progress_bar
-from mobimanip.training.results import Interrupted, jsonable, results_document, write_results
+from mobimanip.training.results import Interrupted, file_sha256, jsonable, results_document, write_results
 from mobimanip.yaml_files import read_yaml_mapping
 
 #: ``info`` keys copied into each episode's record when present (the stage's ground-truth metrics).
@@ -284,7 +285,8 @@ def resumable_episodes(path: str | Path, expected: Mapping[str, Any]) -> dict[in
 
     Args:
         path: the results file of the interrupted run.
-        expected: this run's ``env_id``, ``env_kwargs``, ``policy``, ``policy_kwargs`` and ``seeds``.
+        expected: this run's ``env_id``, ``env_kwargs``, ``policy``, ``policy_kwargs`` and ``seeds``, and for
+            a saved model ``model_sha256`` (a file retrained since is another run).
 
     Raises:
         FileNotFoundError: no such file.
@@ -299,7 +301,8 @@ def resumable_episodes(path: str | Path, expected: Mapping[str, Any]) -> dict[in
         raise ValueError(f"cannot resume {path}: not valid JSON ({err})") from err
     if not isinstance(doc, dict) or not isinstance(doc.get("episodes"), list):
         raise ValueError(f"cannot resume {path}: not a results file (no 'episodes' list)")
-    for key in ("env_id", "env_kwargs", "policy", "policy_kwargs", "seeds", "version"):
+    keys = ("env_id", "env_kwargs", "policy", "policy_kwargs", "seeds", "version")
+    for key in (*keys, "model_sha256") if expected.get("model_sha256") else keys:
         ours = jsonable(expected[key]) if key != "version" else mobimanip.__version__
         if doc.get(key) != ours:
             raise ValueError(f"cannot resume {path}: its {key} is {doc.get(key)!r}, this run's is {ours!r} "
@@ -332,10 +335,13 @@ def evaluate(env_id: str, policy_name: str, episodes: int = 10, seed: int = 0,
     env_kwargs, note = resolve_env_kwargs(env_id, policy_name, env_kwargs, env_kwargs_origins)
     policy_kwargs = dict(policy_kwargs or {})
     seeds = [seed + i for i in range(episodes)]
+    digest = file_sha256(policy_name) if is_model_path(policy_name) and Path(policy_name).is_file() \
+        else None
     records: dict[int, dict[str, Any]] = {}
     if resume:
         records = resumable_episodes(out, {"env_id": env_id, "env_kwargs": env_kwargs, "policy": policy_name,
-                                           "policy_kwargs": policy_kwargs, "seeds": seeds})
+                                           "policy_kwargs": policy_kwargs, "seeds": seeds,
+                                           "model_sha256": digest})
     if log is not None:
         if note:
             log(note)
@@ -345,7 +351,7 @@ def evaluate(env_id: str, policy_name: str, episodes: int = 10, seed: int = 0,
 
     def document() -> dict[str, Any]:
         return results_document(env_id, env_kwargs, policy_name, policy_kwargs, seeds,
-                                [records[s] for s in seeds if s in records])
+                                [records[s] for s in seeds if s in records], model_sha256=digest)
 
     env = make_env(env_id, env_kwargs, env_kwargs_origins)
     bar = progress_bar(total=len(seeds), initial=len(records), desc=f"eval {policy_name} on {env_id}", unit="ep",

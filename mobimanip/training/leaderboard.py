@@ -32,7 +32,7 @@ import numpy as np
 import mobimanip
 from mobimanip.protocol import test_seeds
 from mobimanip.training.evaluate import DISPLAY_UNITS, evaluate
-from mobimanip.training.results import bootstrap_ci, git_commit, wilson_interval, write_json_atomic
+from mobimanip.training.results import bootstrap_ci, file_sha256, git_commit, wilson_interval, write_json_atomic
 
 #: Episodes per policy on the committed board, and with ``quick``.
 EPISODES, QUICK_EPISODES = 100, 5
@@ -122,6 +122,15 @@ def check_results(doc: Mapping[str, Any], env_id: str, episodes: int, source: st
                          f"which code made them")
 
 
+def _same_model(doc: Mapping[str, Any], policy: str) -> bool:
+    """A registered policy's results are its own; a saved model's only if they name its file's digest."""
+    from mobimanip.policies.registry import is_model_path
+
+    if not is_model_path(policy):
+        return True
+    return Path(policy).is_file() and doc.get("model_sha256") == file_sha256(policy)
+
+
 def reuse_or_run(path: Path, env_id: str, policy: str, episodes: int, progress: bool = True,
                  log: Callable[[str], None] | None = None) -> dict[str, Any]:
     """The results file at ``path`` when it is a valid board entry, else a fresh evaluation written there."""
@@ -129,8 +138,10 @@ def reuse_or_run(path: Path, env_id: str, policy: str, episodes: int, progress: 
         try:
             doc = json.loads(path.read_text())
             check_results(doc, env_id, episodes, str(path))
-            if doc["policy"] == policy:
+            if doc["policy"] == policy and _same_model(doc, policy):
                 return doc
+            if log is not None and doc["policy"] == policy:
+                log(f"not reused: {path} evaluated another version of {policy} (model_sha256 differs)")
         except (ValueError, json.JSONDecodeError) as err:
             if log is not None:
                 log(f"not reused: {err}")

@@ -8,6 +8,7 @@ episodes of ``seeds`` are missing, e.g. after Ctrl-C), ``version`` and ``commit`
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import os
@@ -148,21 +149,35 @@ def jsonable(value: Any) -> Any:
     return _jsonable(value)
 
 
+def file_sha256(path: str | Path) -> str:
+    """The SHA-256 of a file's bytes (hex): what a results file of a saved model says it evaluated."""
+    digest = hashlib.sha256()
+    with open(path, "rb") as file:
+        for block in iter(lambda: file.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
 def results_document(env_id: str, env_kwargs: dict[str, Any], policy: str, policy_kwargs: dict[str, Any],
                      seeds: Sequence[int], episodes: Sequence[dict[str, Any]],
-                     complete: bool | None = None) -> dict[str, Any]:
+                     complete: bool | None = None, model_sha256: str | None = None) -> dict[str, Any]:
     """The results file's document (see the module docstring).
 
-    ``complete`` defaults to whether every seed of ``seeds`` has its episode.
+    ``complete`` defaults to whether every seed of ``seeds`` has its episode. ``model_sha256``: for a saved
+    model, its file's digest (:func:`file_sha256`), so that results of a model since retrained at the same
+    path are not mistaken for its own.
     """
     done = {e["seed"] for e in episodes}
     if complete is None:
         complete = all(s in done for s in seeds)
-    return _jsonable({
+    document = {
         "env_id": env_id, "env_kwargs": env_kwargs, "policy": policy, "policy_kwargs": policy_kwargs,
         "seeds": list(seeds), "episodes": list(episodes), "summary": summarize(episodes),
         "complete": bool(complete), "version": mobimanip.__version__, "commit": git_commit(),
-    })
+    }
+    if model_sha256 is not None:
+        document["model_sha256"] = model_sha256
+    return _jsonable(document)
 
 
 def write_json_atomic(document: Any, path: str | Path, indent: int | None = 2) -> Path:
