@@ -399,7 +399,9 @@ def build_leaderboard(out: str | Path = ".", results: str | Path = "leaderboard_
         f"({episodes} episodes per policy; learned rows: that many per training seed). Success with its 95 % Wilson "
         "interval (learned rows: the interquartile mean across training seeds with rliable's 95 % stratified-bootstrap "
         "interval); each metric's mean over the episodes with its 95 % bootstrap interval (`time_to_goal` over the "
-        "successful episodes). Built by `mobimanip leaderboard` from the results files only.", "",
+        "successful episodes). \"observation\" says what a row saw: TrackGrasp-v0's `state` holds the target's true "
+        "position, `detection` the detected box the paper's grasp servos on. Built by `mobimanip leaderboard` from "
+        "the results files only.", "",
         f"mobimanip {mobimanip.__version__}, commit {git_commit()[:7]}; machine: {machine()}.", ""]
     text = "\n".join(header) + "\n" + "\n\n".join(sections) + "\n"
     out.mkdir(parents=True, exist_ok=True)
