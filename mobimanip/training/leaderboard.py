@@ -231,19 +231,20 @@ def learned_row(stage: Stage, name: str, docs: Sequence[Mapping[str, Any]],
     episodes = [e for d in docs for e in d["episodes"]]
     steps = [int(t.get("timesteps", 0)) for t in trainings]
     minutes = [float(t.get("wall_seconds", 0.0)) / 60 for t in trainings]
+    count = f"{len(docs)} seed{'s' if len(docs) != 1 else ''}"
     if not trainings:
-        training = f"{len(docs)} seeds"
+        training = count
     elif all(t.get("init") == "behaviour cloning" for t in trainings):
-        training = (f"{len(docs)} seeds, behaviour cloning: {trainings[0].get('epochs')} epochs on "
+        training = (f"{count}, behaviour cloning: {trainings[0].get('epochs')} epochs on "
                     f"{trainings[0].get('dataset_transitions')} transitions of `{trainings[0].get('dataset_policy')}`, "
                     f"{np.mean(minutes):.1f} min each")
     elif all(t.get("init") == "DAgger" for t in trainings):
         transitions = [int(t.get("dataset_transitions", 0)) for t in trainings]
-        training = (f"{len(docs)} seeds, DAgger from `{trainings[0].get('dataset_policy')}`: "
+        training = (f"{count}, DAgger from `{trainings[0].get('dataset_policy')}`: "
                     f"{trainings[0].get('dagger_iterations')} iterations, {np.mean(transitions) / 1e3:.0f}k labelled "
                     f"transitions and {np.mean(minutes):.0f} min each")
     else:
-        training = f"{len(docs)} seeds, {np.mean(steps) / 1e3:.0f}k steps and {np.mean(minutes):.0f} min each"
+        training = f"{count}, {np.mean(steps) / 1e3:.0f}k steps and {np.mean(minutes):.0f} min each"
     return {"policy": name, "kind": "learned", "success": iqm, "success_ci": ci,
             "success_text": f"{iqm:.2f} [{ci[0]:.2f}, {ci[1]:.2f}] (IQM)", "episodes": len(episodes),
             "training": training, "commit": ", ".join(sorted({str(d["commit"])[:7] for d in docs})),
