@@ -122,6 +122,8 @@ def test_a_run_labels_the_learners_states_and_saves_a_model_that_runs_in_the_sta
         assert data["actions"].shape == (second["transitions"], 7)
         assert data["obs/target_cam"].shape == (second["transitions"], 3)
     assert (tmp_path / "run" / "learning_curve.png").stat().st_size > 10_000
+    assert state["selected_iteration"] == 1  # without development seeds: the last iterate
+    assert (tmp_path / "run" / "model.zip").read_bytes() == (tmp_path / "run" / "last_model.zip").read_bytes()
     record = json.loads((tmp_path / "run" / "train.json").read_text())
     assert record["init"] == "DAgger" and record["dataset_policy"] == "ibvs"
     assert record["env_kwargs"]["obs_mode"] == "state" and record["dagger_iterations"] == 2
@@ -131,7 +133,7 @@ def test_a_run_labels_the_learners_states_and_saves_a_model_that_runs_in_the_sta
     evaluation = {"summary": {"success_rate": 0.5, "success_ci": [0.1, 0.9]}, "seeds": [100, 101], "commit": "abc"}
     card = shipped.write_model_card("tiny-dagger", tmp_path / "run", evaluation, "test machine",
                                     target=tmp_path / "models") / "MODEL_CARD.md"
-    assert "DAgger from `ibvs` into a SAC actor" in card.read_text() and "2 iterations" in card.read_text()
+    assert "DAgger from `ibvs` into a SAC actor" in card.read_text() and "iteration 1 of 2" in card.read_text()
 
     env = gym.make(ENV_ID, obs_mode="state")
     try:
@@ -166,6 +168,19 @@ def test_an_interrupted_run_resumes_to_the_uninterrupted_result(tmp_path, monkey
     assert [it["nll"] for it in parts] == [it["nll"] for it in whole]
     with np.load(tmp_path / "whole" / "data_01.npz") as a, np.load(tmp_path / "parts" / "data_01.npz") as b:
         np.testing.assert_array_equal(a["actions"], b["actions"])
+
+
+def test_the_output_is_the_iterate_best_on_the_development_seeds(tmp_path, monkeypatch):
+    successes = iter([0.5, 0.25])
+    monkeypatch.setattr(dagger_module, "_dev_success", lambda *args: next(successes))
+    with_dev = DaggerConfig(iterations=2, episodes=1, epochs=2, batch_size=64, dev_episodes=2)
+    dagger(ENV_ID, "ibvs", tmp_path / "run", ENTRY, with_dev, seed=0, progress=False, log=None)
+    state = json.loads((tmp_path / "run" / "dagger.json").read_text())
+    assert state["selected_iteration"] == 0
+    assert (tmp_path / "run" / "model.zip").read_bytes() != (tmp_path / "run" / "last_model.zip").read_bytes()
+    record = json.loads((tmp_path / "run" / "train.json").read_text())
+    assert (record["selected_iteration"], record["selected_dev_success"], record["dagger_iterations"]) == (0, 0.5, 2)
+    assert record["dataset_transitions"] == state["iterations"][0]["total_transitions"]
 
 
 def test_a_finished_run_goes_on_for_more_iterations(tmp_path):

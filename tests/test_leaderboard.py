@@ -97,7 +97,8 @@ def test_a_learned_rows_training_says_how_it_was_imitated() -> None:
     cloned = {"init": "behaviour cloning", "dataset_policy": "ibvs", "epochs": 100, "dataset_transitions": 42855,
               "wall_seconds": 150.0}
     assert learned_row(STAGES[ENV_ID], "d", docs, [dagger] * 3)["training"] == \
-        "3 seeds, DAgger from `ibvs`: 6 iterations, 41k labelled transitions and 30 min each"
+        "3 seeds, DAgger from `ibvs`: the best on development seeds of 6 iterations, 41k labelled transitions and " \
+        "30 min each"
     assert learned_row(STAGES[ENV_ID], "b", docs, [cloned] * 3)["training"] == \
         "3 seeds, behaviour cloning: 100 epochs on 42855 transitions of `ibvs`, 2.5 min each"
 

@@ -86,8 +86,9 @@ def write_model_card(name: str, run_dir: str | Path, evaluation: Mapping[str, An
                     f"commit `{str(record.get('commit'))[:7]}`")
     if record.get("init") == "DAgger":
         algorithm = f"DAgger from `{record.get('dataset_policy')}` into a {record['algo'].upper()} actor"
-        training = (f"{record.get('dagger_iterations')} iterations, {record.get('dataset_transitions')} labelled "
-                    f"transitions, {record.get('epochs')} epochs per iteration, "
+        training = (f"iteration {record.get('selected_iteration')} of {record.get('dagger_iterations')} (the best on "
+                    f"development seeds, {record.get('selected_dev_success')}), {record.get('dataset_transitions')} "
+                    f"labelled transitions, {record.get('epochs')} epochs per iteration, "
                     f"{record.get('wall_seconds', 0) / 60:.0f} min wall clock, seed {record.get('seed')}, "
                     f"commits `{', '.join(str(c)[:7] for c in record.get('commits', [record.get('commit')]))}`")
     result = (f"success {summary['success_rate']:.2f} [{low:.2f}, {high:.2f}] (95 % Wilson) on test seeds "

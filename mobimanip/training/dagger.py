@@ -22,9 +22,11 @@ actions (:func:`~mobimanip.training.imitation.fit_actor`, as behaviour cloning f
 like any trained model and can be fine-tuned with ``mobimanip train --init-from``.
 
 A run folder holds ``dagger.json`` (the settings and one entry per finished iteration), ``data_NN.npz`` (each
-iteration's labelled states, scaled as the learner sees them), ``model.zip`` and ``train.json`` (the learner after
-the last finished iteration), ``best_model.zip`` (the best on the development seeds) and ``learning_curve.png``
-(success per iteration). Everything is written when
+iteration's labelled states, scaled as the learner sees them), ``model.zip`` and ``train.json`` (DAgger's output:
+of the learners after each iteration, the one with the best success on the development seeds, the later one on a
+tie, as Ross et al. return the best policy on validation; the last one without development seeds),
+``last_model.zip`` (the learner after the last finished iteration, which a resumed run continues from) and
+``learning_curve.png`` (success per iteration). Everything is written when
 an iteration ends, atomically; ``resume`` redoes an interrupted iteration from the last finished one, on the same
 rollout seeds, and gives the run an uninterrupted one would have given.
 """
@@ -70,6 +72,10 @@ INIT = "DAgger"
 ROLLOUT_SEEDS_START, SEEDS_PER_RUN, SEEDS_PER_ITERATION = 10_000, 10_000, 1_000
 
 STATE_FILE = "dagger.json"
+
+#: The learner after the last finished iteration (what a resumed run continues from); ``model.zip`` is the
+#: run's output, the iterate with the best success on the development seeds.
+LAST_MODEL = "last_model.zip"
 
 
 @dataclass(frozen=True)
@@ -319,7 +325,8 @@ def _dev_success(model: Any, env_id: str, entry: Mapping[str, Any], count: int) 
 def dagger(env_id: str, expert: str, out_dir: str | Path, entry: Mapping[str, Any], config: DaggerConfig,
            seed: int, algo: str = "sac", overwrite: bool = False, resume: bool = False, progress: bool = True,
            log: Callable[[str], None] | None = print, more: Mapping[str, Any] | None = None) -> Path:
-    """Train a learner by DAgger from the reference policy ``expert`` on ``env_id``; returns ``model.zip``.
+    """Train a learner by DAgger from the reference policy ``expert`` on ``env_id``; returns ``model.zip`` (the
+    iterate with the best development-seed success).
 
     Args:
         env_id: the env (a registered id the expert fits).
@@ -340,7 +347,7 @@ def dagger(env_id: str, expert: str, out_dir: str | Path, entry: Mapping[str, An
         log: where one line per iteration goes (None: nowhere).
 
     Returns:
-        the path of ``model.zip`` (the learner after the last iteration).
+        the path of ``model.zip``.
 
     Raises:
         ValueError: a bad algo, an expert that does not fit the env, a folder that holds a run (without
@@ -389,11 +396,13 @@ def dagger(env_id: str, expert: str, out_dir: str | Path, entry: Mapping[str, An
         expert_policy = policies.make(expert, envs.expert_env)
         done_iterations = len(state["iterations"])
         if done_iterations:
-            model = cls.load(str(out / "model.zip"), env=envs.student, device="cpu")
+            model = cls.load(str(out / LAST_MODEL), env=envs.student, device="cpu")
         else:
             model = cls(policy_alias, envs.student, seed=int(seed), verbose=0, device="cpu", **copy.deepcopy(hyper))
         parts = [_load_data(out / f"data_{i:02d}.npz") for i in range(done_iterations)]
-        best = max((it["dev_success"] for it in state["iterations"] if it["dev_success"] is not None), default=-1.0)
+        selected = state.get("selected_iteration")
+        best = -1.0 if selected is None else state["iterations"][selected]["dev_success"]
+        best = -1.0 if best is None else best
         out.mkdir(parents=True, exist_ok=True)
         with terminate_as_interrupt(), _keep_on_interrupt(out, state):
             for iteration in range(done_iterations, config.iterations):
@@ -421,13 +430,14 @@ def dagger(env_id: str, expert: str, out_dir: str | Path, entry: Mapping[str, An
                            "total_transitions": len(actions), "collection_success": float(np.mean(data["successes"])),
                            "expert_share": data["expert_share"], "nll": losses[-1], "dev_success": dev,
                            "wall_seconds": round(wall, 1)}
-                improved = dev is not None and dev > best
-                best = dev if improved else best
+                chosen = dev is None or dev >= best  # the best on the development seeds, the later one on a tie
+                best = dev if chosen and dev is not None else best
                 with _deferred_interrupts():  # an iteration's files and its entry in the state go together
                     _save_data(out / f"data_{iteration:02d}.npz", data)
-                    _save_model(model, out / "model.zip")
-                    if improved:
-                        _save_model(model, out / "best_model.zip")
+                    _save_model(model, out / LAST_MODEL)
+                    if chosen:
+                        _save_model(model, out / "model.zip")
+                        state["selected_iteration"] = iteration
                     state["iterations"].append(summary)
                     state["wall_seconds"] = wall
                     state["student_obs_mode"] = envs.student_mode
@@ -474,8 +484,9 @@ def plot_dagger_curve(state: Mapping[str, Any], out: Path) -> Path:
 def training_record(state: Mapping[str, Any]) -> dict[str, Any]:
     """``train.json`` of a DAgger run, from its ``dagger.json`` state: the keys ``mobimanip train`` writes (with
     the student's env kwargs, wrappers and observation mode, which evaluation rebuilds) plus ``init``
-    (``"DAgger"``), ``dataset_policy`` (the expert), ``dataset_transitions``, ``dagger_iterations``, ``epochs``
-    and ``dagger`` (the settings and each iteration's summary)."""
+    (``"DAgger"``), ``dataset_policy`` (the expert), ``dagger_iterations`` (run), ``selected_iteration`` (the one
+    ``model.zip`` holds) with its ``selected_dev_success`` and ``dataset_transitions`` (those it was fitted on),
+    ``epochs`` and ``dagger`` (the settings and each iteration's summary)."""
     from mobimanip.training.train import RUN_KEYS
 
     settings, iterations = state["settings"], state["iterations"]
@@ -485,10 +496,13 @@ def training_record(state: Mapping[str, Any]) -> dict[str, Any]:
                                  entry.get("env_kwargs") or {}, hyper, str(entry.get("policy", "MultiInputPolicy")),
                                  int(settings["seed"]), float(state["wall_seconds"]),
                                  env_wrapper=entry.get("env_wrapper"), commit=state.get("commit"))
+    selected = state.get("selected_iteration", len(iterations) - 1)
     record.update({"init": INIT, "dataset_policy": settings["expert"],
                    "commits": state.get("commits", [record["commit"]]),
-                   "dataset_transitions": iterations[-1]["total_transitions"] if iterations else 0,
-                   "dagger_iterations": len(iterations), "epochs": settings["config"]["epochs"],
+                   "dataset_transitions": iterations[selected]["total_transitions"] if iterations else 0,
+                   "dagger_iterations": len(iterations), "selected_iteration": selected,
+                   "selected_dev_success": iterations[selected]["dev_success"] if iterations else None,
+                   "epochs": settings["config"]["epochs"],
                    "dagger": {**settings["config"], "iterations_done": list(iterations)}})
     return record
 

@@ -240,9 +240,9 @@ def learned_row(stage: Stage, name: str, docs: Sequence[Mapping[str, Any]],
                     f"{np.mean(minutes):.1f} min each")
     elif all(t.get("init") == "DAgger" for t in trainings):
         transitions = [int(t.get("dataset_transitions", 0)) for t in trainings]
-        training = (f"{count}, DAgger from `{trainings[0].get('dataset_policy')}`: "
-                    f"{trainings[0].get('dagger_iterations')} iterations, {np.mean(transitions) / 1e3:.0f}k labelled "
-                    f"transitions and {np.mean(minutes):.0f} min each")
+        training = (f"{count}, DAgger from `{trainings[0].get('dataset_policy')}`: the best on development seeds "
+                    f"of {trainings[0].get('dagger_iterations')} iterations, {np.mean(transitions) / 1e3:.0f}k "
+                    f"labelled transitions and {np.mean(minutes):.0f} min each")
     else:
         training = f"{count}, {np.mean(steps) / 1e3:.0f}k steps and {np.mean(minutes):.0f} min each"
     return {"policy": name, "kind": "learned", "success": iqm, "success_ci": ci,
