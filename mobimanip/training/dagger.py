@@ -23,8 +23,8 @@ like any trained model and can be fine-tuned with ``mobimanip train --init-from`
 
 A run folder holds ``dagger.json`` (the settings and one entry per finished iteration), ``data_NN.npz`` (each
 iteration's labelled states, scaled as the learner sees them), ``model.zip`` and ``train.json`` (DAgger's output:
-of the learners after each iteration, the one with the best success on the development seeds, the later one on a
-tie, as Ross et al. return the best policy on validation; the last one without development seeds),
+of the learners after each iteration, the one with the best success on the development seeds, the earlier one on
+a tie, as Ross et al. return the best policy on validation; the last one without development seeds),
 ``last_model.zip`` (the learner after the last finished iteration, which a resumed run continues from) and
 ``learning_curve.png`` (success per iteration). Everything is written when
 an iteration ends, atomically; ``resume`` redoes an interrupted iteration from the last finished one, on the same
@@ -430,7 +430,7 @@ def dagger(env_id: str, expert: str, out_dir: str | Path, entry: Mapping[str, An
                            "total_transitions": len(actions), "collection_success": float(np.mean(data["successes"])),
                            "expert_share": data["expert_share"], "nll": losses[-1], "dev_success": dev,
                            "wall_seconds": round(wall, 1)}
-                chosen = dev is None or dev >= best  # the best on the development seeds, the later one on a tie
+                chosen = dev is None or dev > best  # the best on the development seeds, the earlier one on a tie
                 best = dev if chosen and dev is not None else best
                 with _deferred_interrupts():  # an iteration's files and its entry in the state go together
                     _save_data(out / f"data_{iteration:02d}.npz", data)
