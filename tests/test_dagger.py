@@ -234,3 +234,16 @@ def test_an_interrupt_while_an_iteration_is_written_waits_for_the_whole_of_it():
         written.append("data")
         written.append("state")
     assert written == ["data", "state"]
+
+
+def test_the_shipped_dagger_model_loads_by_name_and_grasps():
+    """``dagger-trackgrasp-state`` (0.94 on test seeds 100-199 per its card) grasps on development seeds too."""
+    from mobimanip.training.evaluate import run_episode
+
+    env = gym.make(ENV_ID, obs_mode="state")
+    try:
+        learner = policies.make("dagger-trackgrasp-state", env)
+        successes = [run_episode(env, learner, seed)["is_success"] for seed in range(4)]
+        assert sum(successes) >= 2, successes
+    finally:
+        env.close()
