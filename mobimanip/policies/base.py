@@ -104,3 +104,29 @@ def _index(observation: Any, i: int) -> Any:
     if isinstance(observation, dict):
         return {k: v[i] for k, v in observation.items()}
     return observation[i]
+
+
+def check_arm_policy_setup(what: str, observation_space: gym.Space, obs_mode: str, key: str, control: str,
+                           control_dt: float) -> None:
+    """The checks every TrackGrasp arm policy makes of its construction arguments.
+
+    Args:
+        what: the policy, as the error names it (``"the IBVS policy"``).
+        observation_space: must be a Dict with ``key``, the entry of TrackGrasp-v0's ``obs_mode``.
+        obs_mode: the observation mode the policy needs.
+        key: the observation entry that mode brings (``"detection"``, ``"target_cam"``).
+        control: ``"joint_velocity"`` or ``"ee_twist"``.
+        control_dt: the env's control period, > 0 s.
+
+    Raises:
+        ValueError: naming the value and what was expected.
+    """
+    import math
+
+    if not isinstance(observation_space, gym.spaces.Dict) or key not in observation_space.spaces:
+        raise ValueError(f"{what} needs TrackGrasp-v0's obs_mode={obs_mode!r} (a {key!r} entry), "
+                         f"got {observation_space}")
+    if control not in ("joint_velocity", "ee_twist"):
+        raise ValueError(f"control must be 'joint_velocity' or 'ee_twist', got {control!r}")
+    if not (math.isfinite(control_dt) and control_dt > 0):
+        raise ValueError(f"control_dt must be > 0 s, got {control_dt!r}")

@@ -36,7 +36,7 @@ from mobimanip.classical.ibvs import IBVSController, IBVSParams, pointing_down, 
 from mobimanip.classical.kinematics import ArmKinematics
 from mobimanip.classical.prediction import ConstantVelocityKalman
 from mobimanip.geometry import back_project, parse_detection, project
-from mobimanip.policies.base import Policy
+from mobimanip.policies.base import Policy, check_arm_policy_setup
 
 #: Phases of one grasp attempt, in order (after a missed grasp ``retreat`` leads back to ``track``, through
 #: ``search`` when the target is out of view by then).
@@ -255,13 +255,7 @@ class IBVSGraspPolicy(Policy):
     def __init__(self, observation_space: gym.Space, action_space: gym.Space, camera_info: Any, robot_urdf: Any,
                  control_dt: float, control: str = "joint_velocity", params: GraspParams | None = None) -> None:
         super().__init__(observation_space, action_space)
-        if not isinstance(observation_space, gym.spaces.Dict) or "detection" not in observation_space.spaces:
-            raise ValueError("the IBVS policy needs TrackGrasp-v0's obs_mode='detection' "
-                             f"(a 'detection' entry), got {observation_space}")
-        if control not in ("joint_velocity", "ee_twist"):
-            raise ValueError(f"control must be 'joint_velocity' or 'ee_twist', got {control!r}")
-        if not (math.isfinite(control_dt) and control_dt > 0):
-            raise ValueError(f"control_dt must be > 0 s, got {control_dt!r}")
+        check_arm_policy_setup("the IBVS policy", observation_space, "detection", "detection", control, control_dt)
         self.params = params or GraspParams()
         self.camera = read_camera_info(camera_info)
         self.kinematics = ArmKinematics(robot_urdf)

@@ -31,7 +31,7 @@ import numpy as np
 
 from mobimanip.classical.ibvs import rotation_vector
 from mobimanip.classical.kinematics import ArmKinematics
-from mobimanip.policies.base import Policy
+from mobimanip.policies.base import Policy, check_arm_policy_setup
 
 
 @dataclass(frozen=True)
@@ -108,13 +108,8 @@ class StateServoPolicy(Policy):
     def __init__(self, observation_space: gym.Space, action_space: gym.Space, robot_urdf: Any, camera_frame: str,
                  control_dt: float, control: str = "ee_twist", params: StateServoParams | None = None) -> None:
         super().__init__(observation_space, action_space)
-        if not isinstance(observation_space, gym.spaces.Dict) or "target_cam" not in observation_space.spaces:
-            raise ValueError("the state-servo policy needs TrackGrasp-v0's obs_mode='state' (a 'target_cam' entry), "
-                             f"got {observation_space}")
-        if control not in ("joint_velocity", "ee_twist"):
-            raise ValueError(f"control must be 'joint_velocity' or 'ee_twist', got {control!r}")
-        if not (math.isfinite(control_dt) and control_dt > 0):
-            raise ValueError(f"control_dt must be > 0 s, got {control_dt!r}")
+        check_arm_policy_setup("the state-servo policy", observation_space, "state", "target_cam", control,
+                               control_dt)
         self.params = params or StateServoParams()
         self.kinematics = ArmKinematics(robot_urdf)
         self.camera_frame, self.control, self.dt = camera_frame, control, float(control_dt)
