@@ -255,7 +255,7 @@ def _epilog() -> str:
 
     names = ", ".join(spec.name for spec in list_policies())
     lines = [f"env ids: {', '.join(mobimanip.ENV_IDS)}", f"policies: {names} (details: mobimanip policies)"]
-    return "\n".join(textwrap.fill(line, 100, subsequent_indent="  ") for line in lines)
+    return "\n".join(textwrap.fill(line, 100, subsequent_indent="  ", break_on_hyphens=False) for line in lines)
 
 
 class _HelpFormatter(argparse.ArgumentDefaultsHelpFormatter, argparse.RawDescriptionHelpFormatter):
