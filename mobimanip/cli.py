@@ -103,14 +103,14 @@ def _cmd_record(args: argparse.Namespace) -> int:
 def _cmd_bc(args: argparse.Namespace) -> int:
     from mobimanip.training.imitation import behaviour_clone
     from mobimanip.training.record import load_demonstrations, recorded_metadata
-    from mobimanip.training.train import RUN_KEYS, load_train_config
+    from mobimanip.training.train import algorithm_kwargs, load_train_config
 
     _torch_one_thread()
     hyper = None
     if args.config is not None or args.variant is not None:
         env_id = recorded_metadata(load_demonstrations(args.dataset))["env_id"]
         entry = load_train_config(args.config, env_id, args.variant, args.algo)
-        hyper = {k: v for k, v in entry.items() if k not in RUN_KEYS and k != "policy"}
+        hyper = algorithm_kwargs(entry)
     path = behaviour_clone(args.dataset, args.algo, args.out, args.epochs, args.batch_size, args.seed,
                            learning_rate=args.lr, hyperparameters=hyper, overwrite=args.overwrite,
                            progress=not args.quiet)

@@ -356,7 +356,7 @@ def dagger(env_id: str, expert: str, out_dir: str | Path, entry: Mapping[str, An
     """
     import torch
 
-    from mobimanip.training.train import RUN_KEYS, terminate_as_interrupt
+    from mobimanip.training.train import algorithm_kwargs, terminate_as_interrupt
 
     say = log or (lambda _line: None)
     out = Path(out_dir)
@@ -384,7 +384,7 @@ def dagger(env_id: str, expert: str, out_dir: str | Path, entry: Mapping[str, An
         state = {"settings": settings, "iterations": [], "wall_seconds": 0.0, "commit": git_commit()}
     cls = bc_algorithm_class(algo)
     check_fits(expert, env_id)
-    hyper = {k: v for k, v in entry.items() if k not in RUN_KEYS and k != "policy" and k != "env_wrapper"}
+    hyper = algorithm_kwargs(entry)
     policy_alias = str(entry.get("policy", "MultiInputPolicy"))
 
     torch.set_num_threads(1)
@@ -487,11 +487,11 @@ def training_record(state: Mapping[str, Any]) -> dict[str, Any]:
     (``"DAgger"``), ``dataset_policy`` (the expert), ``dagger_iterations`` (run), ``selected_iteration`` (the one
     ``model.zip`` holds) with its ``selected_dev_success`` and ``dataset_transitions`` (those it was fitted on),
     ``epochs`` and ``dagger`` (the settings and each iteration's summary)."""
-    from mobimanip.training.train import RUN_KEYS
+    from mobimanip.training.train import algorithm_kwargs
 
     settings, iterations = state["settings"], state["iterations"]
     entry = dict(settings["entry"])
-    hyper = {k: v for k, v in entry.items() if k not in RUN_KEYS and k != "policy" and k != "env_wrapper"}
+    hyper = algorithm_kwargs(entry)
     record = cloned_model_record(settings["algo"], settings["env_id"], state.get("student_obs_mode"),
                                  entry.get("env_kwargs") or {}, hyper, str(entry.get("policy", "MultiInputPolicy")),
                                  int(settings["seed"]), float(state["wall_seconds"]),

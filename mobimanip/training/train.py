@@ -26,7 +26,7 @@ import math
 import signal
 import threading
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -151,6 +151,12 @@ def validate_train_entry(algo: str, entry: dict[str, Any], where: str) -> None:
     buffer = entry.get("replay_buffer_class")
     if buffer is not None and buffer != "HerReplayBuffer":
         raise ValueError(f"{where}: replay_buffer_class may only be HerReplayBuffer (or left out), got {buffer!r}")
+
+
+def algorithm_kwargs(entry: Mapping[str, Any]) -> dict[str, Any]:
+    """The keys of a config entry that go to the algorithm's constructor: all but :data:`RUN_KEYS` (which
+    include ``policy`` and ``env_wrapper``)."""
+    return {k: v for k, v in entry.items() if k not in RUN_KEYS}
 
 
 def wrapper_specs(value: Any, where: str = "env_wrapper") -> list[tuple[type, dict[str, Any]]]:
@@ -533,7 +539,7 @@ def train(algo: str, env_id: str, config: str | Path | None, out: str | Path, va
     if checkpoint_dir(out) is not None or (out / "train.json").is_file():
         raise ValueError(f"{out} already holds a training run; continue it with --resume {out} or pick another --out")
     out.mkdir(parents=True, exist_ok=True)
-    hyper = {k: v for k, v in entry.items() if k not in RUN_KEYS}
+    hyper = algorithm_kwargs(entry)
     goal_env, obs_mode = _probe(env_id, dict(entry.get("env_kwargs") or {}))
     if (init_from is not None or demos is not None) and (algo not in OFF_POLICY or her):
         raise ValueError(f"--init-from/--demos fine-tune an off-policy agent without HER ({', '.join(OFF_POLICY)}), "
