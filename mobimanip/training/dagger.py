@@ -60,6 +60,7 @@ from mobimanip.training.imitation import (
     clip_for_likelihood,
     cloned_model_record,
     fit_actor,
+    save_model_atomic,
 )
 from mobimanip.training.progress import progress_bar
 from mobimanip.training.results import Interrupted, git_commit, jsonable, write_json_atomic
@@ -434,9 +435,9 @@ def dagger(env_id: str, expert: str, out_dir: str | Path, entry: Mapping[str, An
                 best = dev if chosen and dev is not None else best
                 with _deferred_interrupts():  # an iteration's files and its entry in the state go together
                     _save_data(out / f"data_{iteration:02d}.npz", data)
-                    _save_model(model, out / LAST_MODEL)
+                    save_model_atomic(model, out / LAST_MODEL)
                     if chosen:
-                        _save_model(model, out / "model.zip")
+                        save_model_atomic(model, out / "model.zip")
                         state["selected_iteration"] = iteration
                     state["iterations"].append(summary)
                     state["wall_seconds"] = wall
@@ -536,12 +537,6 @@ def _keep_on_interrupt(out: Path, state: Mapping[str, Any]) -> Iterator[None]:
         done = len(state["iterations"])
         raise Interrupted(f"{done} DAgger iteration(s) finished and kept in {out}; "
                           f"continue with mobimanip dagger --resume {out}") from stop
-
-
-def _save_model(model: Any, path: Path) -> None:
-    staged = path.with_name(f".{path.stem}.tmp.zip")
-    model.save(str(staged))
-    os.replace(staged, path)
 
 
 __all__ = ["INIT", "DaggerConfig", "Envs", "ObservationTap", "StateView", "build_envs", "collect", "dagger",

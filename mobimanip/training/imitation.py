@@ -246,6 +246,15 @@ def cloned_model_record(algo: str, env_id: str, obs_mode: str | None, env_kwargs
             "wall_seconds": round(wall_seconds, 1), "steps_per_s": 0.0}
 
 
+def save_model_atomic(model: Any, path: Path) -> Path:
+    """``model.save`` to ``path`` through a staged file in the same folder and ``os.replace``: a reader (or a
+    Ctrl-C in the middle) sees the old model or the new one, never half of one."""
+    staged = path.with_name(f".{path.stem}.tmp.zip")
+    model.save(str(staged))
+    os.replace(staged, path)
+    return path
+
+
 def clip_for_likelihood(scaled_actions: Any) -> Any:
     """Scaled actions pulled :data:`ACTION_MARGIN` inside ``(-1, 1)``, the targets of the likelihood (a tensor)."""
     return scaled_actions.clamp(-1.0 + ACTION_MARGIN, 1.0 - ACTION_MARGIN)
@@ -403,9 +412,7 @@ def behaviour_clone(dataset_path_or_id: str | Path | Any, algo: str, out_dir: st
             "bc_action_mse_initial": mse_initial, "bc_action_mse": mse_final,
         })
         out_dir.mkdir(parents=True, exist_ok=True)
-        staged = out_dir / ".model.tmp.zip"
-        model.save(str(staged))
-        os.replace(staged, out_dir / "model.zip")
+        save_model_atomic(model, out_dir / "model.zip")
         write_json_atomic(jsonable(record), out_dir / "train.json")
     finally:
         env.close()
