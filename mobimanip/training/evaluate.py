@@ -280,6 +280,12 @@ def run_episode(env: gym.Env, policy: Any, seed: int,
     return record
 
 
+def model_digest(policy_name: str) -> str | None:
+    """The SHA-256 of a saved model's file (what its results files name as ``model_sha256``); None for a
+    registered policy or a path with no file."""
+    return file_sha256(policy_name) if is_model_path(policy_name) and Path(policy_name).is_file() else None
+
+
 def resumable_episodes(path: str | Path, expected: Mapping[str, Any]) -> dict[int, dict[str, Any]]:
     """The finished episodes of the results file ``path`` by seed, after checking it is the same run.
 
@@ -335,8 +341,7 @@ def evaluate(env_id: str, policy_name: str, episodes: int = 10, seed: int = 0,
     env_kwargs, note = resolve_env_kwargs(env_id, policy_name, env_kwargs, env_kwargs_origins)
     policy_kwargs = dict(policy_kwargs or {})
     seeds = [seed + i for i in range(episodes)]
-    digest = file_sha256(policy_name) if is_model_path(policy_name) and Path(policy_name).is_file() \
-        else None
+    digest = model_digest(policy_name)
     records: dict[int, dict[str, Any]] = {}
     if resume:
         records = resumable_episodes(out, {"env_id": env_id, "env_kwargs": env_kwargs, "policy": policy_name,

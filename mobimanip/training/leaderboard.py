@@ -30,9 +30,10 @@ from typing import Any
 import numpy as np
 
 import mobimanip
+from mobimanip.policies.registry import is_model_path
 from mobimanip.protocol import test_seeds
-from mobimanip.training.evaluate import DISPLAY_UNITS, evaluate
-from mobimanip.training.results import bootstrap_ci, file_sha256, git_commit, wilson_interval, write_json_atomic
+from mobimanip.training.evaluate import DISPLAY_UNITS, evaluate, model_digest
+from mobimanip.training.results import bootstrap_ci, git_commit, wilson_interval, write_json_atomic
 
 #: Episodes per policy on the committed board, and with ``quick``.
 EPISODES, QUICK_EPISODES = 100, 5
@@ -124,11 +125,10 @@ def check_results(doc: Mapping[str, Any], env_id: str, episodes: int, source: st
 
 def _same_model(doc: Mapping[str, Any], policy: str) -> bool:
     """A registered policy's results are its own; a saved model's only if they name its file's digest."""
-    from mobimanip.policies.registry import is_model_path
-
     if not is_model_path(policy):
         return True
-    return Path(policy).is_file() and doc.get("model_sha256") == file_sha256(policy)
+    digest = model_digest(policy)
+    return digest is not None and doc.get("model_sha256") == digest
 
 
 def reuse_or_run(path: Path, env_id: str, policy: str, episodes: int, progress: bool = True,
