@@ -40,6 +40,9 @@ START_CLEARANCE = 0.09
 #: Finger contacts are checked every this many physics steps (each check is two contact queries).
 CONTACT_CHECK_EVERY = 3
 
+#: The robot's own entries of the observation, in every mode (the sensing of the mode follows them).
+PROPRIOCEPTION = ("joint_pos", "joint_vel", "gripper")
+
 #: ``target_cam`` is clipped to this many metres per axis (the desk lies well inside it).
 TARGET_CAM_RANGE = 3.0
 
@@ -453,8 +456,7 @@ class TrackGraspEnv(MobimanipEnv):
 
     def state_observation_space(self) -> spaces.Dict:
         """The observation space of ``obs_mode="state"``, whatever this env's mode (see :meth:`state_observation`)."""
-        keys = ("joint_pos", "joint_vel", "gripper")
-        return spaces.Dict({**{k: self._sensor_space[k] for k in keys}, "target_cam": target_cam_space()})
+        return spaces.Dict({**{k: self._sensor_space[k] for k in PROPRIOCEPTION}, "target_cam": target_cam_space()})
 
     def state_observation(self, observation: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         """What ``obs_mode="state"`` would have observed at this step, given the step's ``observation`` in this
@@ -463,8 +465,7 @@ class TrackGraspEnv(MobimanipEnv):
         Privileged information for teacher-student training (a teacher that needs the detection, a student that
         sees the state; :mod:`mobimanip.training.dagger`); no policy of the env's own mode may read it.
         """
-        keys = ("joint_pos", "joint_vel", "gripper")
-        return {**{k: observation[k] for k in keys}, "target_cam": self._target_cam_observation()}
+        return {**{k: observation[k] for k in PROPRIOCEPTION}, "target_cam": self._target_cam_observation()}
 
     def _tracking_error_px(self) -> tuple[float, bool]:
         """``(distance of the target centre's projection from the principal point in px, whether it is in the

@@ -16,16 +16,13 @@ import numpy as np
 from gymnasium import spaces
 
 from mobimanip.envs.config import ConfigError, KwargTable, check_choice, check_number, document_kwargs
-from mobimanip.envs.track_grasp import KWARGS, TARGET_CAM_RANGE, TrackGraspConfig, TrackGraspEnv
+from mobimanip.envs.track_grasp import KWARGS, PROPRIOCEPTION, TARGET_CAM_RANGE, TrackGraspConfig, TrackGraspEnv
 from mobimanip.geometry import compose, inverse
 
 REWARD_TYPES = ("sparse", "dense")
 
 #: The observation modes with flat observations (HER stores and relabels flat vectors; ``rgbd`` gives images).
 GOAL_OBS_MODES = ("state", "detection")
-
-#: The robot's own entries of TrackGrasp-v0's observation, first in the flat ``observation``; the sensing follows.
-PROPRIOCEPTION = ("joint_pos", "joint_vel", "gripper")
 
 #: ``achieved_goal`` and ``desired_goal`` are clipped to this many metres per axis of the parked base_link frame
 #: (the desk lies well inside it; an object that leaves the desk ends the episode).
@@ -239,6 +236,7 @@ class TrackGraspGoalEnv(TrackGraspEnv):
         self.reward_type = config.goal.reward_type
         self.distance_threshold = config.goal.distance_threshold
         base = self._sensor_space  # TrackGrasp-v0's Dict, which _observe of the base class still builds
+        # The robot's own entries first in the flat ``observation``; the sensing follows.
         keys = (*PROPRIOCEPTION, *(key for key in base.spaces if key not in PROPRIOCEPTION))
         sizes = [int(np.prod(base[key].shape)) for key in keys]
         starts = [sum(sizes[:i]) for i in range(len(keys))]
