@@ -119,13 +119,12 @@ def _cmd_bc(args: argparse.Namespace) -> int:
 
 
 def _cmd_dagger(args: argparse.Namespace) -> int:
-    from mobimanip.training.dagger import DaggerConfig, dagger
+    from mobimanip.training.dagger import DaggerConfig, dagger, resume_dagger
     from mobimanip.training.train import load_train_config
 
     _torch_one_thread()
     if args.resume is not None:
-        path = dagger("", "", args.resume, {}, DaggerConfig(), 0, resume=True, progress=not args.quiet,
-                      more={"iterations": args.iterations, "max_minutes": args.max_minutes})
+        path = resume_dagger(args.resume, args.iterations, args.max_minutes, progress=not args.quiet)
     else:
         if args.env is None or args.expert is None or args.out is None:
             raise ValueError("mobimanip dagger needs --env, --expert and --out (or --resume DIR)")

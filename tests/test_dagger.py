@@ -19,7 +19,7 @@ import mobimanip  # noqa: F401  (registers the envs)
 from mobimanip import policies
 from mobimanip.protocol import DEV_SEEDS, TEST_SEEDS
 from mobimanip.training import dagger as dagger_module
-from mobimanip.training.dagger import DaggerConfig, StateView, build_envs, dagger, rollout_seed
+from mobimanip.training.dagger import DaggerConfig, StateView, build_envs, dagger, resume_dagger, rollout_seed
 from mobimanip.training.results import Interrupted
 
 torch.set_num_threads(1)
@@ -161,7 +161,7 @@ def test_an_interrupted_run_resumes_to_the_uninterrupted_result(tmp_path, monkey
         dagger(ENV_ID, "ibvs", tmp_path / "parts", ENTRY, TINY, seed=1, progress=False, log=None)
     assert len(json.loads((tmp_path / "parts" / "dagger.json").read_text())["iterations"]) == 1
     monkeypatch.setattr(dagger_module, "collect", real_collect)
-    dagger("", "", tmp_path / "parts", {}, DaggerConfig(), 0, resume=True, progress=False, log=None)
+    resume_dagger(tmp_path / "parts", progress=False, log=None)
 
     whole = json.loads((tmp_path / "whole" / "dagger.json").read_text())["iterations"]
     parts = json.loads((tmp_path / "parts" / "dagger.json").read_text())["iterations"]
@@ -186,8 +186,7 @@ def test_the_output_is_the_iterate_best_on_the_development_seeds(tmp_path, monke
 def test_a_finished_run_goes_on_for_more_iterations(tmp_path):
     one = DaggerConfig(iterations=1, episodes=1, epochs=2, batch_size=64, dev_episodes=0)
     dagger(ENV_ID, "ibvs", tmp_path / "run", ENTRY, one, seed=2, progress=False, log=None)
-    dagger("", "", tmp_path / "run", {}, DaggerConfig(), 0, resume=True, progress=False, log=None,
-           more={"iterations": 2})
+    resume_dagger(tmp_path / "run", iterations=2, progress=False, log=None)
     state = json.loads((tmp_path / "run" / "dagger.json").read_text())
     assert [it["beta"] for it in state["iterations"]] == [1.0, 0.5] and state["settings"]["config"]["iterations"] == 2
     with pytest.raises(ValueError, match="may change iterations and max_minutes only"):
@@ -201,7 +200,7 @@ def test_a_run_folder_is_not_overwritten_and_a_missing_run_not_resumed(tmp_path)
     with pytest.raises(ValueError, match="already holds a DAgger run"):
         dagger(ENV_ID, "ibvs", tmp_path / "run", ENTRY, TINY, seed=0, progress=False, log=None)
     with pytest.raises(ValueError, match="holds no DAgger run"):
-        dagger("", "", tmp_path / "empty", {}, DaggerConfig(), 0, resume=True, progress=False, log=None)
+        resume_dagger(tmp_path / "empty", progress=False, log=None)
 
 
 def test_an_expert_for_another_env_is_refused(tmp_path):

@@ -84,7 +84,7 @@ def write_model_card(name: str, run_dir: str | Path, evaluation: Mapping[str, An
                     f"`{record.get('dataset_policy')}` (`{record.get('dataset_id')}`), "
                     f"{record.get('wall_seconds', 0) / 60:.1f} min wall clock, seed {record.get('seed')}, "
                     f"commit `{str(record.get('commit'))[:7]}`")
-    if record.get("init") == "DAgger":
+    elif record.get("init") == "DAgger":
         algorithm = f"DAgger from `{record.get('dataset_policy')}` into a {record['algo'].upper()} actor"
         training = (f"iteration {record.get('selected_iteration')} of {record.get('dagger_iterations')} (the best on "
                     f"development seeds, {record.get('selected_dev_success')}), {record.get('dataset_transitions')} "

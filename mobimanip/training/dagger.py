@@ -508,6 +508,14 @@ def training_record(state: Mapping[str, Any]) -> dict[str, Any]:
     return record
 
 
+def resume_dagger(run_dir: str | Path, iterations: int | None = None, max_minutes: float | None = None,
+                  progress: bool = True, log: Callable[[str], None] | None = print) -> Path:
+    """Continue the DAgger run in ``run_dir`` from its last finished iteration, with its own settings; ``iterations``
+    and ``max_minutes``, when given, are the run's new totals. Returns ``model.zip`` (see :func:`dagger`)."""
+    return dagger("", "", run_dir, {}, DaggerConfig(), 0, resume=True, progress=progress, log=log,
+                  more={"iterations": iterations, "max_minutes": max_minutes})
+
+
 @contextlib.contextmanager
 def _deferred_interrupts() -> Iterator[None]:
     """Hold Ctrl-C and SIGTERM until the block has run, then raise KeyboardInterrupt (main thread only)."""
@@ -540,4 +548,4 @@ def _keep_on_interrupt(out: Path, state: Mapping[str, Any]) -> Iterator[None]:
 
 
 __all__ = ["INIT", "DaggerConfig", "Envs", "ObservationTap", "StateView", "build_envs", "collect", "dagger",
-           "rollout_seed", "teacher_env_kwargs"]
+           "resume_dagger", "rollout_seed", "teacher_env_kwargs"]
