@@ -37,8 +37,6 @@ import contextlib
 import copy
 import json
 import os
-import signal
-import threading
 import time
 from collections.abc import Callable, Iterator, Mapping
 from dataclasses import asdict, dataclass
@@ -519,17 +517,11 @@ def resume_dagger(run_dir: str | Path, iterations: int | None = None, max_minute
 @contextlib.contextmanager
 def _deferred_interrupts() -> Iterator[None]:
     """Hold Ctrl-C and SIGTERM until the block has run, then raise KeyboardInterrupt (main thread only)."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
+    from mobimanip.training.train import stop_signals_handled_by
+
     caught: list[int] = []
-    previous = {sig: signal.signal(sig, lambda signum, _frame: caught.append(signum))
-                for sig in (signal.SIGINT, signal.SIGTERM)}
-    try:
+    with stop_signals_handled_by(lambda signum, _frame: caught.append(signum)):
         yield
-    finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
     if caught:
         raise KeyboardInterrupt(f"signal {caught[0]}")
 

@@ -641,19 +641,26 @@ def terminate_as_interrupt() -> Iterator[None]:
     """Within the block SIGTERM (``kill PID``, a scheduler's stop) raises KeyboardInterrupt, so that the run
     checkpoints as on Ctrl-C; and SIGINT does so too where a shell started the run in the background with SIGINT
     ignored. Only in the main thread (signal handlers can be set nowhere else)."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-
     def interrupt(signum: int, frame: Any) -> None:
         raise KeyboardInterrupt(f"signal {signum}")
 
-    previous = {sig: signal.signal(sig, interrupt) for sig in (signal.SIGTERM, signal.SIGINT)}
+    with stop_signals_handled_by(interrupt):
+        yield
+
+
+@contextlib.contextmanager
+def stop_signals_handled_by(handler: Callable[[int, Any], None]) -> Iterator[None]:
+    """Within the block SIGTERM and SIGINT go to ``handler(signum, frame)``; the previous handlers come back after
+    it. Only in the main thread (signal handlers can be set nowhere else); elsewhere nothing changes."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = {sig: signal.signal(sig, handler) for sig in (signal.SIGTERM, signal.SIGINT)}
     try:
         yield
     finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
+        for sig, old in previous.items():
+            signal.signal(sig, old)
 
 
 def _learn(record: dict[str, Any], out: Path, checkpoint: Path | None, checkpoint_every: int, progress: bool,
