@@ -4,7 +4,7 @@ from mobimanip import ENV_IDS
 from mobimanip.policies.base import Policy
 from mobimanip.policies.dead_reckoning import DeadReckoningNavigator, make_dead_reckoning
 from mobimanip.policies.ibvs import IBVSGraspPolicy, make_ibvs, make_ibvs_predictive
-from mobimanip.policies.localizer_observation import LocalizerEstimate, LocalizerObservation
+from mobimanip.policies.localizer_observation import GoalInEstimatedFrame, LocalizerEstimate, LocalizerObservation
 from mobimanip.policies.localizing import LOCALIZATION_POLICIES, LocalizingNavigator
 from mobimanip.policies.navigator import (
     Navigator,
@@ -60,6 +60,7 @@ register_policy("state-servo", make_state_servo, ("mobimanip/TrackGrasp-v0",),
 
 __all__ = [
     "DeadReckoningNavigator",
+    "GoalInEstimatedFrame",
     "IBVSGraspPolicy",
     "LocalizerEstimate",
     "LocalizerObservation",

@@ -12,12 +12,14 @@ reference policy runs, built from the files the env publishes, so the estimate i
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from mobimanip.geometry import compose, inverse
 from mobimanip.policies import registry
 
 #: Per env: the localizer names the wrapper takes and the reference policy whose estimate each one is.
@@ -74,6 +76,85 @@ class LocalizerEstimate:
         return {**observation, "pose_estimate": estimate}
 
 
+#: The scales of :class:`GoalInEstimatedFrame`'s features: each offset is shown divided by every scale and clipped to
+#: ``[-1, 1]``, so that one entry resolves the metres of the approach and another the millimetres of the docking
+#: (decades from the largest start distance, 8 m, to below Localization-v0's 1.1 cm and 1 degree tolerances).
+POSITION_SCALES = (4.0, 0.4, 0.04, 0.004)  # m
+HEADING_SCALES = (math.pi, 0.3, 0.03, 0.003)  # rad
+
+
+class GoalFeatures:
+    """The goal pose as seen from the estimated robot pose, at several scales: what :class:`GoalInEstimatedFrame`
+    adds to each observation (and the SB3 adapter adds for a model trained inside it).
+
+    Args:
+        space: a Dict observation space with ``pose_estimate`` (from :class:`LocalizerObservation`) and the goal
+            (``target`` or ``goal``), both map-frame poses.
+
+    Raises:
+        ValueError: for a space without them.
+    """
+
+    #: The added entry's name.
+    KEY = "goal_in_estimate"
+
+    def __init__(self, space: spaces.Dict) -> None:
+        goal_keys = [key for key in _POSE_KEYS if key in space.spaces]
+        if "pose_estimate" not in space.spaces or not goal_keys:
+            raise ValueError(f"GoalInEstimatedFrame needs 'pose_estimate' (wrap in LocalizerObservation first) and "
+                             f"one of {_POSE_KEYS} in the observation, which has {list(space.spaces)}")
+        self.goal_key = goal_keys[0]
+        size = 2 * len(POSITION_SCALES) + len(HEADING_SCALES) + 2
+        self.observation_space = spaces.Dict({**space.spaces,
+                                              self.KEY: spaces.Box(-1.0, 1.0, (size,), np.float32)})
+
+    def start(self) -> None:
+        """Nothing to forget: the features are a function of one observation."""
+
+    @staticmethod
+    def features(estimate: np.ndarray, goal: np.ndarray) -> np.ndarray:
+        """``(dx, dy)`` (m) of the goal in the estimated base frame divided by each of :data:`POSITION_SCALES`, the
+        heading offset (rad, goal minus estimate, wrapped) by each of :data:`HEADING_SCALES`, all clipped to
+        ``[-1, 1]``, then the cosine and sine of the goal's bearing (1, 0 when it lies on the estimate)."""
+        dx, dy, dtheta = compose(inverse(np.asarray(estimate, float)), np.asarray(goal, float))
+        position = np.concatenate([np.array([dx, dy]) / scale for scale in POSITION_SCALES])
+        heading = np.array([dtheta / scale for scale in HEADING_SCALES])
+        distance = math.hypot(dx, dy)
+        bearing = np.array([dx, dy]) / distance if distance > 0 else np.array([1.0, 0.0])
+        return np.clip(np.concatenate([position, heading, bearing]), -1.0, 1.0).astype(np.float32)
+
+    def add(self, observation: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        """The observation with :attr:`KEY`."""
+        return {**observation,
+                self.KEY: self.features(observation["pose_estimate"], observation[self.goal_key])}
+
+
+class GoalInEstimatedFrame(gym.ObservationWrapper):
+    """Add ``goal_in_estimate``: the goal pose relative to the localizer's estimate, at scales from metres to
+    millimetres (:class:`GoalFeatures`), on top of :class:`LocalizerObservation`.
+
+    The map-frame poses themselves span the whole building, so that, scaled to unit range, a centimetre is a few
+    thousandths of it: too fine for a network to dock on. Relative and multi-scale, the same information resolves
+    the docking tolerance.
+
+    Raises:
+        ValueError: for an observation without ``pose_estimate`` and a goal pose.
+    """
+
+    def __init__(self, env: gym.Env) -> None:
+        super().__init__(env)
+        self._features = GoalFeatures(env.observation_space)
+        self.observation_space = self._features.observation_space
+
+    @staticmethod
+    def observation_transform(env: gym.Env, space: spaces.Dict) -> GoalFeatures:
+        """What the SB3 adapter re-applies to raw observations for a model trained inside this wrapper."""
+        return GoalFeatures(space)
+
+    def observation(self, observation: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        return self._features.add(observation)
+
+
 class LocalizerObservation(gym.Wrapper):
     """Add ``pose_estimate`` (``(x, y, theta)``, map frame, m and rad, float32) to a Dict observation.
 
@@ -92,6 +173,12 @@ class LocalizerObservation(gym.Wrapper):
         self.localizer = localizer
         self.observation_space = self._estimate.observation_space
 
+    @staticmethod
+    def observation_transform(env: gym.Env, space: spaces.Dict, localizer: str = "reflector-amcl",
+                              seed: int = 0) -> LocalizerEstimate:
+        """What the SB3 adapter re-applies to raw observations for a model trained inside this wrapper."""
+        return LocalizerEstimate(env, localizer, seed)
+
     def reset(self, **kwargs: Any) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
         observation, info = self.env.reset(**kwargs)
         self._estimate.start()
@@ -102,4 +189,5 @@ class LocalizerObservation(gym.Wrapper):
         return self._estimate.add(observation), reward, terminated, truncated, info
 
 
-__all__ = ["LOCALIZERS", "LocalizerEstimate", "LocalizerObservation"]
+__all__ = ["HEADING_SCALES", "LOCALIZERS", "POSITION_SCALES", "GoalFeatures", "GoalInEstimatedFrame",
+           "LocalizerEstimate", "LocalizerObservation"]

@@ -7,6 +7,7 @@ to re-apply.
 
 from __future__ import annotations
 
+import importlib
 import json
 import zipfile
 from pathlib import Path
@@ -134,6 +135,27 @@ def _model_shapes(space: Any) -> dict[str, tuple[int, ...]] | tuple[int, ...]:
     return shape(space)
 
 
+def wrapper_specs(value: Any, where: str = "env_wrapper") -> list[tuple[type, dict[str, Any]]]:
+    """The zoo's ``env_wrapper`` entry (:func:`~mobimanip.policies.sb3.parse_env_wrapper`) as ``(wrapper class,
+    kwargs)`` pairs, outermost last.
+
+    Raises:
+        ValueError: naming ``where`` for a malformed entry, a path that does not import, or a class that is no
+            ``gymnasium.Wrapper``.
+    """
+    specs = []
+    for path, kwargs in parse_env_wrapper(value, where):
+        module, _, name = path.rpartition(".")
+        try:
+            cls = getattr(importlib.import_module(module), name)
+        except (ImportError, AttributeError, ValueError) as err:
+            raise ValueError(f"{where}: env_wrapper {path!r} does not import ({err})") from err
+        if not (isinstance(cls, type) and issubclass(cls, gym.Wrapper)):
+            raise ValueError(f"{where}: env_wrapper {path!r} is not a gymnasium.Wrapper class")
+        specs.append((cls, kwargs))
+    return specs
+
+
 class SB3Policy:
     """A saved SB3 model (``.zip``) with the same ``predict`` signature as the classical policies.
 
@@ -179,9 +201,11 @@ class SB3Policy:
         """The model at ``path`` for ``env``: its observation space, env id and observation mode filled in, and the
         env wrappers of its training (``env_wrapper`` in ``train.json``) re-applied to the raw observations.
 
-        Only wrappers that act on observations alone can be re-applied: ``LocalizerObservation`` (the adapter runs
-        the same localizer on the raw observations, :class:`~mobimanip.policies.LocalizerEstimate`) and gymnasium's
-        ``FilterObservation`` (it keeps the same keys), in the order of training.
+        Only wrappers that act on observations alone can be re-applied: gymnasium's ``FilterObservation`` (it
+        keeps the same keys) and the wrappers that say how (an ``observation_transform(env, space, **kwargs)``
+        static method returning an object with ``observation_space``, ``start()`` and ``add(observation)``):
+        ``LocalizerObservation`` (the adapter runs the same localizer on the raw observations,
+        :class:`~mobimanip.policies.LocalizerEstimate`) and ``GoalInEstimatedFrame``; in the order of training.
 
         Raises:
             ValueError: for a model trained with another env wrapper.
@@ -189,19 +213,16 @@ class SB3Policy:
         transforms: list[Any] = []
         space = env.observation_space
         trained_inside = read_training_record(Path(path)).get("env_wrapper")
-        for path_name, wrapper_kwargs in parse_env_wrapper(trained_inside, str(path)):
-            name = path_name.rpartition(".")[2]
-            if name == "LocalizerObservation":
-                from mobimanip.policies.localizer_observation import LocalizerEstimate
-
-                transforms.append(LocalizerEstimate(env, **wrapper_kwargs))
-                space = transforms[-1].observation_space
-            elif name == "FilterObservation":
+        for wrapper, wrapper_kwargs in wrapper_specs(trained_inside, str(path)):
+            if wrapper is gym.wrappers.FilterObservation:
                 transforms.append(_KeepKeys(space, wrapper_kwargs["filter_keys"]))
-                space = transforms[-1].observation_space
+            elif hasattr(wrapper, "observation_transform"):
+                transforms.append(wrapper.observation_transform(env, space, **wrapper_kwargs))
             else:
-                raise ValueError(f"{path} was trained inside env wrapper {path_name!r}, which the adapter cannot "
-                                 f"re-apply to observations; evaluate it in an env wrapped the same way")
+                raise ValueError(f"{path} was trained inside env wrapper {wrapper.__module__}.{wrapper.__name__}, "
+                                 f"which the adapter cannot re-apply to observations; evaluate it in an env "
+                                 f"wrapped the same way")
+            space = transforms[-1].observation_space
         transform = _Chain(transforms, space) if transforms else None
         kwargs.setdefault("observation_space", env.observation_space if transform is None
                           else transform.observation_space)

@@ -207,7 +207,7 @@ def build_envs(env_id: str, expert: str, entry: Mapping[str, Any]) -> Envs:
     Raises:
         ValueError: for two modes neither of which is ``"state"``.
     """
-    from mobimanip.training.train import wrapper_specs
+    from mobimanip.policies.sb3 import wrapper_specs
 
     student_kwargs = dict(entry.get("env_kwargs") or {})
     teacher_kwargs = teacher_env_kwargs(expert, student_kwargs)

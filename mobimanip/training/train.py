@@ -19,7 +19,6 @@ from __future__ import annotations
 import contextlib
 import copy
 import difflib
-import importlib
 import inspect
 import json
 import math
@@ -37,7 +36,7 @@ from tqdm.auto import tqdm as _tqdm
 import mobimanip
 from mobimanip.configs import SUFFIX, config_path, resolve_config
 from mobimanip.envs.wrappers import ScaledObservation
-from mobimanip.policies.sb3 import observation_mode, parse_env_wrapper
+from mobimanip.policies.sb3 import observation_mode, wrapper_specs
 from mobimanip.protocol import DEV_SEEDS
 from mobimanip.training.progress import progress_bar
 from mobimanip.training.results import Interrupted, git_commit, write_json_atomic
@@ -157,27 +156,6 @@ def algorithm_kwargs(entry: Mapping[str, Any]) -> dict[str, Any]:
     """The keys of a config entry that go to the algorithm's constructor: all but :data:`RUN_KEYS` (which
     include ``policy`` and ``env_wrapper``)."""
     return {k: v for k, v in entry.items() if k not in RUN_KEYS}
-
-
-def wrapper_specs(value: Any, where: str = "env_wrapper") -> list[tuple[type, dict[str, Any]]]:
-    """The zoo's ``env_wrapper`` entry (:func:`~mobimanip.policies.sb3.parse_env_wrapper`) as ``(wrapper class,
-    kwargs)`` pairs, outermost last.
-
-    Raises:
-        ValueError: naming ``where`` for a malformed entry, a path that does not import, or a class that is no
-            ``gymnasium.Wrapper``.
-    """
-    specs = []
-    for path, kwargs in parse_env_wrapper(value, where):
-        module, _, name = path.rpartition(".")
-        try:
-            cls = getattr(importlib.import_module(module), name)
-        except (ImportError, AttributeError, ValueError) as err:
-            raise ValueError(f"{where}: env_wrapper {path!r} does not import ({err})") from err
-        if not (isinstance(cls, type) and issubclass(cls, gym.Wrapper)):
-            raise ValueError(f"{where}: env_wrapper {path!r} is not a gymnasium.Wrapper class")
-        specs.append((cls, kwargs))
-    return specs
 
 
 def load_train_config(path: str | Path | None, env_id: str, variant: str | None,
