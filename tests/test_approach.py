@@ -231,3 +231,39 @@ def test_localizer_observation_adds_the_localizers_estimate(env_id: str) -> None
         LocalizerObservation(gym.make(ENV_ID), "amcl")
     with pytest.raises(ValueError, match="wraps"):
         LocalizerObservation(gym.make("mobimanip/TrackGrasp-v0"))
+
+
+def test_goal_in_estimated_frame_resolves_metres_and_millimetres() -> None:
+    """The goal relative to the estimate: the coarse entries carry metres, the fine ones millimetres, the bearing
+    its direction; for Localization-v0's ``target`` and Approach-v0's ``goal`` alike."""
+    from mobimanip.policies.localizer_observation import (
+        HEADING_SCALES,
+        POSITION_SCALES,
+        GoalFeatures,
+        GoalInEstimatedFrame,
+        LocalizerObservation,
+    )
+
+    # The estimate at (1, 2) facing +y; the goal 3 m ahead of it and 2 mm to its right, turned by -0.01 rad.
+    features = GoalFeatures.features(np.array([1.0, 2.0, np.pi / 2]), np.array([1.002, 5.0, np.pi / 2 - 0.01]))
+    n = len(POSITION_SCALES)
+    dx, dy = features[0:2 * n:2], features[1:2 * n:2]
+    np.testing.assert_allclose(dx, np.clip(3.0 / np.array(POSITION_SCALES), -1, 1), atol=1e-5)
+    np.testing.assert_allclose(dy, np.clip(-0.002 / np.array(POSITION_SCALES), -1, 1), atol=1e-5)
+    heading = features[2 * n:2 * n + len(HEADING_SCALES)]
+    np.testing.assert_allclose(heading, np.clip(-0.01 / np.array(HEADING_SCALES), -1, 1), atol=1e-5)
+    np.testing.assert_allclose(features[-2:], [1.0, -0.002 / 3.0], atol=1e-5)
+    assert dy[-1] == pytest.approx(-0.5, abs=1e-4)  # 2 mm is half of the finest scale: resolved
+    np.testing.assert_array_equal(GoalFeatures.features(np.zeros(3), np.zeros(3))[-2:], [1.0, 0.0])
+
+    for env_id in ("mobimanip/Localization-v0", ENV_ID):
+        env = GoalInEstimatedFrame(LocalizerObservation(gym.make(env_id), "reflector-amcl"))
+        try:
+            obs, _ = env.reset(seed=int(test_seeds(1, offset=401)[0]))
+            assert env.observation_space.contains(obs)
+            goal = obs["target"] if "target" in obs else obs["goal"]
+            np.testing.assert_array_equal(obs["goal_in_estimate"], GoalFeatures.features(obs["pose_estimate"], goal))
+        finally:
+            env.close()
+    with pytest.raises(ValueError, match="wrap in LocalizerObservation first"):
+        GoalInEstimatedFrame(gym.make(ENV_ID))

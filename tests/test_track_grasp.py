@@ -8,6 +8,7 @@ import pytest
 
 import mobimanip  # noqa: F401
 from mobimanip import robot_model
+from mobimanip.protocol import test_seeds
 
 ENV_ID = "mobimanip/TrackGrasp-v0"
 
@@ -166,3 +167,39 @@ def test_substeps_follow_the_simulators_time_step(monkeypatch: pytest.MonkeyPatc
         env.close()
     with pytest.raises(ValueError, match=r"control_hz must divide the 120 Hz physics rate"):
         TrackGraspEnv(control_hz=240.0)
+
+
+def test_detection_memory_keeps_the_last_valid_detection_and_its_age() -> None:
+    """``DetectionMemory``: a missed frame keeps the last valid detection and the joints it was seen from, and the
+    age counts the env's seconds since it; a reset forgets it."""
+    from mobimanip.envs.wrappers import DETECTION_AGE_MAX, DetectionMemory
+
+    env = DetectionMemory(gym.make("mobimanip/TrackGrasp-v0", obs_mode="detection", detection_miss_prob=0.5))
+    try:
+        dt = env.unwrapped.control_dt
+        obs, _ = env.reset(seed=int(test_seeds(1, offset=402)[0]))
+        assert env.observation_space.contains(obs)
+        seen = [obs["detection"][5] > 0.5]
+        kept = obs["last_detection"].copy()
+        for _ in range(40):
+            obs, *_ = env.step(np.zeros(env.action_space.shape, np.float32))
+            assert env.observation_space.contains(obs)
+            seen.append(obs["detection"][5] > 0.5)
+            if seen[-1]:
+                np.testing.assert_array_equal(obs["last_detection"], obs["detection"])
+                np.testing.assert_array_equal(obs["joint_pos_at_detection"], obs["joint_pos"])
+                assert obs["detection_age"][0] == 0.0
+                kept = obs["last_detection"].copy()
+            elif any(seen):
+                np.testing.assert_array_equal(obs["last_detection"], kept)
+                misses = len(seen) - 1 - max(i for i, s in enumerate(seen) if s)
+                assert obs["detection_age"][0] == pytest.approx(min(misses * dt, DETECTION_AGE_MAX))
+        assert 5 <= sum(seen) <= 36  # half the frames missed: both cases met
+        obs, _ = env.reset(seed=int(test_seeds(1, offset=403)[0]))
+        if obs["detection"][5] < 0.5:
+            np.testing.assert_array_equal(obs["last_detection"], np.zeros(6))
+            assert obs["detection_age"][0] == DETECTION_AGE_MAX
+    finally:
+        env.close()
+    with pytest.raises(ValueError, match="detection"):
+        DetectionMemory(gym.make("mobimanip/TrackGrasp-v0", obs_mode="state"))

@@ -274,27 +274,33 @@ def test_a_shipped_model_has_a_card_and_loads_by_name(tmp_path, monkeypatch) -> 
         env.close()
 
 
-def test_an_agent_trained_on_the_localizer_wrapper_evaluates_with_the_same_localizer(tmp_path) -> None:
-    """``env_wrapper: LocalizerObservation`` in training; ``mobimanip eval`` on the raw env runs the same localizer
-    for the model (the adapter re-applies it), so the model sees what it was trained on."""
+@pytest.mark.parametrize("goal_features", [False, True], ids=["estimate", "goal-in-estimate"])
+def test_an_agent_trained_on_the_localizer_wrapper_evaluates_with_the_same_localizer(tmp_path, goal_features) -> None:
+    """``env_wrapper: LocalizerObservation`` (and ``GoalInEstimatedFrame``) in training; ``mobimanip eval`` on the raw
+    env runs the same localizer and features for the model (the adapter re-applies them), so the model sees what it
+    was trained on."""
     from mobimanip import policies
     from mobimanip.envs.wrappers import ScaledObservation
-    from mobimanip.policies import LocalizerObservation
+    from mobimanip.policies import GoalInEstimatedFrame, LocalizerObservation
     from mobimanip.training.evaluate import evaluate
+
+    keys = ["goal_in_estimate"] if goal_features else ["pose_estimate", "target"]
+    features = ["mobimanip.policies.GoalInEstimatedFrame"] if goal_features else []
 
     config = tmp_path / "ppo.yml"
     config.write_text(yaml.safe_dump({"mobimanip/Localization-v0": {
         "policy": "MultiInputPolicy", "n_steps": 32, "batch_size": 32, "n_epochs": 1, "eval_freq": 0,
         "env_kwargs": {"max_episode_steps": 20}, "policy_kwargs": {"net_arch": [16]},
-        "env_wrapper": [{"mobimanip.policies.LocalizerObservation": {"localizer": "reflector-amcl"}},
-                        {"gymnasium.wrappers.FilterObservation": {"filter_keys": ["pose_estimate", "target"]}}]}}))
+        "env_wrapper": [{"mobimanip.policies.LocalizerObservation": {"localizer": "reflector-amcl"}}, *features,
+                        {"gymnasium.wrappers.FilterObservation": {"filter_keys": keys}}]}}))
     train("ppo", "mobimanip/Localization-v0", config, tmp_path / "run", n_timesteps=64, progress=False)
     model_path = str(tmp_path / "run" / "model.zip")
     doc = evaluate("mobimanip/Localization-v0", model_path, 1, 100, progress=False)
     assert doc["complete"] and len(doc["episodes"]) == 1
     raw = gym.make("mobimanip/Localization-v0", max_episode_steps=20)
-    wrapped = ScaledObservation(gym.wrappers.FilterObservation(LocalizerObservation(
-        gym.make("mobimanip/Localization-v0", max_episode_steps=20), "reflector-amcl"), ["pose_estimate", "target"]))
+    inner: gym.Env = LocalizerObservation(gym.make("mobimanip/Localization-v0", max_episode_steps=20), "reflector-amcl")
+    inner = GoalInEstimatedFrame(inner) if goal_features else inner
+    wrapped = ScaledObservation(gym.wrappers.FilterObservation(inner, keys))
     try:
         policy = policies.make(model_path, raw)
         obs, _ = raw.reset(seed=100)
@@ -303,7 +309,7 @@ def test_an_agent_trained_on_the_localizer_wrapper_evaluates_with_the_same_local
             action, _ = policy.predict(obs, episode_start=np.array([step == 0]))
             expected, _ = policy.model.predict(expected_obs, deterministic=True)
             np.testing.assert_array_equal(action, expected)
-            assert set(expected_obs) == {"pose_estimate", "target"}
+            assert list(expected_obs) == keys
             obs, *_ = raw.step(action)
             expected_obs, *_ = wrapped.step(action)
     finally:

@@ -53,3 +53,85 @@ class ScaledObservation(gym.ObservationWrapper):
 
     def observation(self, observation: dict[str, Any]) -> dict[str, Any]:
         return scale_observation(observation, self._source)
+
+
+#: The oldest age :class:`DetectionMemory` reports, seconds (also its value before the first detection).
+DETECTION_AGE_MAX = 2.0
+
+
+class DetectionTrace:
+    """The last valid detection of a TrackGrasp ``detection`` observation and the arm's joints when it was made:
+    what :class:`DetectionMemory` adds to each observation (and the SB3 adapter adds for a model trained inside it).
+
+    Args:
+        space: a Dict observation space with ``detection`` (6,: ``u, v, w, h`` px, depth m, validity flag) and
+            ``joint_pos`` (6, rad).
+        control_dt: seconds per env step (the age's unit).
+
+    Raises:
+        ValueError: for a space without them.
+    """
+
+    def __init__(self, space: spaces.Dict, control_dt: float) -> None:
+        missing = [key for key in ("detection", "joint_pos") if key not in space.spaces]
+        if missing:
+            raise ValueError(f"DetectionMemory needs {missing} in the observation (TrackGrasp's obs_mode='detection'),"
+                             f" which has {list(space.spaces)}")
+        self.control_dt = float(control_dt)
+        self.observation_space = spaces.Dict({
+            **space.spaces,
+            "last_detection": space["detection"],
+            "joint_pos_at_detection": space["joint_pos"],
+            "detection_age": spaces.Box(0.0, DETECTION_AGE_MAX, (1,), np.float32),
+        })
+        self.start()
+
+    def start(self) -> None:
+        """Forget the last episode's detections."""
+        self._detection = np.zeros(6, np.float32)
+        self._joints = np.zeros(6, np.float32)
+        self._age = DETECTION_AGE_MAX
+        self._first = True
+
+    def add(self, observation: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        """The observation with ``last_detection`` (the latest one whose validity flag is set; zeros before any),
+        ``joint_pos_at_detection`` (rad) and ``detection_age`` (seconds since it, at most
+        :data:`DETECTION_AGE_MAX`)."""
+        if observation["detection"][5] > 0.5:
+            self._detection = np.asarray(observation["detection"], np.float32).copy()
+            self._joints = np.asarray(observation["joint_pos"], np.float32).copy()
+            self._age = 0.0
+        elif not self._first:
+            self._age = min(self._age + self.control_dt, DETECTION_AGE_MAX)
+        self._first = False
+        return {**observation, "last_detection": self._detection.copy(), "joint_pos_at_detection": self._joints.copy(),
+                "detection_age": np.array([self._age], np.float32)}
+
+
+class DetectionMemory(gym.Wrapper):
+    """Add a memory of the detection to TrackGrasp's ``detection`` observation (:class:`DetectionTrace`): the last
+    valid detection, the joints it was seen from and its age.
+
+    At close range the target leaves the wrist camera's view, and a policy of the current observation alone no
+    longer knows where it was. The reference servo (``ibvs``) steers its partly blind plunge on what it last saw;
+    this gives a learned policy the same to go on.
+    """
+
+    def __init__(self, env: gym.Env) -> None:
+        super().__init__(env)
+        self._trace = DetectionTrace(env.observation_space, env.unwrapped.control_dt)
+        self.observation_space = self._trace.observation_space
+
+    @staticmethod
+    def observation_transform(env: gym.Env, space: spaces.Dict) -> DetectionTrace:
+        """What the SB3 adapter re-applies to raw observations for a model trained inside this wrapper."""
+        return DetectionTrace(space, env.unwrapped.control_dt)
+
+    def reset(self, **kwargs: Any) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+        observation, info = self.env.reset(**kwargs)
+        self._trace.start()
+        return self._trace.add(observation), info
+
+    def step(self, action: Any) -> tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
+        observation, reward, terminated, truncated, info = self.env.step(action)
+        return self._trace.add(observation), reward, terminated, truncated, info

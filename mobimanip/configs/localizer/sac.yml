@@ -14,3 +14,12 @@ mobimanip/Localization-v0:
     - mobimanip.policies.LocalizerObservation: {localizer: reflector-amcl}
     - mobimanip.policies.GoalInEstimatedFrame
     - gymnasium.wrappers.FilterObservation: {filter_keys: [goal_in_estimate]}
+mobimanip/Approach-v0:
+  n_timesteps: 200000
+  max_minutes: 60
+  policy: MultiInputPolicy
+  policy_kwargs: {net_arch: [256, 256]}
+  env_wrapper:  # the estimate itself too (the route through the building depends on where the robot is), and the scan
+    - mobimanip.policies.LocalizerObservation: {localizer: reflector-amcl}
+    - mobimanip.policies.GoalInEstimatedFrame
+    - gymnasium.wrappers.FilterObservation: {filter_keys: [pose_estimate, goal_in_estimate, lidar]}
