@@ -134,8 +134,11 @@ def _cmd_dagger(args: argparse.Namespace) -> int:
                               beta_decay=args.beta_decay, epochs=args.epochs, batch_size=args.batch_size,
                               learning_rate=args.lr, dev_episodes=args.dev_episodes,
                               max_minutes=args.max_minutes or defaults.max_minutes)
+        from mobimanip.training.evaluate import load_policy_kwargs
+
         path = dagger(args.env, args.expert, args.out, entry, config, args.seed, algo=args.algo,
-                      overwrite=args.overwrite, progress=not args.quiet)
+                      overwrite=args.overwrite, progress=not args.quiet,
+                      expert_kwargs=load_policy_kwargs(args.expert_kwargs, args.env))
     print(f"learned policy written: {path}")
     return 0
 
@@ -384,6 +387,8 @@ def build_parser() -> argparse.ArgumentParser:
                            "the expert's episodes); model zip into --out; --resume DIR continues a stopped run")
     dg.add_argument("--env", default=None, help="registered env id")
     dg.add_argument("--expert", default=None, help="registered reference policy that labels the states")
+    dg.add_argument("--expert-kwargs", default=None,
+                    help="the expert's kwargs: YAML keyed by env id, a path or a packaged config (teacher/docking)")
     dg.add_argument("--out", default=None, help="run directory")
     dg.add_argument("--resume", default=None, metavar="DIR", help="continue the run in DIR")
     dg.add_argument("--algo", default="sac", help="sac or tqc: the model whose actor learns")

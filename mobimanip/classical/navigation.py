@@ -46,6 +46,11 @@ class GoToPoseController:
             keep the robot circling the target.
         align_angular_speed: yaw-rate limit of the final turn to the target heading and of the turns
             within ``reverse_distance`` of the target, rad/s (None: the maximum).
+        memoryless: decide the phase from the current pose alone (drive beyond ``position_tolerance``, align
+            inside it, stop once also within ``heading_tolerance``), without the hysteresis, the redrive count
+            and the latched stop: the command is then a function of the pose, as a teacher's labels must be
+            when a learner imitates it on states of its own (DAgger), whose history the teacher's phase would
+            otherwise carry.
     """
 
     max_linear_speed: float = 0.5
@@ -60,6 +65,7 @@ class GoToPoseController:
     redrive_factor: float = 3.0
     max_redrives: int = 3
     align_angular_speed: float | None = None
+    memoryless: bool = False
 
     def __post_init__(self) -> None:
         self.reset()
@@ -77,7 +83,9 @@ class GoToPoseController:
         """Twist ``(v m/s, omega rad/s)`` that takes the (estimated) map-frame ``pose`` to ``target``."""
         dx, dy = target[0] - pose[0], target[1] - pose[1]
         distance = math.hypot(dx, dy)
-        if self.phase == "drive" and distance <= self.position_tolerance:
+        if self.memoryless:
+            self.phase = "drive" if distance > self.position_tolerance else "align"
+        elif self.phase == "drive" and distance <= self.position_tolerance:
             self.phase = "align"
         elif (self.phase in ("align", "done") and distance > self.redrive_factor * self.position_tolerance
               and self.redrives < self.max_redrives):

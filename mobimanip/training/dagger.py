@@ -323,13 +323,17 @@ def _dev_success(model: Any, env_id: str, entry: Mapping[str, Any], count: int) 
 
 def dagger(env_id: str, expert: str, out_dir: str | Path, entry: Mapping[str, Any], config: DaggerConfig,
            seed: int, algo: str = "sac", overwrite: bool = False, resume: bool = False, progress: bool = True,
-           log: Callable[[str], None] | None = print, more: Mapping[str, Any] | None = None) -> Path:
+           log: Callable[[str], None] | None = print, more: Mapping[str, Any] | None = None,
+           expert_kwargs: Mapping[str, Any] | None = None) -> Path:
     """Train a learner by DAgger from the reference policy ``expert`` on ``env_id``; returns ``model.zip`` (the
     iterate with the best development-seed success).
 
     Args:
         env_id: the env (a registered id the expert fits).
         expert: the registered reference policy that labels the states.
+        expert_kwargs: keyword arguments of the expert's factory (``policies.make(expert, env, **expert_kwargs)``),
+            e.g. ``{"controller": {"memoryless": True}}`` for a docking navigator whose labels are a function of
+            the state (see :class:`~mobimanip.classical.navigation.GoToPoseController`).
         out_dir: the run folder.
         entry: the training config entry of the student (``mobimanip train``'s YAML entry: ``policy``,
             ``env_kwargs``, ``env_wrapper`` and the algorithm's hyperparameters, e.g. ``policy_kwargs``).
@@ -361,8 +365,8 @@ def dagger(env_id: str, expert: str, out_dir: str | Path, entry: Mapping[str, An
     out = Path(out_dir)
     state_path = out / STATE_FILE
     entry = copy.deepcopy(dict(entry))
-    settings = {"env_id": env_id, "expert": expert, "algo": algo, "seed": int(seed), "entry": jsonable(entry),
-                "config": asdict(config)}
+    settings = {"env_id": env_id, "expert": expert, "expert_kwargs": jsonable(dict(expert_kwargs or {})),
+                "algo": algo, "seed": int(seed), "entry": jsonable(entry), "config": asdict(config)}
     if resume:
         if not state_path.is_file():
             raise ValueError(f"{out} holds no DAgger run to resume ({STATE_FILE} is missing)")
@@ -392,7 +396,7 @@ def dagger(env_id: str, expert: str, out_dir: str | Path, entry: Mapping[str, An
     deadline = started + config.max_minutes * 60 - spent
     envs = build_envs(env_id, expert, entry)
     try:
-        expert_policy = policies.make(expert, envs.expert_env)
+        expert_policy = policies.make(expert, envs.expert_env, **settings.get("expert_kwargs", {}))
         done_iterations = len(state["iterations"])
         if done_iterations:
             model = cls.load(str(out / LAST_MODEL), env=envs.student, device="cpu")
@@ -483,7 +487,8 @@ def plot_dagger_curve(state: Mapping[str, Any], out: Path) -> Path:
 def training_record(state: Mapping[str, Any]) -> dict[str, Any]:
     """``train.json`` of a DAgger run, from its ``dagger.json`` state: the keys ``mobimanip train`` writes (with
     the student's env kwargs, wrappers and observation mode, which evaluation rebuilds) plus ``init``
-    (``"DAgger"``), ``dataset_policy`` (the expert), ``dagger_iterations`` (run), ``selected_iteration`` (the one
+    (``"DAgger"``), ``dataset_policy`` (the expert) and ``dataset_policy_kwargs`` (its factory's keyword arguments),
+    ``dagger_iterations`` (run), ``selected_iteration`` (the one
     ``model.zip`` holds) with its ``selected_dev_success`` and ``dataset_transitions`` (those it was fitted on),
     ``epochs`` and ``dagger`` (the settings and each iteration's summary)."""
     from mobimanip.training.train import algorithm_kwargs
@@ -497,6 +502,7 @@ def training_record(state: Mapping[str, Any]) -> dict[str, Any]:
                                  env_wrapper=entry.get("env_wrapper"), commit=state.get("commit"))
     selected = state.get("selected_iteration", len(iterations) - 1)
     record.update({"init": INIT, "dataset_policy": settings["expert"],
+                   "dataset_policy_kwargs": settings.get("expert_kwargs", {}),
                    "commits": state.get("commits", [record["commit"]]),
                    "dataset_transitions": iterations[selected]["total_transitions"] if iterations else 0,
                    "dagger_iterations": len(iterations), "selected_iteration": selected,
