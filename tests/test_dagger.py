@@ -246,3 +246,25 @@ def test_the_shipped_dagger_model_loads_by_name_and_grasps():
         assert sum(successes) >= 2, successes
     finally:
         env.close()
+
+
+def test_the_experts_kwargs_build_it_and_are_recorded(tmp_path, monkeypatch):
+    """``expert_kwargs`` go to the expert's factory, into ``dagger.json`` (a resume rebuilds the same expert) and
+    into ``train.json`` (``dataset_policy_kwargs``)."""
+    built = []
+    make = dagger_module.policies.make
+
+    def recording_make(name, env, **kwargs):
+        built.append((name, kwargs))
+        return make(name, env, **kwargs)
+
+    monkeypatch.setattr(dagger_module.policies, "make", recording_make)
+    one = DaggerConfig(iterations=1, episodes=1, epochs=1, batch_size=64, dev_episodes=0)
+    dagger(ENV_ID, "ibvs", tmp_path / "run", ENTRY, one, seed=0, progress=False, log=None,
+           expert_kwargs={"track_depth": 0.3})
+    assert built == [("ibvs", {"track_depth": 0.3})]
+    settings = json.loads((tmp_path / "run" / "dagger.json").read_text())["settings"]
+    assert settings["expert_kwargs"] == {"track_depth": 0.3}
+    assert json.loads((tmp_path / "run" / "train.json").read_text())["dataset_policy_kwargs"] == {"track_depth": 0.3}
+    resume_dagger(tmp_path / "run", iterations=2, progress=False, log=None)
+    assert built[-1] == ("ibvs", {"track_depth": 0.3})

@@ -315,3 +315,32 @@ def test_the_seeds_that_collided_no_longer_do() -> None:
     collided = [seed for seed in (126, 196, 276) if _episode(env, "reflector-amcl", seed)[0]["collision"]]
     env.close()
     assert collided == []
+
+
+@settings(max_examples=40, deadline=None)
+@given(history=st.lists(st.tuples(st.floats(-0.05, 0.05), st.floats(-0.05, 0.05), st.floats(-0.5, 0.5)),
+                        min_size=1, max_size=8),
+       query=st.tuples(st.floats(-0.05, 0.05), st.floats(-0.05, 0.05), st.floats(-0.5, 0.5)))
+def test_a_memoryless_controller_commands_a_function_of_the_pose(history, query) -> None:
+    """``memoryless=True``: whatever poses came before, the command for a pose is a fresh controller's (a DAgger
+    teacher's labels must not depend on the history the learner drove)."""
+    target = np.array([0.0, 0.0, 0.3])
+    kwargs = {"memoryless": True, "position_tolerance": 0.005, "heading_tolerance": math.radians(0.5)}
+    used = GoToPoseController(**kwargs)
+    for pose in history:
+        used.command(np.array(pose), target)
+    np.testing.assert_array_equal(used.command(np.array(query), target),
+                                  GoToPoseController(**kwargs).command(np.array(query), target))
+
+
+def test_the_reference_controller_latches_its_stop_and_the_memoryless_one_does_not() -> None:
+    """Why the teacher needs ``memoryless``: once the reference controller has stopped at the target it keeps still
+    when the pose is then turned 20 degrees away; the memoryless one turns back."""
+    target = np.zeros(3)
+    turned = np.array([0.0, 0.0, math.radians(20.0)])
+    reference, memoryless = GoToPoseController(), GoToPoseController(memoryless=True)
+    for controller in (reference, memoryless):
+        np.testing.assert_array_equal(controller.command(np.zeros(3), target), [0.0, 0.0])  # arrived: stop
+    np.testing.assert_array_equal(reference.command(turned, target), [0.0, 0.0])
+    v, omega = memoryless.command(turned, target)
+    assert v == 0.0 and omega < -0.1  # turns back towards the target heading (rad/s)
