@@ -45,6 +45,13 @@ def make_shipped(name: str) -> Any:
     return factory
 
 
+def teacher_text(record: Mapping[str, Any]) -> str:
+    """The reference policy a cloned or DAgger model learned from, as a README cell: its name, and the keyword
+    arguments it was built with when there were any (``dataset_policy_kwargs`` of ``train.json``)."""
+    kwargs = record.get("dataset_policy_kwargs") or {}
+    return f"`{record.get('dataset_policy')}`" + (f" (`{json.dumps(kwargs, sort_keys=True)}`)" if kwargs else "")
+
+
 def write_model_card(name: str, run_dir: str | Path, evaluation: Mapping[str, Any], machine: str,
                      notes: str = "", target: Path = MODELS_DIR) -> Path:
     """Copy a training run's model into the package as ``name`` with its model card.
@@ -85,7 +92,7 @@ def write_model_card(name: str, run_dir: str | Path, evaluation: Mapping[str, An
                     f"{record.get('wall_seconds', 0) / 60:.1f} min wall clock, seed {record.get('seed')}, "
                     f"commit `{str(record.get('commit'))[:7]}`")
     elif record.get("init") == "DAgger":
-        algorithm = f"DAgger from `{record.get('dataset_policy')}` into a {record['algo'].upper()} actor"
+        algorithm = f"DAgger from {teacher_text(record)} into a {record['algo'].upper()} actor"
         training = (f"iteration {record.get('selected_iteration')} of {record.get('dagger_iterations')} (the best on "
                     f"development seeds, {record.get('selected_dev_success')}), {record.get('dataset_transitions')} "
                     f"labelled transitions, {record.get('epochs')} epochs per iteration, "

@@ -31,6 +31,7 @@ import numpy as np
 
 import mobimanip
 from mobimanip.policies.registry import is_model_path
+from mobimanip.policies.shipped import teacher_text
 from mobimanip.protocol import test_seeds
 from mobimanip.training.evaluate import DISPLAY_UNITS, evaluate, model_digest
 from mobimanip.training.results import bootstrap_ci, git_commit, wilson_interval, write_json_atomic
@@ -240,7 +241,7 @@ def learned_row(stage: Stage, name: str, docs: Sequence[Mapping[str, Any]],
                     f"{np.mean(minutes):.1f} min each")
     elif all(t.get("init") == "DAgger" for t in trainings):
         transitions = [int(t.get("dataset_transitions", 0)) for t in trainings]
-        training = (f"{count}, DAgger from `{trainings[0].get('dataset_policy')}`: the best on development seeds "
+        training = (f"{count}, DAgger from {teacher_text(trainings[0])}: the best on development seeds "
                     f"of {trainings[0].get('dagger_iterations')} iterations, {np.mean(transitions) / 1e3:.0f}k "
                     f"labelled transitions and {np.mean(minutes):.0f} min each")
     else:
