@@ -101,6 +101,13 @@ def test_a_learned_rows_training_says_how_it_was_imitated() -> None:
         "30 min each"
     assert learned_row(STAGES[ENV_ID], "b", docs, [cloned] * 3)["training"] == \
         "3 seeds, behaviour cloning: 100 epochs on 42855 transitions of `ibvs`, 2.5 min each"
+    docking = {**dagger, "dataset_policy": "reflector-amcl",
+               "dataset_policy_kwargs": {"controller": {"memoryless": True}},
+               "env_wrapper": [{"mobimanip.policies.LocalizerObservation": {"localizer": "reflector-amcl"}},
+                               "mobimanip.policies.GoalInEstimatedFrame"]}
+    training = learned_row(STAGES["mobimanip/Localization-v0"], "l", docs, [docking] * 3)["training"]
+    assert training.startswith("3 seeds on `reflector-amcl`'s estimate, DAgger from `reflector-amcl` "
+                               "(`{\"controller\": {\"memoryless\": true}}`):")
 
 
 def test_every_stage_has_its_references_and_a_random_row() -> None:

@@ -31,6 +31,7 @@ import numpy as np
 
 import mobimanip
 from mobimanip.policies.registry import is_model_path
+from mobimanip.policies.sb3 import parse_env_wrapper
 from mobimanip.policies.shipped import teacher_text
 from mobimanip.protocol import test_seeds
 from mobimanip.training.evaluate import DISPLAY_UNITS, evaluate, model_digest
@@ -200,6 +201,14 @@ def _observation(stage: Stage, docs: Sequence[Mapping[str, Any]]) -> str:
     return ", ".join(modes)
 
 
+def _localizer_seen(training: Mapping[str, Any]) -> str:
+    """``" on `reflector-amcl`'s estimate"`` for a model trained inside ``LocalizerObservation``, else ``""``."""
+    for path, kwargs in parse_env_wrapper(training.get("env_wrapper")):
+        if path.rpartition(".")[2] == "LocalizerObservation":
+            return f" on `{kwargs.get('localizer', 'reflector-amcl')}`'s estimate"
+    return ""
+
+
 def classical_row(stage: Stage, doc: Mapping[str, Any], kind: str) -> dict[str, Any]:
     """A table row from one results document: success with its Wilson interval and the stage's metrics."""
     episodes = doc["episodes"]
@@ -232,7 +241,7 @@ def learned_row(stage: Stage, name: str, docs: Sequence[Mapping[str, Any]],
     episodes = [e for d in docs for e in d["episodes"]]
     steps = [int(t.get("timesteps", 0)) for t in trainings]
     minutes = [float(t.get("wall_seconds", 0.0)) / 60 for t in trainings]
-    count = f"{len(docs)} seed{'s' if len(docs) != 1 else ''}"
+    count = f"{len(docs)} seed{'s' if len(docs) != 1 else ''}" + (_localizer_seen(trainings[0]) if trainings else "")
     if not trainings:
         training = count
     elif all(t.get("init") == "behaviour cloning" for t in trainings):
