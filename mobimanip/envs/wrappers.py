@@ -55,6 +55,37 @@ class ScaledObservation(gym.ObservationWrapper):
         return scale_observation(observation, self._source)
 
 
+class ObservationTransformWrapper(gym.Wrapper):
+    """A wrapper whose observations are those of an observation transform: an object with ``observation_space``,
+    ``start()`` (an episode begins) and ``add(observation)`` (the env's observation in, the wrapper's out), built by
+    the subclass's ``observation_transform(env, space, **kwargs)``. The SB3 adapter builds the same transform to
+    re-apply the wrapper to raw observations for a model trained inside it, so training and evaluation share it.
+
+    Args:
+        env: the env to wrap.
+        **kwargs: the transform's arguments.
+    """
+
+    def __init__(self, env: gym.Env, **kwargs: Any) -> None:
+        super().__init__(env)
+        self.transform = self.observation_transform(env, env.observation_space, **kwargs)
+        self.observation_space = self.transform.observation_space
+
+    @staticmethod
+    def observation_transform(env: gym.Env, space: spaces.Dict, **kwargs: Any) -> Any:
+        """The transform of this wrapper for ``env`` (whose observation space, as wrapped so far, is ``space``)."""
+        raise NotImplementedError
+
+    def reset(self, **kwargs: Any) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+        observation, info = self.env.reset(**kwargs)
+        self.transform.start()
+        return self.transform.add(observation), info
+
+    def step(self, action: Any) -> tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
+        observation, reward, terminated, truncated, info = self.env.step(action)
+        return self.transform.add(observation), reward, terminated, truncated, info
+
+
 #: The oldest age :class:`DetectionMemory` reports, seconds (also its value before the first detection).
 DETECTION_AGE_MAX = 2.0
 
@@ -108,7 +139,7 @@ class DetectionTrace:
                 "detection_age": np.array([self._age], np.float32)}
 
 
-class DetectionMemory(gym.Wrapper):
+class DetectionMemory(ObservationTransformWrapper):
     """Add a memory of the detection to TrackGrasp's ``detection`` observation (:class:`DetectionTrace`): the last
     valid detection, the joints it was seen from and its age.
 
@@ -119,19 +150,8 @@ class DetectionMemory(gym.Wrapper):
 
     def __init__(self, env: gym.Env) -> None:
         super().__init__(env)
-        self._trace = DetectionTrace(env.observation_space, env.unwrapped.control_dt)
-        self.observation_space = self._trace.observation_space
 
     @staticmethod
     def observation_transform(env: gym.Env, space: spaces.Dict) -> DetectionTrace:
         """What the SB3 adapter re-applies to raw observations for a model trained inside this wrapper."""
         return DetectionTrace(space, env.unwrapped.control_dt)
-
-    def reset(self, **kwargs: Any) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
-        observation, info = self.env.reset(**kwargs)
-        self._trace.start()
-        return self._trace.add(observation), info
-
-    def step(self, action: Any) -> tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
-        observation, reward, terminated, truncated, info = self.env.step(action)
-        return self._trace.add(observation), reward, terminated, truncated, info

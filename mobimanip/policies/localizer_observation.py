@@ -19,6 +19,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from mobimanip.envs.wrappers import ObservationTransformWrapper
 from mobimanip.geometry import compose, inverse
 from mobimanip.policies import registry
 
@@ -129,7 +130,7 @@ class GoalFeatures:
                 self.KEY: self.features(observation["pose_estimate"], observation[self.goal_key])}
 
 
-class GoalInEstimatedFrame(gym.ObservationWrapper):
+class GoalInEstimatedFrame(ObservationTransformWrapper):
     """Add ``goal_in_estimate``: the goal pose relative to the localizer's estimate, at scales from metres to
     millimetres (:class:`GoalFeatures`), on top of :class:`LocalizerObservation`.
 
@@ -143,19 +144,14 @@ class GoalInEstimatedFrame(gym.ObservationWrapper):
 
     def __init__(self, env: gym.Env) -> None:
         super().__init__(env)
-        self._features = GoalFeatures(env.observation_space)
-        self.observation_space = self._features.observation_space
 
     @staticmethod
     def observation_transform(env: gym.Env, space: spaces.Dict) -> GoalFeatures:
         """What the SB3 adapter re-applies to raw observations for a model trained inside this wrapper."""
         return GoalFeatures(space)
 
-    def observation(self, observation: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-        return self._features.add(observation)
 
-
-class LocalizerObservation(gym.Wrapper):
+class LocalizerObservation(ObservationTransformWrapper):
     """Add ``pose_estimate`` (``(x, y, theta)``, map frame, m and rad, float32) to a Dict observation.
 
     Args:
@@ -168,25 +164,14 @@ class LocalizerObservation(gym.Wrapper):
     """
 
     def __init__(self, env: gym.Env, localizer: str = "reflector-amcl", seed: int = 0) -> None:
-        super().__init__(env)
-        self._estimate = LocalizerEstimate(env, localizer, seed)
+        super().__init__(env, localizer=localizer, seed=seed)
         self.localizer = localizer
-        self.observation_space = self._estimate.observation_space
 
     @staticmethod
     def observation_transform(env: gym.Env, space: spaces.Dict, localizer: str = "reflector-amcl",
                               seed: int = 0) -> LocalizerEstimate:
         """What the SB3 adapter re-applies to raw observations for a model trained inside this wrapper."""
         return LocalizerEstimate(env, localizer, seed)
-
-    def reset(self, **kwargs: Any) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
-        observation, info = self.env.reset(**kwargs)
-        self._estimate.start()
-        return self._estimate.add(observation), info
-
-    def step(self, action: Any) -> tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
-        observation, reward, terminated, truncated, info = self.env.step(action)
-        return self._estimate.add(observation), reward, terminated, truncated, info
 
 
 __all__ = ["HEADING_SCALES", "LOCALIZERS", "POSITION_SCALES", "GoalFeatures", "GoalInEstimatedFrame",
