@@ -209,6 +209,11 @@ def _localizer_seen(training: Mapping[str, Any]) -> str:
     return ""
 
 
+def _span(counts: Sequence[int]) -> str:
+    """``"8"`` when every training seed ran as many, else ``"6-8"``."""
+    return f"{min(counts)}" if min(counts) == max(counts) else f"{min(counts)}-{max(counts)}"
+
+
 def classical_row(stage: Stage, doc: Mapping[str, Any], kind: str) -> dict[str, Any]:
     """A table row from one results document: success with its Wilson interval and the stage's metrics."""
     episodes = doc["episodes"]
@@ -251,7 +256,8 @@ def learned_row(stage: Stage, name: str, docs: Sequence[Mapping[str, Any]],
     elif all(t.get("init") == "DAgger" for t in trainings):
         transitions = [int(t.get("dataset_transitions", 0)) for t in trainings]
         training = (f"{count}, DAgger from {teacher_text(trainings[0])}: the best on development seeds "
-                    f"of {trainings[0].get('dagger_iterations')} iterations, {np.mean(transitions) / 1e3:.0f}k "
+                    f"of {_span([int(t.get('dagger_iterations', 0)) for t in trainings])} iterations, "
+                    f"{np.mean(transitions) / 1e3:.0f}k "
                     f"labelled transitions and {np.mean(minutes):.0f} min each")
     else:
         training = f"{count}, {np.mean(steps) / 1e3:.0f}k steps and {np.mean(minutes):.0f} min each"
