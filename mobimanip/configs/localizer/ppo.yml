@@ -1,8 +1,10 @@
 # PPO on top of a localizer (the leaderboard's "learned on a localizer" rows), keyed like ppo.yml, whose values
 # these repeat. The env is wrapped (rl-baselines3-zoo's env_wrapper) in LocalizerObservation, the paper's reflector
-# AMCL adding its pose estimate to the observation, then reduced to what the agent needs (gymnasium's
-# FilterObservation): the estimate and the target for docking; for the approach also the scan, to keep off people
-# and unmapped boxes. mobimanip eval re-applies both to the raw env's observations.
+# AMCL adding its pose estimate to the observation, and in GoalInEstimatedFrame (the target relative to that
+# estimate at scales from 4 m to 4 mm), then reduced to what the agent needs (gymnasium's FilterObservation): those
+# features for docking; for the approach also the estimate (the route depends on where the robot is) and the scan,
+# to keep off people and unmapped boxes. The same views as localizer/sac.yml's learners. mobimanip eval re-applies
+# the wrappers to the raw env's observations.
 # Use: mobimanip train --algo ppo --config localizer/ppo --env mobimanip/Localization-v0 --out runs/ppo-loc
 mobimanip/Localization-v0:
   n_timesteps: 1000000
@@ -14,7 +16,8 @@ mobimanip/Localization-v0:
   policy_kwargs: {log_std_init: -2, ortho_init: false, net_arch: {pi: [256, 256], vf: [256, 256]}}
   env_wrapper:
     - mobimanip.policies.LocalizerObservation: {localizer: reflector-amcl}
-    - gymnasium.wrappers.FilterObservation: {filter_keys: [pose_estimate, target]}
+    - mobimanip.policies.GoalInEstimatedFrame
+    - gymnasium.wrappers.FilterObservation: {filter_keys: [goal_in_estimate]}
 mobimanip/Approach-v0:
   n_timesteps: 1000000
   max_minutes: 60
@@ -23,4 +26,5 @@ mobimanip/Approach-v0:
   policy_kwargs: {log_std_init: -1, ortho_init: false, net_arch: {pi: [256, 256], vf: [256, 256]}}
   env_wrapper:
     - mobimanip.policies.LocalizerObservation: {localizer: reflector-amcl}
-    - gymnasium.wrappers.FilterObservation: {filter_keys: [pose_estimate, goal, lidar]}
+    - mobimanip.policies.GoalInEstimatedFrame
+    - gymnasium.wrappers.FilterObservation: {filter_keys: [pose_estimate, goal_in_estimate, lidar]}
