@@ -267,18 +267,3 @@ def test_goal_in_estimated_frame_resolves_metres_and_millimetres() -> None:
             env.close()
     with pytest.raises(ValueError, match="wrap in LocalizerObservation first"):
         GoalInEstimatedFrame(gym.make(ENV_ID))
-
-
-def test_the_shipped_approach_agent_loads_by_name_and_reaches_the_goal() -> None:
-    """``dagger-approach-navigation`` (0.64 on test seeds 100-199 per its card) reaches the work area from the
-    corridor on development seeds too, from the raw observations (the adapter runs its localizer and features)."""
-    from mobimanip import policies
-    from mobimanip.training.evaluate import run_episode
-
-    env = gym.make(ENV_ID)
-    try:
-        learner = policies.make("dagger-approach-navigation", env)
-        records = [run_episode(env, learner, seed) for seed in range(4)]
-        assert sum(r["is_success"] for r in records) >= 2, records
-    finally:
-        env.close()

@@ -140,17 +140,3 @@ def test_reproduction_meets_the_issue_targets_on_test_seeds(tmp_path) -> None:
     assert summary["kidnap"]["time_to_under_2cm_s"]["reflector-amcl"] <= 3.0
     for name in ("table2.md", "table2.json", "fig9.png", "fig10.png", "kidnap.png", "summary.json"):
         assert (tmp_path / name).is_file()
-
-
-def test_the_shipped_docking_agent_loads_by_name_and_docks() -> None:
-    """``dagger-localization-docking`` (0.79 on test seeds 100-199 per its card) docks within the paper's 1.1 cm and
-    1 degree on development seeds too, from the raw observations (the adapter runs its localizer and features)."""
-    from mobimanip.training.evaluate import run_episode
-
-    env = gym.make("mobimanip/Localization-v0")
-    try:
-        learner = policies.make("dagger-localization-docking", env)
-        records = [run_episode(env, learner, seed) for seed in range(4)]
-        assert sum(r["is_success"] for r in records) >= 2, records
-    finally:
-        env.close()

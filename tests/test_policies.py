@@ -120,3 +120,19 @@ def test_policy_rejects_non_finite_observations() -> None:
     with pytest.raises(ValueError, match="odometry"):
         policy.predict(obs)
     env.close()
+
+
+@pytest.mark.parametrize(("name", "env_id"), [("dagger-localization-docking", "mobimanip/Localization-v0"),
+                                              ("dagger-approach-navigation", "mobimanip/Approach-v0")])
+def test_a_shipped_agent_on_a_localizer_loads_by_name_and_succeeds(name: str, env_id: str) -> None:
+    """The shipped agents trained on top of reflector AMCL (0.79 and 0.64 on test seeds 100-199 per their cards)
+    succeed on development seeds too, from the raw observations: the adapter runs their localizer and features."""
+    from mobimanip.training.evaluate import run_episode
+
+    env = gym.make(env_id)
+    try:
+        learner = policies.make(name, env)
+        records = [run_episode(env, learner, seed) for seed in range(4)]
+        assert sum(r["is_success"] for r in records) >= 2, records
+    finally:
+        env.close()
