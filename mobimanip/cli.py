@@ -120,6 +120,7 @@ def _cmd_bc(args: argparse.Namespace) -> int:
 
 def _cmd_dagger(args: argparse.Namespace) -> int:
     from mobimanip.training.dagger import DaggerConfig, dagger, resume_dagger
+    from mobimanip.training.evaluate import load_policy_kwargs
     from mobimanip.training.train import load_train_config
 
     _torch_one_thread()
@@ -134,8 +135,6 @@ def _cmd_dagger(args: argparse.Namespace) -> int:
                               beta_decay=args.beta_decay, epochs=args.epochs, batch_size=args.batch_size,
                               learning_rate=args.lr, dev_episodes=args.dev_episodes,
                               max_minutes=args.max_minutes or defaults.max_minutes)
-        from mobimanip.training.evaluate import load_policy_kwargs
-
         path = dagger(args.env, args.expert, args.out, entry, config, args.seed, algo=args.algo,
                       overwrite=args.overwrite, progress=not args.quiet,
                       expert_kwargs=load_policy_kwargs(args.expert_kwargs, args.env))

@@ -122,7 +122,6 @@ class DetectionTrace:
         self._detection = np.zeros(6, np.float32)
         self._joints = np.zeros(6, np.float32)
         self._age = DETECTION_AGE_MAX
-        self._first = True
 
     def add(self, observation: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         """The observation with ``last_detection`` (the latest one whose validity flag is set; zeros before any),
@@ -132,9 +131,8 @@ class DetectionTrace:
             self._detection = np.asarray(observation["detection"], np.float32).copy()
             self._joints = np.asarray(observation["joint_pos"], np.float32).copy()
             self._age = 0.0
-        elif not self._first:
+        else:  # before the first detection the age is already at its cap
             self._age = min(self._age + self.control_dt, DETECTION_AGE_MAX)
-        self._first = False
         return {**observation, "last_detection": self._detection.copy(), "joint_pos_at_detection": self._joints.copy(),
                 "detection_age": np.array([self._age], np.float32)}
 

@@ -7,6 +7,7 @@ Observations may be single or batched (a leading env dimension, as a VecEnv give
 
 from __future__ import annotations
 
+import math
 from abc import ABC, abstractmethod
 from typing import Any
 
@@ -121,8 +122,6 @@ def check_arm_policy_setup(what: str, observation_space: gym.Space, obs_mode: st
     Raises:
         ValueError: naming the value and what was expected.
     """
-    import math
-
     if not isinstance(observation_space, gym.spaces.Dict) or key not in observation_space.spaces:
         raise ValueError(f"{what} needs TrackGrasp-v0's obs_mode={obs_mode!r} (a {key!r} entry), "
                          f"got {observation_space}")
