@@ -25,3 +25,20 @@ def test_relative_links_resolve_inside_the_repository(doc: Path) -> None:
 
 def test_architecture_and_protocol_are_shipped() -> None:
     assert (ROOT / "docs" / "architecture.md").is_file() and (ROOT / "docs" / "protocol.md").is_file()
+
+
+ROW = re.compile(r"^\| `(\w+Config)\.(\w+)` \| ([-0-9.e]+) ?(degree|rad|m)?\b", re.MULTILINE)
+
+
+def test_realism_table_states_the_config_defaults() -> None:
+    """Each `Config.field` row of docs/realism.md gives that field's default (degrees converted to radians)."""
+    import math
+
+    from mobimanip.envs import config
+
+    rows = ROW.findall((ROOT / "docs" / "realism.md").read_text(encoding="utf-8"))
+    assert len(rows) >= 6
+    for cls, name, value, unit in rows:
+        default = getattr(getattr(config, cls)(), name)
+        stated = math.radians(float(value)) if unit == "degree" else float(value)
+        assert math.isclose(default, stated, rel_tol=1e-9), f"docs/realism.md gives {cls}.{name} = {value} {unit}"

@@ -21,7 +21,7 @@ from mobimanip.maps.clearance import ClearanceMap
 from mobimanip.sim import SimClient
 from mobimanip.sim.robot import MobileManipulator
 from mobimanip.sim.scenario import Region, Scenario
-from mobimanip.sim.sensors import Lidar, ReflectorSensor, WheelOdometry
+from mobimanip.sim.sensors import BeamGrid, Lidar, ReflectorSensor, WheelOdometry
 
 #: The flat keywords of a mobile-base env's ``base``, ``lidar``, ``reflectors`` and ``odometry`` parts (their
 #: ``KwargTable`` entries), shared by Localization-v0 and Approach-v0.
@@ -39,6 +39,8 @@ BASE_SENSING_KWARGS: dict[str, tuple[str, str]] = {
     "reflector_range_noise": ("reflectors", "range_noise_std"),
     "reflector_bearing_noise": ("reflectors", "bearing_noise_std"),
     "reflector_dropout": ("reflectors", "dropout"),
+    "reflector_model": ("reflectors", "model"),
+    "reflector_min_spot_fraction": ("reflectors", "min_spot_fraction"),
     "odometry_alphas": ("odometry", "alphas"),
 }
 
@@ -63,12 +65,15 @@ class BaseSensing:
         self.lidar = Lidar(sim, num_beams=lidar.num_beams, range_max=lidar.range_max,
                            range_noise_std=lidar.range_noise_std, rate_hz=1.0 / control_dt,
                            num_threads=lidar.num_threads)
+        grid = BeamGrid(self.lidar.angle_min, self.lidar.angle_increment, reflectors.spot_divergence,
+                        reflectors.spot_exit_width, reflectors.min_spot_fraction)
         self.reflector_sensor = ReflectorSensor(
             reflector_positions, scenario.reflector_radius, scenario.reflector_height, range_max=lidar.range_max,
             range_std=reflectors.range_noise_std, bearing_std=reflectors.bearing_noise_std,
-            dropout_prob=reflectors.dropout, blackouts=reflectors.blackouts)
+            dropout_prob=reflectors.dropout, blackouts=reflectors.blackouts, model=reflectors.model, beams=grid)
         self.odometry = WheelOdometry(odometry.alphas)
-        self.lidar.set_extra_targets(self.reflector_sensor.targets(float(robot.lidar_offset[2])))
+        if reflectors.model == "centre":  # the beam model is occluded by the scan's own beams
+            self.lidar.set_extra_targets(self.reflector_sensor.targets(float(robot.lidar_offset[2])))
 
     def observation_spaces(self, scenario: Scenario) -> tuple[dict[str, spaces.Space], spaces.Box]:
         """The sensor entries of the observation space, and a Box of map-frame poses within the building.
@@ -120,7 +125,8 @@ class BaseSensing:
         pose = self.robot.pose
         origin = self.robot.lidar_origin()
         ranges, los = self.lidar.scan(origin, pose[2], rng)
-        returns, mask = self.reflector_sensor.measure(origin[:2], pose[2], origin[2], los, time, rng)
+        returns, mask = self.reflector_sensor.measure(origin[:2], pose[2], origin[2], los, time, rng,
+                                                      self.lidar.true_ranges)
         return {"lidar": ranges, "reflectors": returns, "reflector_mask": mask,
                 "odometry": self.odometry.pose.astype(np.float32)}
 

@@ -25,7 +25,7 @@ from typing import Any, Generic, TypeVar
 import numpy as np
 
 from mobimanip.sim.robot import BASE_MODELS
-from mobimanip.sim.sensors import LIGHTING, Blackout
+from mobimanip.sim.sensors import LIGHTING, REFLECTOR_MODELS, Blackout
 
 
 class ConfigError(ValueError):
@@ -196,17 +196,32 @@ class ReflectorSensorConfig:
         dropout: probability that a visible reflector is missed in a scan.
         blackouts: ``((start_s, end_s, max_visible), ...)`` intervals of episode time in which at most
             ``max_visible`` reflectors are reported (stored as :class:`~mobimanip.sim.sensors.Blackout`).
+        model: ``"centre"`` (each post's exact centre; the v0 worlds) or ``"beams"`` (the centroid of the scanner
+            beams that hit the post: :mod:`mobimanip.sim.reflector_beams`).
+        spot_divergence: ``"beams"``: the beam spot's growth with range, rad (NAV350 operating instructions:
+            5 mrad).
+        spot_exit_width: ``"beams"``: the spot's width at the exit window, m (the same: 20 mm).
+        min_spot_fraction: ``"beams"``: the least share of a beam's spot on the reflector for the beam to count,
+            in (0, 1] (the remission threshold; see ``docs/realism.md`` for its source).
     """
 
     range_noise_std: float = 0.004
     bearing_noise_std: float = math.radians(0.1)
     dropout: float = 0.0
     blackouts: tuple[Blackout, ...] = ()
+    model: str = "centre"
+    spot_divergence: float = 0.005
+    spot_exit_width: float = 0.02
+    min_spot_fraction: float = 0.1
 
     def __post_init__(self) -> None:
         check_number(self, "range_noise_std", low=0.0, unit="m")
         check_number(self, "bearing_noise_std", low=0.0, unit="rad")
         check_number(self, "dropout", low=0.0, high=1.0)
+        check_choice(self, "model", REFLECTOR_MODELS)
+        check_number(self, "spot_divergence", low=0.0, high=0.1, unit="rad")
+        check_number(self, "spot_exit_width", low=0.0, low_open=True, high=1.0, unit="m")
+        check_number(self, "min_spot_fraction", low=0.0, low_open=True, high=1.0)
         blackouts = self.blackouts
         expected = "a list of (start_s, end_s, max_visible) with 0 <= start_s < end_s and max_visible >= 0"
         if isinstance(blackouts, str | bytes) or not isinstance(blackouts, Sequence | np.ndarray):

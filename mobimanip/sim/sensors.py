@@ -18,6 +18,7 @@ import numpy as np
 
 from mobimanip.geometry import wrap_angle
 from mobimanip.sim.client import RAY_GROUP, SimClient
+from mobimanip.sim.reflector_beams import beam_centroids
 
 
 class Lidar:
@@ -94,6 +95,9 @@ class Lidar:
         n = self.num_beams
         true_ranges = fraction[:n] * self.range_max
         invalid = (fraction[:n] >= 1.0) | (true_ranges < self.range_min)
+        #: Each beam's noiseless distance to the first hit of the latest scan (m; ``range_max`` for none), whatever
+        #: ``range_min``: what occludes the reflector posts (:class:`ReflectorSensor`'s ``model="beams"``).
+        self.true_ranges = true_ranges.copy()
         ranges = true_ranges + self.range_noise_std * rng.standard_normal(n) if self.range_noise_std else true_ranges
         # np.clip's result by its two ufuncs, without its Python wrapper (a scan is on every step's path).
         np.minimum(np.maximum(ranges, self.range_min, out=ranges), self.range_max, out=ranges)
@@ -104,6 +108,30 @@ class Lidar:
             lengths = np.sqrt(np.add.reduce(offset * offset, axis=1))  # what np.linalg.norm(axis=1) computes
             extra = np.where(fraction[n:] < 1.0, fraction[n:] * lengths, np.inf)
         return ranges.astype(np.float32), extra
+
+
+#: The reflector models of :class:`ReflectorSensor`.
+REFLECTOR_MODELS = ("centre", "beams")
+
+
+@dataclass(frozen=True)
+class BeamGrid:
+    """The scanner's beams as the ``"beams"`` reflector model sees them.
+
+    Attributes:
+        angle_min: the angle of beam 0 in the scanner frame, rad (:attr:`Lidar.angle_min`).
+        increment: between beams, rad (:attr:`Lidar.angle_increment`; 0.25 degree for the NAV350).
+        spot_divergence: the spot's growth with range, rad (NAV350: 5 mrad).
+        spot_exit_width: its width at the exit window, m (NAV350: 20 mm).
+        min_spot_fraction: the least share of a spot on the reflector for its beam to count (the remission
+            threshold).
+    """
+
+    angle_min: float
+    increment: float
+    spot_divergence: float = 0.005
+    spot_exit_width: float = 0.02
+    min_spot_fraction: float = 0.1
 
 
 @dataclass(frozen=True)
@@ -121,7 +149,14 @@ class ReflectorSensor:
 
     The sensor reports the centre of each cylindrical post (as the NAV350 does once told the reflector
     size), sorted by bearing, without ids. Accuracy from the data sheet: about 4 mm in range and
-    0.1 degree in bearing.
+    0.1 degree in bearing. Two models of that centre:
+
+    * ``"centre"`` (the v0 worlds): the post's exact centre, if the ray to it reaches the post;
+    * ``"beams"`` (the v1 worlds): the centroid of the scanner's beams whose spot falls on the post and that
+      nothing occludes (:func:`~mobimanip.sim.reflector_beams.beam_centroids`), with the bias that the beam grid,
+      the spot's width and partial occlusion give it.
+
+    The data sheet's noise is added to either.
 
     Args:
         positions: ``(n, 2)`` true post centres in the map frame, metres.
@@ -134,12 +169,19 @@ class ReflectorSensor:
         dropout_prob: probability that a visible reflector is missed in a scan (occlusion by passers-by).
         blackouts: intervals in which at most ``max_visible`` reflectors are reported.
         max_returns: size of the padded observation array.
+        model: ``"centre"`` or ``"beams"`` (above).
+        beams: the beam model's settings (``model="beams"``): the scanner's beam grid, spot and threshold.
     """
 
     def __init__(self, positions: np.ndarray, radius: float, height: float, range_min: float = 0.5,
                  range_max: float = 30.0, range_std: float = 0.004, bearing_std: float = math.radians(0.1),
                  dropout_prob: float = 0.0, blackouts: Sequence[Blackout | Sequence[float]] = (),
-                 max_returns: int = 16) -> None:
+                 max_returns: int = 16, model: str = "centre", beams: BeamGrid | None = None) -> None:
+        if model not in REFLECTOR_MODELS:
+            raise ValueError(f"model must be one of {REFLECTOR_MODELS}, got {model!r}")
+        if model == "beams" and beams is None:
+            raise ValueError("model='beams' needs the scanner's beam grid (beams=BeamGrid(...))")
+        self.model, self.beams = model, beams
         if not 0.0 <= dropout_prob <= 1.0:
             raise ValueError(f"dropout_prob must lie in [0, 1], got {dropout_prob}")
         if range_std < 0 or bearing_std < 0:
@@ -162,13 +204,16 @@ class ReflectorSensor:
         return np.c_[self.positions, np.full(len(self.positions), scan_height)]
 
     def measure(self, origin_xy: np.ndarray, yaw: float, scan_height: float, los_distances: np.ndarray,
-                time: float, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+                time: float, rng: np.random.Generator, contour_ranges: np.ndarray | None = None
+                ) -> tuple[np.ndarray, np.ndarray]:
         """Reflector returns for a sensor at ``origin_xy`` (map frame) with heading ``yaw``.
 
         Args:
             los_distances: ``(n,)`` distance to the first hit along the ray to each post centre (from
-                :meth:`Lidar.scan`); a post is in line of sight if that hit is on the post itself.
+                :meth:`Lidar.scan`); a post is in line of sight if that hit is on the post itself (``"centre"``).
             time: episode time in seconds (for blackouts).
+            contour_ranges: ``(num_beams,)`` the scan's noiseless ranges (:attr:`Lidar.true_ranges`), which
+                occlude the posts' beams (``"beams"``; required there).
 
         Returns:
             ``(returns (max_returns, 2) float32 [range m, bearing rad], mask (max_returns,) int8)``.
@@ -176,7 +221,21 @@ class ReflectorSensor:
         delta = self.positions - origin_xy
         dist = np.hypot(delta[:, 0], delta[:, 1])
         visible = (dist >= self.range_min) & (dist <= self.range_max) & (scan_height <= self.height)
-        visible &= los_distances >= dist - self.radius - 0.01
+        bearing = np.arctan2(delta[:, 1], delta[:, 0]) - yaw
+        if self.model == "centre":
+            visible &= los_distances >= dist - self.radius - 0.01
+        else:
+            if contour_ranges is None:
+                raise ValueError("model='beams' measures from the scan's ranges: pass contour_ranges")
+            candidates = np.flatnonzero(visible & (dist > self.radius))
+            grid = self.beams
+            seen_range, seen_bearing, seen = beam_centroids(
+                dist[candidates], bearing[candidates], self.radius, grid.angle_min, grid.increment, contour_ranges,
+                grid.spot_divergence, grid.spot_exit_width, grid.min_spot_fraction)
+            visible[:] = False
+            visible[candidates[seen]] = True
+            dist, bearing = dist.copy(), bearing.copy()
+            dist[candidates], bearing[candidates] = seen_range, seen_bearing
         idx = np.flatnonzero(visible)
         if self.dropout_prob > 0 and len(idx):
             idx = idx[rng.random(len(idx)) >= self.dropout_prob]
@@ -184,8 +243,7 @@ class ReflectorSensor:
             if b.start <= time < b.end and len(idx) > b.max_visible:
                 idx = np.sort(rng.choice(idx, size=b.max_visible, replace=False))
         ranges = dist[idx] + rng.normal(0.0, self.range_std, len(idx))
-        bearings = wrap_angle(np.arctan2(delta[idx, 1], delta[idx, 0]) - yaw + rng.normal(0.0, self.bearing_std,
-                                                                                           len(idx)))
+        bearings = wrap_angle(bearing[idx] + rng.normal(0.0, self.bearing_std, len(idx)))
         order = np.argsort(bearings)
         returns = np.zeros((self.max_returns, 2), np.float32)
         mask = np.zeros(self.max_returns, np.int8)
