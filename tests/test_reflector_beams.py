@@ -11,7 +11,7 @@ import pytest
 
 import mobimanip  # noqa: F401  (registers the envs)
 from mobimanip.envs.config import ConfigError, ReflectorSensorConfig
-from mobimanip.sim.reflector_beams import beam_centroids, spot_on_post, spot_width
+from mobimanip.sim.reflector_beams import beam_centroids, glossy_returns, spot_on_post, spot_width
 from mobimanip.sim.sensors import BeamGrid, ReflectorSensor
 
 RADIUS = 0.04  # the paper lobby's posts
@@ -167,3 +167,75 @@ def test_localization_env_with_the_beam_model():
     assert len(beams) == len(centre) >= 3
     assert np.all(beams[:, 0] - centre[:, 0] > 0) and np.all(beams[:, 0] - centre[:, 0] < RADIUS)
     assert np.all(np.abs(beams[:, 1] - centre[:, 1]) < INCREMENT / 2)
+
+
+def flat_face_scan(distance: float, y_low: float, y_high: float) -> tuple[np.ndarray, np.ndarray]:
+    """A scanner at the origin facing +x; a face along x = ``distance`` from ``y_low`` to ``y_high``: the beams'
+    angles and their contour ranges (those that miss the face hit nothing)."""
+    angles = ANGLE_MIN + np.arange(NUM_BEAMS) * INCREMENT
+    contour = np.full(NUM_BEAMS, 30.0)
+    with np.errstate(divide="ignore"):
+        y = distance * np.tan(angles)
+    on = (np.cos(angles) > 0) & (y >= y_low) & (y <= y_high)
+    contour[on] = distance / np.cos(angles[on])
+    return angles, contour
+
+
+@pytest.mark.parametrize("incidence_in_lobes", [0.0, 1.0, 2.0])
+def test_spurious_return_rate_follows_the_incidence(incidence_in_lobes):
+    """A narrow glossy face seen at incidence theta gives a return in a scan unless every beam on it stays dark:
+    1 - prod(1 - exp(-theta_k^2 / 2 sigma^2)). Measured over 3000 scans, within the binomial interval."""
+    from statsmodels.stats.proportion import proportion_confint
+
+    sigma = math.radians(2.0)
+    distance = 5.0
+    theta = incidence_in_lobes * sigma
+    centre = distance * math.tan(theta)
+    angles, contour = flat_face_scan(distance, centre - 0.012, centre + 0.012)  # about one beam wide at 5 m
+    on = np.flatnonzero(contour < 30.0)
+    assert 1 <= len(on) <= 2
+    expected = 1 - np.prod(1 - np.exp(-0.5 * (np.abs(angles[on]) / sigma) ** 2))
+    rng = np.random.default_rng(7)
+    scans = 3000
+    hits = 0
+    for _ in range(scans):
+        ranges, bearings = glossy_returns(angles, contour, np.zeros(2), 0.0, np.array([[distance, -3, distance, 3]]),
+                                          np.array([sigma]), RADIUS, rng)
+        hits += len(ranges) > 0
+        if len(ranges):
+            assert bearings[0] == pytest.approx(float(np.mean(angles[on])), abs=INCREMENT)
+            assert ranges[0] == pytest.approx(float(contour[on].mean()) + RADIUS, abs=1e-9)
+    low, high = proportion_confint(hits, scans, alpha=0.001, method="wilson")
+    assert low - 1e-9 <= expected <= high + 1e-9  # (the interval of 3000 in 3000 ends a rounding below 1)
+
+
+def test_glossy_face_seen_obliquely_stays_dark_and_off_the_face_gives_nothing():
+    sigma = math.radians(0.5)  # glass
+    angles, contour = flat_face_scan(4.0, 2.0, 3.0)  # 27-37 degrees off normal: more than 50 lobe widths
+    rng = np.random.default_rng(0)
+    for _ in range(200):
+        assert len(glossy_returns(angles, contour, np.zeros(2), 0.0, np.array([[4.0, 2.0, 4.0, 3.0]]),
+                                  np.array([sigma]), RADIUS, rng)[0]) == 0
+    # a face facing the scanner squarely, but behind a nearer wall, is not hit: nothing comes back from it
+    angles, contour = flat_face_scan(2.0, -1.0, 1.0)
+    assert len(glossy_returns(angles, contour, np.zeros(2), 0.0, np.array([[4.0, -1.0, 4.0, 1.0]]),
+                              np.array([sigma]), RADIUS, rng)[0]) == 0
+
+
+def test_localization_env_sees_spurious_returns_only_when_switched_on():
+    """Without spurious returns a scan never reports more than the lobby's nine posts; with them, the glass door
+    and the steel cabinet add some."""
+    most = {}
+    for spurious in (False, True):
+        env = gym.make("mobimanip/Localization-v0", reflector_model="beams", reflector_spurious=spurious)
+        assert [g.name for g in env.unwrapped.scenario.glossy] == ["glass_door", "cabinet_side"]
+        posts = len(env.unwrapped.scenario.reflector_positions)
+        counts = []
+        for seed in range(4):
+            env.reset(seed=seed)
+            for _ in range(10):
+                obs, *_ = env.step(np.zeros(2, np.float32))
+                counts.append(int(obs["reflector_mask"].sum()))
+        most[spurious] = max(counts)
+        env.close()
+    assert most[False] <= posts < most[True]

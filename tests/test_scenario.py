@@ -121,6 +121,9 @@ def _check_meaning(doc: dict, scenario: Scenario) -> None:
     if "approach_start_region" not in doc:
         assert scenario.approach_start_region == scenario.start_region
     assert len(scenario.people_regions) == len(doc.get("people_regions", []))
+    for face in scenario.glossy:
+        x0, y0, x1, y1 = face.segment
+        assert inside(x0, y0) and inside(x1, y1) and (x0, y0) != (x1, y1) and face.lobe_width > 0, face
     for obj in scenario.objects:
         assert obj.grip_width <= MAX_GRIP_WIDTH and obj.standing_height <= MAX_OBJECT_HEIGHT
         assert 0 < obj.mass <= MAX_OBJECT_MASS
@@ -148,9 +151,10 @@ def _single_mutations() -> dict[tuple, Scenario | None]:
 def test_every_single_mutation_is_an_error_naming_the_key_or_a_meaningful_scene() -> None:
     results = _single_mutations()
     accepted = sum(scenario is not None for scenario in results.values())
-    # Most of the 2520 mutations break the scene; harmless ones load (a wall end moved to x = 0, a colour
-    # component of 1, a list item deleted, a pillar moved to [1, 2], approach_start_region deleted, ...).
-    assert len(results) == 2520 and 250 < accepted < 410
+    # Most of the 2690 mutations break the scene; harmless ones load (a wall end moved to x = 0, a colour
+    # component of 1, a list item deleted, a pillar moved to [1, 2], approach_start_region deleted, a glossy
+    # face's end moved inside the walls, ...).
+    assert len(results) == 2690 and 250 < accepted < 410
 
 
 def test_every_single_mutation_of_people_regions_is_an_error_naming_the_key_or_a_meaningful_scene() -> None:

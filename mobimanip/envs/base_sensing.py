@@ -41,6 +41,7 @@ BASE_SENSING_KWARGS: dict[str, tuple[str, str]] = {
     "reflector_dropout": ("reflectors", "dropout"),
     "reflector_model": ("reflectors", "model"),
     "reflector_min_spot_fraction": ("reflectors", "min_spot_fraction"),
+    "reflector_spurious": ("reflectors", "spurious"),
     "odometry_alphas": ("odometry", "alphas"),
 }
 
@@ -70,7 +71,8 @@ class BaseSensing:
         self.reflector_sensor = ReflectorSensor(
             reflector_positions, scenario.reflector_radius, scenario.reflector_height, range_max=lidar.range_max,
             range_std=reflectors.range_noise_std, bearing_std=reflectors.bearing_noise_std,
-            dropout_prob=reflectors.dropout, blackouts=reflectors.blackouts, model=reflectors.model, beams=grid)
+            dropout_prob=reflectors.dropout, blackouts=reflectors.blackouts, model=reflectors.model, beams=grid,
+            glossy=scenario.glossy if reflectors.spurious else ())
         self.odometry = WheelOdometry(odometry.alphas)
         if reflectors.model == "centre":  # the beam model is occluded by the scan's own beams
             self.lidar.set_extra_targets(self.reflector_sensor.targets(float(robot.lidar_offset[2])))

@@ -115,6 +115,13 @@ def check_choice(config: Any, name: str, choices: Iterable[Any]) -> None:
         fail(config, name, f"one of {list(choices)}")
 
 
+def check_flag(config: Any, name: str) -> None:
+    """``name`` must be True or False."""
+    if not isinstance(getattr(config, name), bool | np.bool_):
+        fail(config, name, "True or False")
+    object.__setattr__(config, name, bool(getattr(config, name)))
+
+
 def check_size(config: Any, name: str, *, low: int, high: int) -> None:
     """Field ``name`` must be an image size ``(width, height)``: two whole numbers of pixels in ``[low, high]``."""
     value = getattr(config, name)
@@ -203,6 +210,8 @@ class ReflectorSensorConfig:
         spot_exit_width: ``"beams"``: the spot's width at the exit window, m (the same: 20 mm).
         min_spot_fraction: ``"beams"``: the least share of a beam's spot on the reflector for the beam to count,
             in (0, 1] (the remission threshold; see ``docs/realism.md`` for its source).
+        spurious: spurious returns from the glossy faces the scenario lists (``glossy``), at a rate that falls with
+            the beam's incidence (:func:`~mobimanip.sim.reflector_beams.glossy_returns`).
     """
 
     range_noise_std: float = 0.004
@@ -213,6 +222,7 @@ class ReflectorSensorConfig:
     spot_divergence: float = 0.005
     spot_exit_width: float = 0.02
     min_spot_fraction: float = 0.1
+    spurious: bool = False
 
     def __post_init__(self) -> None:
         check_number(self, "range_noise_std", low=0.0, unit="m")
@@ -222,6 +232,7 @@ class ReflectorSensorConfig:
         check_number(self, "spot_divergence", low=0.0, high=0.1, unit="rad")
         check_number(self, "spot_exit_width", low=0.0, low_open=True, high=1.0, unit="m")
         check_number(self, "min_spot_fraction", low=0.0, low_open=True, high=1.0)
+        check_flag(self, "spurious")
         blackouts = self.blackouts
         expected = "a list of (start_s, end_s, max_visible) with 0 <= start_s < end_s and max_visible >= 0"
         if isinstance(blackouts, str | bytes) or not isinstance(blackouts, Sequence | np.ndarray):

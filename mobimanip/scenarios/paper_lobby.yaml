@@ -27,6 +27,12 @@ obstacles:
   - {name: bench, center: [3.0, 0.45], size: [1.8, 0.5, 0.45], yaw: 0.0}
   - {name: planter, center: [-6.0, 5.85], size: [0.6, 0.4, 0.8], yaw: 0.0}
 
+# Glossy faces where the scanner may see a spurious reflector (the v1 worlds; material: glass or steel, whose
+# specular lobe widths mobimanip/sim/scenario.py states). Each trace lies on a face the lidar sees.
+glossy:
+  - {name: glass_door, segment: [8.6, 0.075, 9.8, 0.075], material: glass}   # in the lobby's south wall
+  - {name: cabinet_side, segment: [11.25, 6.2, 11.25, 7.8], material: steel}  # the steel cabinet's west side
+
 desk:
   center: [9.6, 4.0]
   size: [0.6, 1.2, 0.35]   # 350 mm high (Sec. 4.2.1)

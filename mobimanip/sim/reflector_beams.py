@@ -109,4 +109,58 @@ def beam_centroids(post_ranges: np.ndarray, post_bearings: np.ndarray, radius: f
     return ranges, bearings, seen
 
 
-__all__ = ["beam_centroids", "spot_on_post", "spot_width", "surface_depth"]
+def glossy_returns(beam_angles: np.ndarray, contour_ranges: np.ndarray, origin_xy: np.ndarray, yaw: float,
+                   segments: np.ndarray, lobe_widths: np.ndarray, radius: float, rng: np.random.Generator,
+                   on_face: float = 0.02) -> tuple[np.ndarray, np.ndarray]:
+    """Spurious reflector returns from glossy faces (glass, polished steel) in one scan.
+
+    A glossy face sends a beam back to the scanner when the face's local normal points back along the beam. The
+    local normals spread about the face's normal with the material's lobe width ``sigma``, so a beam meeting the
+    face at incidence ``theta`` comes back bright enough to pass for reflective film with probability
+    ``exp(-theta^2 / (2 sigma^2))`` (drawn per beam and scan). Bright beams at most one dark beam apart make one
+    return (the scanner's grouping of a reflector's beams), reported as the scanner reports a reflector: at their
+    mean bearing, their mean range plus the reflector ``radius`` it is told.
+
+    Args:
+        beam_angles: ``(num_beams,)`` beam angles in the scanner frame, rad.
+        contour_ranges: ``(num_beams,)`` each beam's noiseless distance to its first hit, m.
+        origin_xy: the scanner's position, map frame, m.
+        yaw: its heading, rad.
+        segments: ``(m, 4)`` the glossy faces' traces ``(x0, y0, x1, y1)``, map frame, m.
+        lobe_widths: ``(m,)`` their materials' lobe widths, rad.
+        radius: the reflector radius the scanner adds to a return's range, m.
+        rng: draws which beams come back.
+        on_face: a beam's hit within this distance of a face's trace is on the face, m.
+
+    Returns:
+        ``(ranges, bearings)`` of the spurious returns (m; rad in the scanner frame), in no particular order.
+    """
+    segments = np.asarray(segments, float).reshape(-1, 4)
+    ranges: list[float] = []
+    bearings: list[float] = []
+    if not len(segments):
+        return np.zeros(0), np.zeros(0)
+    directions = np.stack([np.cos(beam_angles + yaw), np.sin(beam_angles + yaw)], axis=1)
+    hits = np.asarray(origin_xy, float)[None, :] + contour_ranges[:, None] * directions
+    for (x0, y0, x1, y1), sigma in zip(segments, np.asarray(lobe_widths, float), strict=True):
+        a, b = np.array([x0, y0]), np.array([x1, y1])
+        length = float(np.hypot(*(b - a)))
+        tangent = (b - a) / length
+        rel = hits - a
+        along = rel @ tangent
+        across = rel @ np.array([-tangent[1], tangent[0]])
+        on = np.flatnonzero((np.abs(across) <= on_face) & (along >= 0) & (along <= length))
+        if not len(on):
+            continue
+        cos_incidence = np.abs(directions[on] @ np.array([-tangent[1], tangent[0]]))
+        incidence = np.arccos(np.clip(cos_incidence, 0.0, 1.0))
+        bright = on[rng.random(len(on)) < np.exp(-0.5 * (incidence / sigma) ** 2)]
+        # bright beams at most one dark beam apart are one return; a wider gap starts the next
+        for group in np.split(bright, np.flatnonzero(np.diff(bright) > 2) + 1):
+            if len(group):
+                ranges.append(float(contour_ranges[group].mean()) + radius)
+                bearings.append(math.atan2(np.sin(beam_angles[group]).sum(), np.cos(beam_angles[group]).sum()))
+    return np.array(ranges), np.array(bearings)
+
+
+__all__ = ["beam_centroids", "glossy_returns", "spot_on_post", "spot_width", "surface_depth"]

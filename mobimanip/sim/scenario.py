@@ -79,6 +79,33 @@ class Box:
         return (c * hx + s * hy, s * hx + c * hy)
 
 
+#: The glossy materials a scenario may name, and the width (standard deviation, rad) of their specular lobe: the
+#: spread of the surface's local normals, which decides how far off normal incidence a beam still comes straight back
+#: (:func:`mobimanip.sim.reflector_beams.glossy_returns`). Stated assumptions, not data-sheet values: float glass is
+#: flat to a fraction of a degree; brushed or painted steel panels are wavier.
+GLOSSY_MATERIALS: dict[str, float] = {"glass": math.radians(0.5), "steel": math.radians(2.0)}
+
+
+@dataclass(frozen=True)
+class GlossySurface:
+    """A glossy face (a glass door, a steel cabinet's side) where the scanner may see a spurious reflector.
+
+    Attributes:
+        name: for messages.
+        segment: ``(x0, y0, x1, y1)`` the face's trace in the map frame, m (on a wall's or a box's face).
+        material: a key of :data:`GLOSSY_MATERIALS`.
+    """
+
+    name: str
+    segment: tuple[float, float, float, float]
+    material: str
+
+    @property
+    def lobe_width(self) -> float:
+        """The material's specular lobe width, rad."""
+        return GLOSSY_MATERIALS[self.material]
+
+
 @dataclass(frozen=True)
 class Region:
     """An axis-aligned rectangle in the map frame."""
@@ -145,6 +172,8 @@ class Scenario:
     """Where Approach-v0's robot starts (map frame); None (the key absent) means :attr:`start_region`."""
     people_regions: tuple[Region, ...] = ()
     """Where passers-by pick their goals (map frame); empty means anywhere in the free space."""
+    glossy: tuple[GlossySurface, ...] = ()
+    """Faces that may give spurious reflector returns (the v1 worlds' ``reflectors.spurious``)."""
 
     def __post_init__(self) -> None:
         if self.approach_start_region is None:
@@ -304,6 +333,19 @@ class _Reader:
                             f"inside {bounds}; it spans {_span(region.center, half)}")
         return region
 
+    def glossy(self, value: Any, where: str, bounds: _Bounds) -> GlossySurface:
+        d = self.mapping(value, where, {"name", "segment", "material"})
+        segment = self.coordinates(d["segment"], f"{where}.segment", 4)
+        for end in (segment[:2], segment[2:]):
+            if not bounds.holds(end, (0.0, 0.0)):
+                raise self.fail(f"{where}.segment", f"expected both ends inside {bounds}, got {_fmt(segment)}")
+        if math.hypot(segment[2] - segment[0], segment[3] - segment[1]) <= 0:
+            raise self.fail(f"{where}.segment", f"expected two distinct ends, got {_fmt(segment)}")
+        material = d["material"]
+        if not isinstance(material, str) or material not in GLOSSY_MATERIALS:
+            raise self.fail(f"{where}.material", f"expected one of {sorted(GLOSSY_MATERIALS)}, got {material!r}")
+        return GlossySurface(self.name(d["name"], f"{where}.name"), segment, material)  # type: ignore[arg-type]
+
     def object(self, value: Any, where: str) -> ObjectSpec:
         """A desk object graspable by the 2F-85 (its offset on the desk is checked by the caller)."""
         d = self.mapping(value, where, {"name", "shape", "mass", "color", "offset"}, {"radius", "height", "size"})
@@ -411,7 +453,7 @@ def parse_scenario(doc: Any, source: str = "<memory>") -> Scenario:
     """
     r = _Reader(source)
     top = r.mapping(doc, "", {"name", "walls", "desk", "reflectors", "start_region", "work_area"},
-                    {"obstacles", "objects", "approach_start_region", "people_regions"})
+                    {"obstacles", "objects", "approach_start_region", "people_regions", "glossy"})
     name = r.name(top["name"], "name")
     thickness, wall_height, segments, bounds = _walls(r, top["walls"])
     ceiling = (wall_height, "m (walls.height)")
@@ -451,6 +493,8 @@ def parse_scenario(doc: Any, source: str = "<memory>") -> Scenario:
                                if "approach_start_region" in top else None),
         people_regions=tuple(r.region(g, f"people_regions[{i}]", bounds)
                              for i, g in enumerate(r.items(top.get("people_regions", []), "people_regions"))),
+        glossy=tuple(r.glossy(g, f"glossy[{i}]", bounds)
+                     for i, g in enumerate(r.items(top.get("glossy", []), "glossy"))),
     )
 
 

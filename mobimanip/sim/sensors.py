@@ -18,7 +18,8 @@ import numpy as np
 
 from mobimanip.geometry import wrap_angle
 from mobimanip.sim.client import RAY_GROUP, SimClient
-from mobimanip.sim.reflector_beams import beam_centroids
+from mobimanip.sim.reflector_beams import beam_centroids, glossy_returns
+from mobimanip.sim.scenario import GlossySurface
 
 
 class Lidar:
@@ -170,18 +171,26 @@ class ReflectorSensor:
         blackouts: intervals in which at most ``max_visible`` reflectors are reported.
         max_returns: size of the padded observation array.
         model: ``"centre"`` or ``"beams"`` (above).
-        beams: the beam model's settings (``model="beams"``): the scanner's beam grid, spot and threshold.
+        beams: the beam model's settings (``model="beams"``, or ``glossy`` given): the scanner's beam grid, spot
+            and threshold.
+        glossy: faces that give spurious returns (:func:`~mobimanip.sim.reflector_beams.glossy_returns`), as the
+            scenario lists them; empty for none. Their returns come with the others, as a scanner cannot tell them
+            apart; beyond ``max_returns`` in all, the nearest are kept.
     """
 
     def __init__(self, positions: np.ndarray, radius: float, height: float, range_min: float = 0.5,
                  range_max: float = 30.0, range_std: float = 0.004, bearing_std: float = math.radians(0.1),
                  dropout_prob: float = 0.0, blackouts: Sequence[Blackout | Sequence[float]] = (),
-                 max_returns: int = 16, model: str = "centre", beams: BeamGrid | None = None) -> None:
+                 max_returns: int = 16, model: str = "centre", beams: BeamGrid | None = None,
+                 glossy: Sequence[GlossySurface] = ()) -> None:
         if model not in REFLECTOR_MODELS:
             raise ValueError(f"model must be one of {REFLECTOR_MODELS}, got {model!r}")
-        if model == "beams" and beams is None:
-            raise ValueError("model='beams' needs the scanner's beam grid (beams=BeamGrid(...))")
+        if (model == "beams" or glossy) and beams is None:
+            raise ValueError("model='beams' and glossy faces need the scanner's beam grid (beams=BeamGrid(...))")
         self.model, self.beams = model, beams
+        self.glossy = tuple(glossy)
+        self._glossy_segments = np.array([g.segment for g in self.glossy], float).reshape(-1, 4)
+        self._glossy_lobes = np.array([g.lobe_width for g in self.glossy], float)
         if not 0.0 <= dropout_prob <= 1.0:
             raise ValueError(f"dropout_prob must lie in [0, 1], got {dropout_prob}")
         if range_std < 0 or bearing_std < 0:
@@ -227,8 +236,8 @@ class ReflectorSensor:
         else:
             if contour_ranges is None:
                 raise ValueError("model='beams' measures from the scan's ranges: pass contour_ranges")
-            candidates = np.flatnonzero(visible & (dist > self.radius))
             grid = self.beams
+            candidates = np.flatnonzero(visible & (dist > self.radius))
             seen_range, seen_bearing, seen = beam_centroids(
                 dist[candidates], bearing[candidates], self.radius, grid.angle_min, grid.increment, contour_ranges,
                 grid.spot_divergence, grid.spot_exit_width, grid.min_spot_fraction)
@@ -242,14 +251,28 @@ class ReflectorSensor:
         for b in self.blackouts:
             if b.start <= time < b.end and len(idx) > b.max_visible:
                 idx = np.sort(rng.choice(idx, size=b.max_visible, replace=False))
-        ranges = dist[idx] + rng.normal(0.0, self.range_std, len(idx))
-        bearings = wrap_angle(bearing[idx] + rng.normal(0.0, self.bearing_std, len(idx)))
+        ranges, bearings = dist[idx], bearing[idx]
+        if self.glossy:
+            if contour_ranges is None:
+                raise ValueError("glossy faces are seen in the scan's ranges: pass contour_ranges")
+            grid = self.beams
+            angles = grid.angle_min + grid.increment * np.arange(len(contour_ranges))
+            spurious_ranges, spurious_bearings = glossy_returns(
+                angles, contour_ranges, origin_xy, yaw, self._glossy_segments, self._glossy_lobes, self.radius, rng)
+            keep = (spurious_ranges >= self.range_min) & (spurious_ranges <= self.range_max)
+            ranges = np.r_[ranges, spurious_ranges[keep]]
+            bearings = np.r_[bearings, spurious_bearings[keep]]
+            if len(ranges) > self.max_returns:
+                nearest = np.argsort(ranges, kind="stable")[: self.max_returns]
+                ranges, bearings = ranges[nearest], bearings[nearest]
+        ranges = ranges + rng.normal(0.0, self.range_std, len(ranges))
+        bearings = wrap_angle(bearings + rng.normal(0.0, self.bearing_std, len(bearings)))
         order = np.argsort(bearings)
         returns = np.zeros((self.max_returns, 2), np.float32)
         mask = np.zeros(self.max_returns, np.int8)
-        returns[: len(idx), 0] = ranges[order]
-        returns[: len(idx), 1] = bearings[order]
-        mask[: len(idx)] = 1
+        returns[: len(ranges), 0] = ranges[order]
+        returns[: len(ranges), 1] = bearings[order]
+        mask[: len(ranges)] = 1
         return returns, mask
 
 
