@@ -109,6 +109,24 @@ def beam_centroids(post_ranges: np.ndarray, post_bearings: np.ndarray, radius: f
     return ranges, bearings, seen
 
 
+#: Beams that meet a glossy face more than this many lobe widths off normal are not drawn: each would come back with
+#: a chance below exp(-6.5^2 / 2), under 1e-9.
+DARK_BEYOND_LOBES = 6.5
+
+
+def _least_incidence(origin: list[float], start: tuple[float, float], tangent: tuple[float, float],
+                     length: float) -> float:
+    """The smallest incidence (rad) at which a ray from ``origin`` can meet the segment from ``start`` along the unit
+    ``tangent`` for ``length`` m: 0 where the foot of the perpendicular lies on it, else that at its nearer end."""
+    rel_x, rel_y = float(origin[0] - start[0]), float(origin[1] - start[1])
+    foot = rel_x * tangent[0] + rel_y * tangent[1]
+    off = abs(-rel_x * tangent[1] + rel_y * tangent[0])
+    if 0.0 <= foot <= length:
+        return 0.0
+    beyond = -foot if foot < 0.0 else foot - length
+    return math.atan2(beyond, off)
+
+
 def glossy_returns(beam_angles: np.ndarray, contour_ranges: np.ndarray, origin_xy: np.ndarray, yaw: float,
                    segments: np.ndarray, lobe_widths: np.ndarray, radius: float, rng: np.random.Generator,
                    on_face: float = 0.02) -> tuple[np.ndarray, np.ndarray]:
@@ -138,28 +156,40 @@ def glossy_returns(beam_angles: np.ndarray, contour_ranges: np.ndarray, origin_x
     segments = np.asarray(segments, float).reshape(-1, 4)
     ranges: list[float] = []
     bearings: list[float] = []
-    if not len(segments):
-        return np.zeros(0), np.zeros(0)
-    directions = np.stack([np.cos(beam_angles + yaw), np.sin(beam_angles + yaw)], axis=1)
-    hits = np.asarray(origin_xy, float)[None, :] + contour_ranges[:, None] * directions
-    for (x0, y0, x1, y1), sigma in zip(segments, np.asarray(lobe_widths, float), strict=True):
-        a, b = np.array([x0, y0]), np.array([x1, y1])
-        length = float(np.hypot(*(b - a)))
-        tangent = (b - a) / length
-        rel = hits - a
-        along = rel @ tangent
-        across = rel @ np.array([-tangent[1], tangent[0]])
-        on = np.flatnonzero((np.abs(across) <= on_face) & (along >= 0) & (along <= length))
-        if not len(on):
+    origin = [float(v) for v in origin_xy]
+    num_beams = len(beam_angles)
+    increment = float(beam_angles[1] - beam_angles[0]) if num_beams > 1 else 2 * math.pi
+    for (x0, y0, x1, y1), sigma in zip(segments.tolist(), np.asarray(lobe_widths, float).tolist(), strict=True):
+        length = math.hypot(x1 - x0, y1 - y0)
+        tx, ty = (x1 - x0) / length, (y1 - y0) / length  # along the face; its normal is (-ty, tx)
+        if _least_incidence(origin, (x0, y0), (tx, ty), length) > DARK_BEYOND_LOBES * sigma:
+            continue  # no beam meets the face near enough to normal: each would come back with a chance < 1e-9
+        # only the beams between the bearings of the face's two ends can hit it
+        end_a = math.atan2(y0 - origin[1], x0 - origin[0]) - yaw
+        span = math.remainder(math.atan2(y1 - origin[1], x1 - origin[0]) - yaw - end_a, 2 * math.pi)
+        first = math.floor((min(end_a, end_a + span) - float(beam_angles[0])) / increment) - 1
+        candidates = np.arange(first, first + math.ceil(abs(span) / increment) + 3) % num_beams
+        angles = beam_angles[candidates] + yaw
+        cos, sin = np.cos(angles), np.sin(angles)
+        reach = contour_ranges[candidates]
+        hit_x, hit_y = origin[0] - x0 + reach * cos, origin[1] - y0 + reach * sin  # from the face's first end
+        along = hit_x * tx + hit_y * ty
+        on = (np.abs(hit_y * tx - hit_x * ty) <= on_face) & (along >= 0) & (along <= length)
+        if not on.any():
             continue
-        cos_incidence = np.abs(directions[on] @ np.array([-tangent[1], tangent[0]]))
-        incidence = np.arccos(np.clip(cos_incidence, 0.0, 1.0))
-        bright = on[rng.random(len(on)) < np.exp(-0.5 * (incidence / sigma) ** 2)]
+        incidence = np.arccos(np.minimum(np.abs(sin[on] * tx - cos[on] * ty), 1.0))
+        bright = candidates[on][rng.random(int(on.sum())) < np.exp(-0.5 * (incidence / sigma) ** 2)].tolist()
         # bright beams at most one dark beam apart are one return; a wider gap starts the next
-        for group in np.split(bright, np.flatnonzero(np.diff(bright) > 2) + 1):
-            if len(group):
+        bright.sort()
+        group: list[int] = []
+        for k in [*bright, None]:
+            if group and (k is None or k - group[-1] > 2):
                 ranges.append(float(contour_ranges[group].mean()) + radius)
-                bearings.append(math.atan2(np.sin(beam_angles[group]).sum(), np.cos(beam_angles[group]).sum()))
+                bearings.append(math.atan2(float(np.sin(beam_angles[group]).sum()),
+                                           float(np.cos(beam_angles[group]).sum())))
+                group = []
+            if k is not None:
+                group.append(k)
     return np.array(ranges), np.array(bearings)
 
 

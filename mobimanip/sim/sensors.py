@@ -191,6 +191,7 @@ class ReflectorSensor:
         self.glossy = tuple(glossy)
         self._glossy_segments = np.array([g.segment for g in self.glossy], float).reshape(-1, 4)
         self._glossy_lobes = np.array([g.lobe_width for g in self.glossy], float)
+        self._beam_angles: np.ndarray | None = None  # the grid's angles, once the first scan gives its size
         if not 0.0 <= dropout_prob <= 1.0:
             raise ValueError(f"dropout_prob must lie in [0, 1], got {dropout_prob}")
         if range_std < 0 or bearing_std < 0:
@@ -256,7 +257,9 @@ class ReflectorSensor:
             if contour_ranges is None:
                 raise ValueError("glossy faces are seen in the scan's ranges: pass contour_ranges")
             grid = self.beams
-            angles = grid.angle_min + grid.increment * np.arange(len(contour_ranges))
+            if self._beam_angles is None or len(self._beam_angles) != len(contour_ranges):
+                self._beam_angles = grid.angle_min + grid.increment * np.arange(len(contour_ranges))
+            angles = self._beam_angles
             spurious_ranges, spurious_bearings = glossy_returns(
                 angles, contour_ranges, origin_xy, yaw, self._glossy_segments, self._glossy_lobes, self.radius, rng)
             keep = (spurious_ranges >= self.range_min) & (spurious_ranges <= self.range_max)
