@@ -35,6 +35,8 @@ class LidarInfo:
         mount_xyz: position of the scanner's frame in ``base_link``, m.
         mount_yaw: yaw of the scanner's frame in ``base_link``, rad.
         frame_id: the scanner's frame in the robot URDF.
+        time_increment: time between two beams' measurements, s (``LaserScan.time_increment``; 0 for a scan whose
+            beams are all taken at once, as in the ideal world).
     """
 
     num_beams: int
@@ -46,6 +48,7 @@ class LidarInfo:
     mount_xyz: tuple[float, float, float] = (0.0, 0.0, 0.0)
     mount_yaw: float = 0.0
     frame_id: str = "lidar_link"
+    time_increment: float = 0.0
 
     def angles(self) -> np.ndarray:
         """``(num_beams,)`` beam bearings in the scanner's frame, rad."""
@@ -66,6 +69,7 @@ def write_lidar_info(info: LidarInfo, path: str | Path) -> Path:
         "angle_max": float(info.angle_min + (info.num_beams - 1) * info.angle_increment),
         "angle_increment": float(info.angle_increment), "range_min": float(info.range_min),
         "range_max": float(info.range_max), "scan_time": float(info.scan_time),
+        "time_increment": float(info.time_increment),
         "mounting": {"parent": "base_link", "x": x, "y": y, "z": z, "yaw": float(info.mount_yaw)},
     }
     path.write_text(yaml.safe_dump(doc, sort_keys=False))
@@ -81,14 +85,16 @@ def read_lidar_info(path: str | Path) -> LidarInfo:
         info = LidarInfo(int(doc["num_beams"]), float(doc["angle_min"]), float(doc["angle_increment"]),
                          float(doc["range_min"]), float(doc["range_max"]), float(doc["scan_time"]),
                          (float(mounting["x"]), float(mounting["y"]), float(mounting["z"])), float(mounting["yaw"]),
-                         str(doc.get("frame_id", "lidar_link")))
+                         str(doc.get("frame_id", "lidar_link")), float(doc.get("time_increment", 0.0)))
     except (KeyError, TypeError, ValueError) as err:
         raise ValueError(f"{path}: needs num_beams, angle_min, angle_increment, range_min, range_max, scan_time "
                          f"and mounting.x/y/z/yaw ({type(err).__name__}: {err})") from err
     numbers = (info.angle_min, info.angle_increment, info.range_min, info.range_max, info.scan_time, *info.mount_xyz,
-               info.mount_yaw)
+               info.mount_yaw, info.time_increment)
     if not all(math.isfinite(v) for v in numbers):
         raise ValueError(f"{path}: every number must be finite, got {numbers}")
+    if info.time_increment < 0 or info.time_increment * info.num_beams > info.scan_time * (1 + 1e-9):
+        raise ValueError(f"{path}: expected 0 <= time_increment <= scan_time / num_beams, got {info.time_increment}")
     if info.num_beams < 1 or info.angle_increment <= 0 or not 0 <= info.range_min < info.range_max:
         raise ValueError(f"{path}: expected num_beams >= 1, angle_increment > 0 and 0 <= range_min < range_max, "
                          f"got {info.num_beams}, {info.angle_increment}, {info.range_min}, {info.range_max}")

@@ -34,11 +34,11 @@ def test_realism_table_states_the_config_defaults() -> None:
     """Each `Config.field` row of docs/realism.md gives that field's default (degrees converted to radians)."""
     import math
 
-    from mobimanip.envs import config
+    from mobimanip.envs import config, localization
 
     rows = ROW.findall((ROOT / "docs" / "realism.md").read_text(encoding="utf-8"))
-    assert len(rows) >= 6
+    assert len(rows) >= 7
     for cls, name, value, unit in rows:
-        default = getattr(getattr(config, cls)(), name)
+        default = getattr((getattr(config, cls, None) or getattr(localization, cls))(), name)
         stated = math.radians(float(value)) if unit == "degree" else float(value)
         assert math.isclose(default, stated, rel_tol=1e-9), f"docs/realism.md gives {cls}.{name} = {value} {unit}"

@@ -368,7 +368,7 @@ class ApproachEnv(MobimanipEnv):
         start, self.goal = self._sample_ends()
         self._geodesic = self._place_clutter(start, self.goal)
         self.robot.set_pose(start)
-        self.sensing.odometry.reset()
+        self.sensing.reset()
         person_clear = PEOPLE_KEEP_CLEAR + self.radius
         self.crowd.reset(self.np_random, keep_clear=[(tuple(start[:2]), person_clear),
                                                      (tuple(self.goal[:2]), person_clear)],

@@ -8,6 +8,7 @@ start samplers ask of the ground-truth collision grid.
 from __future__ import annotations
 
 import math
+from collections import deque
 from collections.abc import Callable
 
 import numpy as np
@@ -36,6 +37,9 @@ BASE_SENSING_KWARGS: dict[str, tuple[str, str]] = {
     "lidar_range_noise": ("lidar", "range_noise_std"),
     "lidar_range_max": ("lidar", "range_max"),
     "lidar_threads": ("lidar", "num_threads"),
+    "lidar_motion_distortion": ("lidar", "motion_distortion"),
+    "lidar_latency": ("lidar", "latency"),
+    "odometry_rate": ("odometry", "rate_hz"),
     "reflector_range_noise": ("reflectors", "range_noise_std"),
     "reflector_bearing_noise": ("reflectors", "bearing_noise_std"),
     "reflector_dropout": ("reflectors", "dropout"),
@@ -44,6 +48,10 @@ BASE_SENSING_KWARGS: dict[str, tuple[str, str]] = {
     "reflector_spurious": ("reflectors", "spurious"),
     "odometry_alphas": ("odometry", "alphas"),
 }
+
+
+#: The largest ``data_age`` reported, s.
+DATA_AGE_MAX = 5.0
 
 
 class BaseSensing:
@@ -74,8 +82,22 @@ class BaseSensing:
             dropout_prob=reflectors.dropout, blackouts=reflectors.blackouts, model=reflectors.model, beams=grid,
             glossy=scenario.glossy if reflectors.spurious else ())
         self.odometry = WheelOdometry(odometry.alphas)
+        self.motion_distortion = lidar.motion_distortion
+        #: Whole scans between a scan's end and its delivery (``LidarConfig.latency``).
+        self.latency_scans = math.ceil(lidar.latency / control_dt - 1e-9)
+        self.odometry_rate = odometry.rate_hz
+        #: Whether observations carry ``data_age`` (a timing effect is on).
+        self.timed = self.latency_scans > 0 or self.odometry_rate > 0
+        self.reset()
         if reflectors.model == "centre":  # the beam model is occluded by the scan's own beams
             self.lidar.set_extra_targets(self.reflector_sensor.targets(float(robot.lidar_offset[2])))
+
+    def reset(self) -> None:
+        """A new episode: odometry restarts at the odom origin; no scan is under way or waiting for delivery."""
+        self.odometry.reset()
+        self._scan_start: tuple[np.ndarray, float] | None = None
+        self._waiting: deque[dict[str, np.ndarray]] = deque(maxlen=self.latency_scans + 1)
+        self._odometry_track: deque[tuple[float, np.ndarray]] = deque(maxlen=64)
 
     def observation_spaces(self, scenario: Scenario) -> tuple[dict[str, spaces.Space], spaces.Box]:
         """The sensor entries of the observation space, and a Box of map-frame poses within the building.
@@ -101,6 +123,8 @@ class BaseSensing:
             "reflector_mask": spaces.MultiBinary(n_ref),
             "odometry": odom_box,
         }
+        if self.timed:
+            entries["data_age"] = spaces.Box(0.0, DATA_AGE_MAX, (2,), np.float32)
         return entries, pose_box
 
     def lidar_info(self) -> LidarInfo:
@@ -108,7 +132,8 @@ class BaseSensing:
         lidar = self.lidar
         return LidarInfo(lidar.num_beams, lidar.angle_min, lidar.angle_increment, lidar.range_min, lidar.range_max,
                          self.control_dt, tuple(float(v) for v in self.robot.lidar_offset), 0.0,
-                         robot_model.LIDAR_LINK)
+                         robot_model.LIDAR_LINK,
+                         self.control_dt / lidar.num_beams if self.motion_distortion else 0.0)
 
     def scan_replay(self, poses: np.ndarray) -> Callable[[], tuple[tuple, tuple, np.ndarray, np.ndarray]]:
         """The inputs of one step's simulator calls for each map-frame base pose of ``poses (k, 3)``, precomputed,
@@ -123,14 +148,44 @@ class BaseSensing:
         return lambda: inputs[next(counter) % len(inputs)]
 
     def observe(self, time: float, rng: np.random.Generator) -> dict[str, np.ndarray]:
-        """One scan and the reflector returns at the robot's current pose, and the odometry pose."""
+        """The scan and reflector returns that reach the policy at episode time ``time`` (s), and the odometry pose.
+
+        With the timing effects of the configs: the scan is taken over the step while the base moved
+        (``motion_distortion``), delivered ``latency_scans`` steps after its rotation ended, and the odometry is
+        that of its latest tick (``rate_hz``); ``data_age`` then gives the ages of both (s), as a driver's time
+        stamps would.
+        """
         pose = self.robot.pose
         origin = self.robot.lidar_origin()
-        ranges, los = self.lidar.scan(origin, pose[2], rng)
+        start = self._scan_start if self.motion_distortion else None
+        ranges, los = self.lidar.scan(origin, pose[2], rng, start)
         returns, mask = self.reflector_sensor.measure(origin[:2], pose[2], origin[2], los, time, rng,
-                                                      self.lidar.true_ranges)
-        return {"lidar": ranges, "reflectors": returns, "reflector_mask": mask,
-                "odometry": self.odometry.pose.astype(np.float32)}
+                                                      self.lidar.true_ranges, start)
+        self._scan_start = (origin.copy(), float(pose[2]))
+        scan = {"lidar": ranges, "reflectors": returns, "reflector_mask": mask}
+        odometry = self.odometry.pose
+        if not self.timed:
+            return {**scan, "odometry": odometry.astype(np.float32)}
+        self._waiting.append(scan)
+        self._odometry_track.append((time, odometry.copy()))
+        tick = math.floor(time * self.odometry_rate + 1e-9) / self.odometry_rate if self.odometry_rate else time
+        scan_age = (len(self._waiting) - 1) * self.control_dt
+        ages = np.array([scan_age, time - tick], np.float32).clip(0.0, DATA_AGE_MAX)
+        delivered = {key: value.copy() for key, value in self._waiting[0].items()}  # it may be handed out again
+        return {**delivered, "odometry": self._odometry_at(tick).astype(np.float32), "data_age": ages}
+
+    def _odometry_at(self, t: float) -> np.ndarray:
+        """The odometry pose at time ``t`` (s), interpolated between the poses of the steps around it (the wheels
+        turn smoothly within a step); before the track starts, its first pose (the robot stood still)."""
+        track = self._odometry_track
+        if t <= track[0][0]:
+            return track[0][1]
+        for i in range(len(track) - 1, 0, -1):  # the tick is nearly always within the latest step
+            (t0, p0), (t1, p1) = track[i - 1], track[i]
+            if t0 <= t <= t1:
+                f = (t - t0) / (t1 - t0) if t1 > t0 else 1.0
+                return np.r_[p0[:2] + f * (p1[:2] - p0[:2]), wrap_angle(p0[2] + f * wrap_angle(p1[2] - p0[2]))]
+        return track[-1][1]
 
 
 def uniform_pose(region: Region, rng: np.random.Generator) -> np.ndarray:

@@ -179,18 +179,26 @@ class LidarConfig:
         range_max: maximum range, m: a beam with no return reads it. Also the reflector returns' range.
         range_noise_std: Gaussian range noise, m (NAV350 contour: about 2 cm).
         num_threads: pybullet ray-cast threads (0 = all cores; use 1 with several envs per core).
+        motion_distortion: each scan is taken over its rotation (one env step) while the base moves, beam ``k``
+            from the pose ``k / num_beams`` of the way; False: all beams from the pose at the step's end.
+        latency: how long after its rotation ends a scan reaches the policy, s; it is delivered at the first step
+            at least that late (a whole number of scans), and the observation gains ``data_age``.
     """
 
     num_beams: int = 1440
     range_max: float = 30.0
     range_noise_std: float = 0.02
     num_threads: int = 0
+    motion_distortion: bool = False
+    latency: float = 0.0
 
     def __post_init__(self) -> None:
         check_integer(self, "num_beams", low=1, high=100_000)
         check_number(self, "range_max", low=0.0, low_open=True, high=1000.0, unit="m")
         check_number(self, "range_noise_std", low=0.0, unit="m")
         check_integer(self, "num_threads", low=0, high=1024)
+        check_flag(self, "motion_distortion")
+        check_number(self, "latency", low=0.0, high=5.0, unit="s")
 
 
 @dataclass(frozen=True)
@@ -258,12 +266,16 @@ class OdometryConfig:
     Attributes:
         alphas: ``(alpha1, alpha2, alpha3, alpha4)`` of the odometry motion model (Probabilistic Robotics,
             Table 5.6), dimensionless: those of a well-calibrated differential drive.
+        rate_hz: odometry's own publishing rate: the policy gets the odometry of the latest tick, up to a tick
+            older than the scan (the observation gains ``data_age``); 0 reads it at each scan's end.
     """
 
     alphas: tuple[float, float, float, float] = (0.001, 0.0005, 0.001, 0.0005)
+    rate_hz: float = 0.0
 
     def __post_init__(self) -> None:
         check_numbers(self, "alphas", 4, low=0.0, what="non-negative numbers (alpha1..alpha4)")
+        check_number(self, "rate_hz", low=0.0, high=10_000.0, unit="Hz")
 
 
 @dataclass(frozen=True)

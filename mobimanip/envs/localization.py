@@ -277,7 +277,7 @@ class LocalizationEnv(MobimanipEnv):
         self._restore()
         start, self.target = self._sample_task()
         self.robot.set_pose(start)
-        self.odometry.reset()
+        self.sensing.reset()
         noise = self.np_random.normal(0.0, 1.0, 3) * self.initial_pose_std
         guess = np.r_[start[:2] + noise[:2], wrap_angle(start[2] + noise[2])]
         box = self.observation_space["initial_pose"]

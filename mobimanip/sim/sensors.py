@@ -72,10 +72,25 @@ class Lidar:
         self._to = np.zeros_like(self._from)
         self._to[self.num_beams:] = targets
 
-    def rays(self, origin_xyz: np.ndarray, yaw: float) -> tuple[np.ndarray, np.ndarray]:
+    def rays(self, origin_xyz: np.ndarray, yaw: float, start: tuple[np.ndarray, float] | None = None
+             ) -> tuple[np.ndarray, np.ndarray]:
         """World-frame ray endpoints ``(from, to)``, shape ``(num_beams + m, 3)``, for a sensor at
-        ``origin_xyz`` with heading ``yaw``: the beams, then the rays to the extra targets."""
+        ``origin_xyz`` with heading ``yaw``: the beams, then the rays to the extra targets.
+
+        With ``start`` (the sensor's origin and heading when the scan began) the beams are cast over the scan's
+        rotation while the sensor moves: beam ``k`` from the pose ``k / num_beams`` of the way from ``start`` to the
+        end pose (motion distortion; :meth:`beam_poses`).
+        """
         n = self.num_beams
+        if start is not None:
+            origins, yaws = self.beam_poses(start, origin_xyz, yaw)
+            self._from[:n] = origins
+            self._from[n:] = origin_xyz
+            angles = yaws + self.angles
+            self._to[:n, 0] = origins[:, 0] + self.range_max * np.cos(angles)
+            self._to[:n, 1] = origins[:, 1] + self.range_max * np.sin(angles)
+            self._to[:n, 2] = origins[:, 2]
+            return self._from, self._to
         c, s = math.cos(yaw), math.sin(yaw)
         self._from[:] = origin_xyz
         np.matmul(self._reach, np.array([[c, s], [-s, c]]), out=self._to_xy)
@@ -84,14 +99,26 @@ class Lidar:
         self._to[:n, 2] = origin_xyz[2]
         return self._from, self._to
 
-    def scan(self, origin_xyz: np.ndarray, yaw: float, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-        """One scan.
+    def beam_poses(self, start: tuple[np.ndarray, float], origin_xyz: np.ndarray, yaw: float
+                   ) -> tuple[np.ndarray, np.ndarray]:
+        """Where each beam of a scan is cast from while the sensor moves from ``start`` (origin, heading) to
+        ``(origin_xyz, yaw)`` over the scan: ``(origins (num_beams, 3) m, headings (num_beams,) rad)``, beam ``k``
+        at ``k / num_beams`` of the way (the rotation's beams are evenly spread over the scan period)."""
+        start_origin, start_yaw = np.asarray(start[0], float), float(start[1])
+        fraction = np.arange(self.num_beams) / self.num_beams
+        origins = start_origin + fraction[:, None] * (np.asarray(origin_xyz, float) - start_origin)
+        return origins, start_yaw + fraction * wrap_angle(yaw - start_yaw)
+
+    def scan(self, origin_xyz: np.ndarray, yaw: float, rng: np.random.Generator,
+             start: tuple[np.ndarray, float] | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """One scan, ending at ``(origin_xyz, yaw)``; with ``start``, cast while the sensor moved from there
+        (:meth:`rays`).
 
         Returns:
             ``(ranges (num_beams,) float32 metres, extra_distances (m,) metres)``: the noisy contour
             ranges, and the noiseless distance to the first hit along each extra ray (``inf`` if none).
         """
-        ray_from, ray_to = self.rays(origin_xyz, yaw)
+        ray_from, ray_to = self.rays(origin_xyz, yaw, start)
         fraction = self.sim.ray_test_batch(ray_from, ray_to, RAY_GROUP, self.num_threads)
         n = self.num_beams
         true_ranges = fraction[:n] * self.range_max
@@ -213,9 +240,21 @@ class ReflectorSensor:
         """World points ``(n, 3)`` that the line-of-sight rays aim at (post centres at scan height)."""
         return np.c_[self.positions, np.full(len(self.positions), scan_height)]
 
+    def _sweep_poses(self, start: tuple[np.ndarray, float], origin_xy: np.ndarray, yaw: float, bearing: np.ndarray
+                     ) -> tuple[np.ndarray, np.ndarray]:
+        """The sensor's ``(origins (n, 2), headings (n,))`` when a scan that ran from ``start`` to ``(origin_xy,
+        yaw)`` swept each post, from the posts' ``bearing`` (rad, scanner frame) at the end; as
+        :meth:`Lidar.beam_poses` places the beams."""
+        if self.beams is None:
+            raise ValueError("a scan taken while moving needs the scanner's beam grid (beams=BeamGrid(...))")
+        fraction = np.mod(bearing - self.beams.angle_min, 2 * math.pi) / (2 * math.pi)
+        start_xy, start_yaw = np.asarray(start[0], float)[:2], float(start[1])
+        origins = start_xy + fraction[:, None] * (np.asarray(origin_xy, float)[:2] - start_xy)
+        return origins, start_yaw + fraction * wrap_angle(yaw - start_yaw)
+
     def measure(self, origin_xy: np.ndarray, yaw: float, scan_height: float, los_distances: np.ndarray,
-                time: float, rng: np.random.Generator, contour_ranges: np.ndarray | None = None
-                ) -> tuple[np.ndarray, np.ndarray]:
+                time: float, rng: np.random.Generator, contour_ranges: np.ndarray | None = None,
+                start: tuple[np.ndarray, float] | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Reflector returns for a sensor at ``origin_xy`` (map frame) with heading ``yaw``.
 
         Args:
@@ -224,16 +263,25 @@ class ReflectorSensor:
             time: episode time in seconds (for blackouts).
             contour_ranges: ``(num_beams,)`` the scan's noiseless ranges (:attr:`Lidar.true_ranges`), which
                 occlude the posts' beams (``"beams"``; required there).
+            start: the sensor's ``(origin_xy, yaw)`` when the scan began, for a scan taken while it moved: each
+                post is then seen from where the sensor was when its beams swept it (needs ``beams``' grid).
 
         Returns:
             ``(returns (max_returns, 2) float32 [range m, bearing rad], mask (max_returns,) int8)``.
         """
         delta = self.positions - origin_xy
+        bearing = np.arctan2(delta[:, 1], delta[:, 0]) - yaw
+        if self.model == "centre":  # the rays to the post centres are cast from the end pose
+            in_sight = los_distances >= np.hypot(delta[:, 0], delta[:, 1]) - self.radius - 0.01
+        if start is not None:  # seen from the pose at the time the rotation passed each post
+            for _ in range(2):  # the time from the bearing, the bearing from the pose then: twice is within 0.3 mrad
+                origins, yaws = self._sweep_poses(start, origin_xy, yaw, bearing)
+                delta = self.positions - origins
+                bearing = np.arctan2(delta[:, 1], delta[:, 0]) - yaws
         dist = np.hypot(delta[:, 0], delta[:, 1])
         visible = (dist >= self.range_min) & (dist <= self.range_max) & (scan_height <= self.height)
-        bearing = np.arctan2(delta[:, 1], delta[:, 0]) - yaw
         if self.model == "centre":
-            visible &= los_distances >= dist - self.radius - 0.01
+            visible &= in_sight
         else:
             if contour_ranges is None:
                 raise ValueError("model='beams' measures from the scan's ranges: pass contour_ranges")
