@@ -368,6 +368,8 @@ class ApproachEnv(MobimanipEnv):
         start, self.goal = self._sample_ends()
         self._geodesic = self._place_clutter(start, self.goal)
         self.robot.set_pose(start)
+        self.robot.calibrate_wheels(self.np_random, self.config.base.wheel_radius_std,
+                                    self.config.base.wheel_separation_std)
         self.sensing.reset()
         person_clear = PEOPLE_KEEP_CLEAR + self.radius
         self.crowd.reset(self.np_random, keep_clear=[(tuple(start[:2]), person_clear),
@@ -392,6 +394,7 @@ class ApproachEnv(MobimanipEnv):
         command = validate_action(action, self.action_space)
         dt = self.control_dt
         before = self.robot.pose.copy()
+        encoder_before = self.robot.encoder_pose
         self.robot.drive(command, dt, self.np_random)
         footprint = self.robot.footprint()
         if points_in_obstacle(self._episode_grid, footprint):
@@ -399,11 +402,11 @@ class ApproachEnv(MobimanipEnv):
         elif self.crowd.touches(footprint):
             self._collision = "person"
         if self._collision != "none":  # the bumper stops the robot where it touched
-            self.robot.set_pose(before)
+            self.robot.bump_back(before)
             footprint = self.robot.footprint()
         pose = self.robot.pose
         self.path_length += math.hypot(pose[0] - before[0], pose[1] - before[1])
-        self.sensing.odometry.update(before, pose, self.np_random)
+        self.sensing.odometry.update(encoder_before, self.robot.encoder_pose, self.np_random)
         speed = float(self.robot.twist[0])
         self.crowd.step(dt, self.np_random, pose[:2], (speed * math.cos(pose[2]), speed * math.sin(pose[2])),
                         self.radius)

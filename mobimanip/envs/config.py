@@ -146,6 +146,11 @@ class BaseConfig:
         max_angular_accel: rad/s^2.
         slip_std: relative wheel-slip noise ``(linear, angular)`` of the kinematic model: the executed twist
             is the commanded one times ``1 + N(0, slip_std)``.
+        motor_delay: ``"wheels"``: dead time from a command to the wheel motors acting on it, s.
+        motor_time_constant: ``"wheels"``: the wheel-speed loops' first-order time constant, s.
+        wheel_radius_std: ``"wheels"``: relative error of each wheel's true radius against the nominal one, drawn
+            per episode (left and right independently).
+        wheel_separation_std: ``"wheels"``: relative error of the true track, drawn per episode.
     """
 
     model: str = "kinematic"
@@ -154,6 +159,10 @@ class BaseConfig:
     max_linear_accel: float = 1.0
     max_angular_accel: float = 2.5
     slip_std: tuple[float, float] = (0.01, 0.01)
+    motor_delay: float = 0.02
+    motor_time_constant: float = 0.05
+    wheel_radius_std: float = 0.002
+    wheel_separation_std: float = 0.01
 
     def __post_init__(self) -> None:
         check_choice(self, "model", BASE_MODELS)
@@ -162,12 +171,17 @@ class BaseConfig:
         check_number(self, "max_linear_accel", low=0.0, low_open=True, unit="m/s^2")
         check_number(self, "max_angular_accel", low=0.0, low_open=True, unit="rad/s^2")
         check_numbers(self, "slip_std", 2, low=0.0, what="non-negative numbers (linear, angular)")
+        check_number(self, "motor_delay", low=0.0, high=1.0, unit="s")
+        check_number(self, "motor_time_constant", low=0.0, high=5.0, unit="s")
+        check_number(self, "wheel_radius_std", low=0.0, high=0.1)
+        check_number(self, "wheel_separation_std", low=0.0, high=0.1)
 
     def robot_kwargs(self) -> dict[str, Any]:
         """The :class:`~mobimanip.sim.robot.MobileManipulator` keyword arguments, by name."""
         return {"base_model": self.model, "max_linear_speed": self.max_linear_speed,
                 "max_angular_speed": self.max_angular_speed, "max_linear_accel": self.max_linear_accel,
-                "max_angular_accel": self.max_angular_accel, "slip_std": self.slip_std}
+                "max_angular_accel": self.max_angular_accel, "slip_std": self.slip_std,
+                "motor_delay": self.motor_delay, "motor_time_constant": self.motor_time_constant}
 
 
 @dataclass(frozen=True)

@@ -277,6 +277,8 @@ class LocalizationEnv(MobimanipEnv):
         self._restore()
         start, self.target = self._sample_task()
         self.robot.set_pose(start)
+        self.robot.calibrate_wheels(self.np_random, self.config.base.wheel_radius_std,
+                                    self.config.base.wheel_separation_std)
         self.sensing.reset()
         noise = self.np_random.normal(0.0, 1.0, 3) * self.initial_pose_std
         guess = np.r_[start[:2] + noise[:2], wrap_angle(start[2] + noise[2])]
@@ -292,12 +294,13 @@ class LocalizationEnv(MobimanipEnv):
     def step(self, action: Any) -> tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
         command = validate_action(action, self.action_space)
         before = self.robot.pose.copy()
+        encoder_before = self.robot.encoder_pose
         err_before = self._last_errors
         self.robot.drive(command, self.control_dt, self.np_random)
         collided = self.world.footprint_collides(self.robot.footprint())
         if collided:  # the bumper stops the robot where it touched
-            self.robot.set_pose(before)
-        self.odometry.update(before, self.robot.pose, self.np_random)
+            self.robot.bump_back(before)
+        self.odometry.update(encoder_before, self.robot.encoder_pose, self.np_random)
         self.time += self.control_dt
         if self.kidnap is not None and self.time - self.control_dt < self.kidnap[0] <= self.time:
             self.robot.set_pose(self.kidnap[1:])  # carried away: the wheels (odometry) see nothing

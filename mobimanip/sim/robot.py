@@ -5,6 +5,9 @@ Two base models (kwarg ``base_model``):
 * ``"kinematic"`` (default for navigation): unicycle integration of the commanded twist under
   acceleration limits, with multiplicative wheel-slip noise; the base is placed, not simulated. Fast.
 * ``"dynamic"``: wheel velocity motors in the physics at 240 Hz; contact, friction and inertia decide.
+* ``"wheels"``: the drive as its wheels make it move (:mod:`mobimanip.sim.drive`): motor delay and lag, true wheel
+  radii and track that differ from the nominal ones the controller and the odometry use; placed like the kinematic
+  base, at a few per cent of the dynamic model's cost.
 
 Poses are ``(x, y, theta)`` of ``base_link`` in the map frame (metres, radians).
 """
@@ -19,6 +22,10 @@ import numpy as np
 from mobimanip import robot_model
 from mobimanip.geometry import quaternion_to_matrix, unicycle_step, yaw_from_quaternion, yaw_quaternion
 from mobimanip.sim.client import ALL_GROUPS, ROBOT_GROUP, SimClient
+from mobimanip.sim.drive import WheelDrive, WheelGeometry
+
+#: The wheels the drive controller and the odometry assume (the URDF's).
+NOMINAL_WHEELS = WheelGeometry(robot_model.WHEEL_RADIUS, robot_model.WHEEL_RADIUS, robot_model.WHEEL_SEPARATION)
 
 #: Arm configuration used while driving (radians): folded over the chassis, camera looking ahead.
 ARM_STOW = (0.0, -2.0, 2.2, -1.77, -1.5708, 0.0)
@@ -31,7 +38,7 @@ ARM_DESK_VIEW = (2.702, -1.992, 2.4, -2.201, -1.467, -1.999)
 #: 27 degrees down (the gripper then reaches 0.2 m beyond the chassis: not a driving pose).
 ARM_LOOK_AHEAD = (2.282, -2.39, 2.766, -2.864, -0.826, -2.05)
 
-BASE_MODELS = ("kinematic", "dynamic")
+BASE_MODELS = ("kinematic", "dynamic", "wheels")
 
 #: Torque limit of each drive-wheel motor in the dynamic base model, N m.
 WHEEL_TORQUE = 60.0
@@ -67,11 +74,14 @@ class MobileManipulator:
         slip_std: ``(linear, angular)`` relative standard deviation of wheel slip per step (kinematic
             model): the executed twist is the commanded one times ``1 + N(0, slip_std)``.
         arm_stow: arm joint positions while driving, radians.
+        motor_delay: ``"wheels"``: dead time from a command to the wheel motors acting on it, s.
+        motor_time_constant: ``"wheels"``: the wheel-speed loops' time constant, s.
     """
 
     def __init__(self, sim: SimClient, base_model: str = "kinematic", max_linear_speed: float = 0.5,
                  max_angular_speed: float = 1.0, max_linear_accel: float = 1.0, max_angular_accel: float = 2.5,
-                 slip_std: Sequence[float] = (0.01, 0.01), arm_stow: Sequence[float] = ARM_STOW) -> None:
+                 slip_std: Sequence[float] = (0.01, 0.01), arm_stow: Sequence[float] = ARM_STOW,
+                 motor_delay: float = 0.0, motor_time_constant: float = 0.0) -> None:
         if base_model not in BASE_MODELS:
             raise ValueError(f"base_model must be one of {BASE_MODELS}, got {base_model!r}")
         for name, value in (("max_linear_speed", max_linear_speed), ("max_angular_speed", max_angular_speed),
@@ -106,6 +116,10 @@ class MobileManipulator:
         self._footprint = self._rectangle_outline(length, width, spacing=0.04)
         self.pose = np.zeros(3)
         self.twist = np.zeros(2)
+        self._command = np.zeros(2)  # the controller's ramped twist command (m/s, rad/s)
+        self._encoder_before = np.zeros(3)
+        self.wheel_drive = WheelDrive(NOMINAL_WHEELS, motor_delay, motor_time_constant) \
+            if base_model == "wheels" else None
         # Motors off for every joint: the kinematic model resets joint states directly.
         sim.velocity_control("robot", self.wheel_joints + self.arm_joints + self.finger_joints,
                              [0.0] * 10, [0.0] * 10)
@@ -124,11 +138,38 @@ class MobileManipulator:
         """Place the base at ``(x, y, theta)`` (map frame) at rest."""
         self.pose = np.asarray(pose, dtype=float).copy()
         self.twist = np.zeros(2)
+        self._command = np.zeros(2)
+        if self.wheel_drive is not None:
+            self.wheel_drive.place(self.pose)
         self.sim.set_base_pose("robot", (self.pose[0], self.pose[1], 0.0), yaw_quaternion(self.pose[2]))
         if self.base_model == "dynamic":
             self.sim.set_base_velocity("robot", (0, 0, 0), (0, 0, 0))
             self.sim.reset_joints("robot", self.wheel_joints, [0.0, 0.0])
             self.sim.velocity_control("robot", self.wheel_joints, [0.0, 0.0], [WHEEL_TORQUE] * 2)  # brakes on
+
+    def bump_back(self, pose: Sequence[float]) -> None:
+        """The bumper stopped the base during the last :meth:`drive`: put it back at ``pose`` (map frame) at rest,
+        the odometry's encoder pose where it was before that step (the wheels' turning is undone with it)."""
+        encoder_before = self._encoder_before.copy()
+        self.set_pose(pose)
+        if self.wheel_drive is not None:
+            self.wheel_drive.bump_back(self.pose, encoder_before)
+
+    @property
+    def encoder_pose(self) -> np.ndarray:
+        """Where the wheel encoders, integrated with the nominal geometry, put the base (``"wheels"``: in the frame
+        of its last placement; the other models: the true pose, which their odometry perturbs)."""
+        return self.wheel_drive.encoder_pose.copy() if self.wheel_drive is not None else self.pose.copy()
+
+    def calibrate_wheels(self, rng: np.random.Generator, radius_std: float, separation_std: float) -> None:
+        """Draw the true wheel radii and track of ``"wheels"`` about the nominal ones: each a relative error
+        ``N(0, std)``, left and right radius independently (an episode's base; nothing for the other models)."""
+        if self.wheel_drive is None:
+            return
+        e_left, e_right, e_track = rng.normal(0.0, 1.0, 3) * (radius_std, radius_std, separation_std)
+        n = NOMINAL_WHEELS
+        self.wheel_drive.calibrate(WheelGeometry(n.left_radius * (1 + e_left), n.right_radius * (1 + e_right),
+                                                 n.separation * (1 + e_track)))
 
     def park(self) -> None:
         """Lock the base where it stands (dynamic model): brakes on and a stand, so it neither rolls nor tips."""
@@ -154,12 +195,13 @@ class MobileManipulator:
         else gave the base (a weld that the caller moves); unlike :meth:`set_pose`, nothing moves in the simulator."""
         self.pose = np.asarray(pose, dtype=float).copy()
         self.twist = np.asarray(twist, dtype=float).copy()
+        self._command = self.twist
 
     def limit_twist(self, command: np.ndarray, dt: float) -> np.ndarray:
         """The twist ``(v m/s, omega rad/s)`` executed after ``dt`` seconds towards ``command``: the command
         clipped to the speed limits, reached from the current twist under the acceleration limits."""
         # Scalar arithmetic (the same IEEE operations as numpy's clip, at a fifth of the cost per step).
-        v0, w0 = float(self.twist[0]), float(self.twist[1])
+        v0, w0 = float(self._command[0]), float(self._command[1])
         v = min(max(float(command[0]), -self.max_linear_speed), self.max_linear_speed)
         w = min(max(float(command[1]), -self.max_angular_speed), self.max_angular_speed)
         dv, dw = self.max_linear_accel * dt, self.max_angular_accel * dt
@@ -170,7 +212,15 @@ class MobileManipulator:
 
         The command is clipped to the speed limits and ramped under the acceleration limits.
         """
-        self.twist = self.limit_twist(np.asarray(command, dtype=float), dt)
+        self._encoder_before = self.encoder_pose
+        self._command = self.limit_twist(np.asarray(command, dtype=float), dt)
+        if self.base_model == "wheels":
+            self.pose = self.wheel_drive.step((float(self._command[0]), float(self._command[1])), dt)
+            self.twist = self.wheel_drive.twist.copy()
+            x, y, th = self.pose
+            self.sim.set_base_pose("robot", (x, y, 0.0), yaw_quaternion(th))
+            return self.pose.copy()
+        self.twist = self._command
         if self.base_model == "kinematic":
             v, w = self.twist
             if self.slip_std[0] or self.slip_std[1]:
