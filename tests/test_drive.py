@@ -101,7 +101,7 @@ def odometry_in_map(observations: list[dict], infos: list[dict]) -> np.ndarray:
 
 
 def test_wheels_env_odometry_is_exact_with_true_geometry_and_drifts_with_calibration_errors():
-    env, observations, infos = drive_env(3, wheel_radius_std=0.0, wheel_separation_std=0.0)
+    _, observations, infos = drive_env(3, wheel_radius_std=0.0, wheel_separation_std=0.0)
     truth = np.array([i["true_pose"] for i in infos], float)
     odometry = odometry_in_map(observations, infos)
     np.testing.assert_allclose(odometry[:, :2], truth[:, :2], atol=1e-4)  # float32 observations
@@ -109,7 +109,7 @@ def test_wheels_env_odometry_is_exact_with_true_geometry_and_drifts_with_calibra
     assert np.hypot(*(truth[-1, :2] - truth[0, :2])) > 1.3  # 5 s at 0.3 m/s on an arc: a 1.42 m chord
     drifts = []
     for seed in range(4):
-        env, observations, infos = drive_env(seed, wheel_separation_std=0.02)
+        _, observations, infos = drive_env(seed, wheel_separation_std=0.02)
         truth = np.array([i["true_pose"] for i in infos], float)
         drifts.append(abs(float(wrap_angle(odometry_in_map(observations, infos)[-1, 2] - truth[-1, 2]))))
     assert max(drifts) > math.radians(0.5)  # a 2 % track error over a quarter turn and more
