@@ -318,16 +318,22 @@ class DetectionConfig:
         miss_prob: probability that a visible target is not detected in a frame.
         contrast_scale: faint targets are missed more: the recall falls as ``1 - exp(-CNR / scale)`` with the
             target's contrast-to-noise ratio (0 turns it off).
+        latency: from the frame's exposure to its detection reaching the policy, s (exposure, transfer and the
+            detector's inference). The frame is taken at the physics substep nearest that long before the step
+            that delivers it; 0 takes it at the end of the step it is delivered with. The camera's images
+            (``obs_mode="rgbd"``) arrive as late.
     """
 
     jitter_px: float = 1.5
     miss_prob: float = 0.05
     contrast_scale: float = 3.0
+    latency: float = 0.0
 
     def __post_init__(self) -> None:
         check_number(self, "jitter_px", low=0.0, unit="px")
         check_number(self, "miss_prob", low=0.0, high=1.0)
         check_number(self, "contrast_scale", low=0.0)
+        check_number(self, "latency", low=0.0, high=2.0, unit="s")
 
 
 @dataclass(frozen=True)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -146,6 +147,7 @@ KWARGS = KwargTable("TrackGraspEnv", TrackGraspConfig, {
     "detection_jitter_px": ("detection", "jitter_px"),
     "detection_miss_prob": ("detection", "miss_prob"),
     "detection_contrast_scale": ("detection", "contrast_scale"),
+    "detection_latency": ("detection", "latency"),
     "max_tcp_speed": ("arm", "max_tcp_speed"),
     "max_tcp_angular_speed": ("arm", "max_tcp_angular_speed"),
     "max_joint_speed": ("arm", "max_joint_speed"),
@@ -270,6 +272,12 @@ class TrackGraspEnv(MobimanipEnv):
         self.lift_height, self.hold_time = task.lift_height, task.hold_time
         self.jitter_px, self.miss_prob = detection.jitter_px, detection.miss_prob
         self.contrast_scale = detection.contrast_scale
+        # A frame reaches the policy ``latency`` after it is taken: delivered ``frame_delay_steps`` steps after the
+        # one it is taken in, at ``frame_substep`` (None: at the step's end, after the physics, as without latency).
+        substeps_late = round(detection.latency / self.sim.time_step)
+        self.frame_delay_steps, late_in_step = divmod(substeps_late, self.substeps)
+        self.frame_substep = None if late_in_step == 0 else self.substeps - 1 - late_in_step
+        self.detection_latency = substeps_late * self.sim.time_step
         self.camera = WristCamera(self.sim, *config.camera.size, lighting=config.camera.lighting)
         desk = self.scenario.desk
         self.desk_top = desk.size[2]
@@ -384,6 +392,9 @@ class TrackGraspEnv(MobimanipEnv):
         self._held = 0.0
         self._grasped = False
         self._released = False
+        self._frames: deque[dict[str, np.ndarray]] = deque(maxlen=self.frame_delay_steps + 1)
+        if self.frame_substep is not None and self.obs_mode != "state":
+            self._frames.append(self._perceive())  # the frame of the episode's start stands in for older ones
         obs = self._observe()
         return obs, self._info(False)
 
@@ -405,6 +416,8 @@ class TrackGraspEnv(MobimanipEnv):
             self.robot.advance_arm_servo(dt)
             self._before_physics_step(dt)
             self.sim.step()
+            if k == self.frame_substep:  # after the substep's physics, as the end-of-step frame is taken
+                self._frames.append(self._perceive())
             if (k + 1) % CONTACT_CHECK_EVERY == 0 or k == self.substeps - 1:
                 left, right = self.robot.finger_contacts(self.target_name)
                 self._grasped = left > 0 and right > 0
@@ -441,15 +454,24 @@ class TrackGraspEnv(MobimanipEnv):
         if self.obs_mode == "state":
             obs["target_cam"] = self._target_cam_observation()
             return obs
+        if self.frame_substep is None:
+            self._frames.append(self._perceive(position, rotation))
+        # the frame taken frame_delay_steps steps ago (at the start of an episode, the first one)
+        return {**obs, **{key: value.copy() for key, value in self._frames[0].items()}}
+
+    def _perceive(self, position: np.ndarray | None = None, rotation: np.ndarray | None = None
+                  ) -> dict[str, np.ndarray]:
+        """What the camera and the detector make of the scene now: ``detection``, or ``rgb`` and ``depth``."""
+        if position is None or rotation is None:
+            position, rotation = self.robot.camera_pose()
         frame = self.camera.capture(position, rotation, self.np_random, segmentation=self.obs_mode == "detection")
         if self.obs_mode == "detection":
-            obs["detection"] = detect_from_mask(frame, self.sim.bodies[self.target_name], self.np_random,
-                                                self.jitter_px, self.miss_prob, contrast_scale=self.contrast_scale,
-                                                noise_std=LIGHTING[self.camera.lighting]["noise_std"]).astype(np.float32)
-        else:
-            obs["rgb"] = frame.rgb
-            obs["depth"] = np.clip(frame.depth, 0.0, space["depth"].high.max())[..., None]
-        return obs
+            detection = detect_from_mask(frame, self.sim.bodies[self.target_name], self.np_random, self.jitter_px,
+                                         self.miss_prob, contrast_scale=self.contrast_scale,
+                                         noise_std=LIGHTING[self.camera.lighting]["noise_std"])
+            return {"detection": detection.astype(np.float32)}
+        depth = np.clip(frame.depth, 0.0, self._sensor_space["depth"].high.max())[..., None]
+        return {"rgb": frame.rgb, "depth": depth}
 
     def _target_cam_observation(self) -> np.ndarray:
         return np.clip(self._target_cam, -TARGET_CAM_RANGE, TARGET_CAM_RANGE).astype(np.float32)
