@@ -310,6 +310,43 @@ class CameraConfig:
 
 
 @dataclass(frozen=True)
+class CalibrationConfig:
+    """How far the camera calibration handed to policies (``camera_info``, and the hand-eye pose in the URDF) is
+    from the camera the simulator renders with. The errors are drawn once per env from ``seed``, as one robot's
+    calibration is: relative focal length errors ``N(0, focal_std)`` (x and y), principal point errors
+    ``N(0, principal_point_std)`` px (for a 640 px wide image, scaled to the configured width), and the camera's
+    mounting in the flange frame off by ``N(0, hand_eye_position_std)`` m and ``N(0, hand_eye_rotation_std)`` rad
+    per axis. All zero: policies get the simulator's own calibration.
+
+    Attributes:
+        seed: draws the errors.
+        focal_std: dimensionless.
+        principal_point_std: px at 640 px width.
+        hand_eye_position_std: m.
+        hand_eye_rotation_std: rad.
+    """
+
+    seed: int = 0
+    focal_std: float = 0.0
+    principal_point_std: float = 0.0
+    hand_eye_position_std: float = 0.0
+    hand_eye_rotation_std: float = 0.0
+
+    def __post_init__(self) -> None:
+        check_integer(self, "seed", low=0, high=2**63 - 1)
+        check_number(self, "focal_std", low=0.0, high=0.2)
+        check_number(self, "principal_point_std", low=0.0, high=100.0, unit="px")
+        check_number(self, "hand_eye_position_std", low=0.0, high=0.1, unit="m")
+        check_number(self, "hand_eye_rotation_std", low=0.0, high=0.5, unit="rad")
+
+    @property
+    def exact(self) -> bool:
+        """Whether policies get the simulator's own calibration."""
+        return not (self.focal_std or self.principal_point_std or self.hand_eye_position_std
+                    or self.hand_eye_rotation_std)
+
+
+@dataclass(frozen=True)
 class DetectionConfig:
     """The detector's noise (see :func:`~mobimanip.sim.sensors.detect_from_mask`).
 

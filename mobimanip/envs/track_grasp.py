@@ -15,8 +15,10 @@ from gymnasium import spaces
 from mobimanip import robot_model
 from mobimanip.camera_info import CameraInfo, write_camera_info
 from mobimanip.envs.base import MobimanipEnv, validate_action
+from mobimanip.envs.calibration import draw_calibration, write_believed_urdf
 from mobimanip.envs.config import (
     BaseConfig,
+    CalibrationConfig,
     CameraConfig,
     DetectionConfig,
     KwargTable,
@@ -130,6 +132,7 @@ class TrackGraspConfig:
     arm: ArmControlConfig = field(default_factory=ArmControlConfig)
     camera: CameraConfig = field(default_factory=CameraConfig)
     detection: DetectionConfig = field(default_factory=DetectionConfig)
+    calibration: CalibrationConfig = field(default_factory=CalibrationConfig)
     render: RenderConfig = field(default_factory=lambda: RenderConfig(camera=DESK_CAMERA))
 
 
@@ -148,6 +151,11 @@ KWARGS = KwargTable("TrackGraspEnv", TrackGraspConfig, {
     "detection_miss_prob": ("detection", "miss_prob"),
     "detection_contrast_scale": ("detection", "contrast_scale"),
     "detection_latency": ("detection", "latency"),
+    "calibration_seed": ("calibration", "seed"),
+    "calibration_focal_std": ("calibration", "focal_std"),
+    "calibration_principal_point_std": ("calibration", "principal_point_std"),
+    "calibration_hand_eye_position_std": ("calibration", "hand_eye_position_std"),
+    "calibration_hand_eye_rotation_std": ("calibration", "hand_eye_rotation_std"),
     "max_tcp_speed": ("arm", "max_tcp_speed"),
     "max_tcp_angular_speed": ("arm", "max_tcp_angular_speed"),
     "max_joint_speed": ("arm", "max_joint_speed"),
@@ -272,6 +280,7 @@ class TrackGraspEnv(MobimanipEnv):
         self.lift_height, self.hold_time = task.lift_height, task.hold_time
         self.jitter_px, self.miss_prob = detection.jitter_px, detection.miss_prob
         self.contrast_scale = detection.contrast_scale
+        self.calibration = config.calibration
         # A frame reaches the policy ``latency`` after it is taken: delivered ``frame_delay_steps`` steps after the
         # one it is taken in, at ``frame_substep`` (None: at the step's end, after the physics, as without latency).
         substeps_late = round(detection.latency / self.sim.time_step)
@@ -326,13 +335,25 @@ class TrackGraspEnv(MobimanipEnv):
         self.time = 0.0
 
     def prior_knowledge(self) -> dict[str, Path]:
-        """The base class's files plus ``camera_info``: the wrist camera's ROS camera_info YAML."""
+        """The base class's files plus ``camera_info``: the wrist camera's ROS camera_info YAML.
+
+        With a calibration error (``calibration``), ``camera_info`` holds the believed intrinsics and
+        ``robot_urdf`` is a copy of the robot's URDF with the believed camera mounting
+        (:mod:`mobimanip.envs.calibration`); the simulator renders with the true camera.
+        """
         files = super().prior_knowledge()
         path = self._files_dir() / "wrist_camera_info.yaml"
+        believed = None if self.calibration.exact else draw_calibration(self.camera.K, self.camera.width,
+                                                                           self.calibration)
         if not path.is_file():
-            write_camera_info(CameraInfo(self.camera.width, self.camera.height, self.camera.K, robot_model.CAMERA_LINK),
-                              path)
+            K = self.camera.K if believed is None else believed.K
+            write_camera_info(CameraInfo(self.camera.width, self.camera.height, K, robot_model.CAMERA_LINK), path)
         files["camera_info"] = path
+        if believed is not None:
+            urdf = self._files_dir() / "robot_believed.urdf"
+            if not urdf.is_file():
+                write_believed_urdf(files["robot_urdf"], urdf, believed.optical_error)
+            files["robot_urdf"] = urdf
         return files
 
     # -- target motion ------------------------------------------------------------------------
