@@ -18,6 +18,7 @@ from mobimanip.envs.config import (
     KwargTable,
     LidarConfig,
     OdometryConfig,
+    PeopleConfig,
     ReflectorSensorConfig,
     RenderConfig,
     check_integer,
@@ -29,7 +30,7 @@ from mobimanip.envs.config import (
 from mobimanip.lidar_info import LidarInfo, write_lidar_info
 from mobimanip.maps.geodesic import GeodesicField, GeodesicMap, polyline_length
 from mobimanip.sim.clutter import Clutter
-from mobimanip.sim.crowd import Crowd
+from mobimanip.sim.crowd import PEOPLE_KEEP_CLEAR, Crowd
 from mobimanip.sim.scenario import Box, Region
 from mobimanip.sim.world import points_in_obstacle, rasterize, with_boxes
 
@@ -38,8 +39,6 @@ TURN_MARGIN = 0.10
 #: The geodesic distance's grid keeps the chassis' circumscribed radius plus this from the obstacles, metres;
 #: its straight legs keep the radius (as the navigator's global planner: one cell diagonal and some slack).
 GEODESIC_MARGIN = 0.10
-#: Distance that a person is placed from the robot's start and goal at reset, metres (beyond its own radius).
-PEOPLE_KEEP_CLEAR = 1.0
 
 
 @dataclass(frozen=True)
@@ -97,25 +96,6 @@ class ApproachTaskConfig:
         check_number(self, "time_limit_margin", low=0.0, high=3600.0, unit="s")
         for name in ("progress_weight", "collision_penalty", "success_bonus"):
             check_number(self, name, low=0.0, high=1e6)
-
-
-@dataclass(frozen=True)
-class PeopleConfig:
-    """The passers-by (see :class:`~mobimanip.sim.crowd.Crowd`).
-
-    Attributes:
-        count: how many people walk about.
-        speed_range: ``(min, max)`` preferred walking speed, m/s (0.8-1.4 m/s: normal indoor walking).
-    """
-
-    count: int = 3
-    speed_range: tuple[float, float] = (0.8, 1.4)
-
-    def __post_init__(self) -> None:
-        check_integer(self, "count", low=0, high=50)
-        check_numbers(self, "speed_range", 2, low=0.0, what="numbers (min, max) with 0 < min <= max", unit="m/s")
-        if not 0.0 < self.speed_range[0] <= self.speed_range[1] <= 3.0:
-            fail(self, "speed_range", "(min, max) with 0 < min <= max <= 3 (m/s)")
 
 
 @dataclass(frozen=True)
@@ -222,7 +202,8 @@ class ApproachEnv(MobimanipEnv):
     name onto the fields of :class:`ApproachConfig`'s parts: :class:`ApproachTaskConfig` (``task``),
     :class:`~mobimanip.envs.config.BaseConfig` (``base``), :class:`~mobimanip.envs.config.LidarConfig` (``lidar``;
     360 beams by default), :class:`~mobimanip.envs.config.ReflectorSensorConfig` (``reflectors``),
-    :class:`~mobimanip.envs.config.OdometryConfig` (``odometry``), :class:`PeopleConfig` (``people``),
+    :class:`~mobimanip.envs.config.OdometryConfig` (``odometry``), :class:`~mobimanip.envs.config.PeopleConfig`
+    (``people``),
     :class:`ClutterConfig` (``clutter``) and :class:`~mobimanip.envs.config.RenderConfig` (``render``). An
     unknown keyword raises ``ValueError``.
 

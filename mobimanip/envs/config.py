@@ -293,6 +293,25 @@ class OdometryConfig:
 
 
 @dataclass(frozen=True)
+class PeopleConfig:
+    """The passers-by (see :class:`~mobimanip.sim.crowd.Crowd`).
+
+    Attributes:
+        count: how many people walk about (Approach-v0: 3; Localization-v0: none).
+        speed_range: ``(min, max)`` preferred walking speed, m/s (0.8-1.4 m/s: normal indoor walking).
+    """
+
+    count: int = 3
+    speed_range: tuple[float, float] = (0.8, 1.4)
+
+    def __post_init__(self) -> None:
+        check_integer(self, "count", low=0, high=50)
+        check_numbers(self, "speed_range", 2, low=0.0, what="numbers (min, max) with 0 < min <= max", unit="m/s")
+        if not 0.0 < self.speed_range[0] <= self.speed_range[1] <= 3.0:
+            fail(self, "speed_range", "(min, max) with 0 < min <= max <= 3 (m/s)")
+
+
+@dataclass(frozen=True)
 class CameraConfig:
     """The RealSense D435i-like wrist camera (see :class:`~mobimanip.sim.sensors.WristCamera`).
 

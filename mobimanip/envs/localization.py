@@ -12,13 +12,14 @@ import numpy as np
 from gymnasium import spaces
 
 from mobimanip import robot_model
-from mobimanip.envs.base import MobimanipEnv, validate_action
+from mobimanip.envs.base import MAP_RESOLUTION, MobimanipEnv, validate_action
 from mobimanip.envs.base_sensing import BASE_SENSING_KWARGS, BaseSensing, clear_disc, pose_errors, uniform_pose
 from mobimanip.envs.config import (
     BaseConfig,
     KwargTable,
     LidarConfig,
     OdometryConfig,
+    PeopleConfig,
     ReflectorSensorConfig,
     RenderConfig,
     check_integer,
@@ -30,6 +31,8 @@ from mobimanip.envs.config import (
 from mobimanip.geometry import wrap_angle
 from mobimanip.lidar_info import LidarInfo, write_lidar_info
 from mobimanip.maps.clearance import ClearanceMap
+from mobimanip.sim.crowd import PEOPLE_KEEP_CLEAR, Crowd
+from mobimanip.sim.world import rasterize
 
 
 @dataclass(frozen=True)
@@ -86,6 +89,7 @@ class LocalizationConfig:
     lidar: LidarConfig = field(default_factory=LidarConfig)
     reflectors: ReflectorSensorConfig = field(default_factory=ReflectorSensorConfig)
     odometry: OdometryConfig = field(default_factory=OdometryConfig)
+    people: PeopleConfig = field(default_factory=lambda: PeopleConfig(count=0))
     render: RenderConfig = field(default_factory=RenderConfig)
 
 
@@ -102,6 +106,8 @@ KWARGS = KwargTable("LocalizationEnv", LocalizationConfig, {
     "target": ("task", "target"),
     "distance_range": ("task", "distance_range"),
     "kidnap": ("task", "kidnap"),
+    "num_people": ("people", "count"),
+    "people_speed_range": ("people", "speed_range"),
     "render_size": ("render", "size"),
     "render_camera": ("render", "camera"),
 })
@@ -208,6 +214,11 @@ class LocalizationEnv(MobimanipEnv):
         self.fixed_target = self._pose_or_none(task.target)
         self.distance_range = task.distance_range
         self.kidnap = task.kidnap
+        # Passers-by (none in v0): they block the scan, occlude the posts and end the episode if touched.
+        self.crowd = Crowd(self.sim, rasterize(self.scenario, MAP_RESOLUTION), config.people.count,
+                           regions=self.scenario.people_regions, speed_range=config.people.speed_range) \
+            if config.people.count else None
+        self.radius = robot_model.CHASSIS_RADIUS
 
         v_max, w_max = self.robot.max_linear_speed, self.robot.max_angular_speed
         self.action_space = spaces.Box(np.array([-v_max, -w_max], np.float32),
@@ -287,6 +298,9 @@ class LocalizationEnv(MobimanipEnv):
         self.time = 0.0
         self._still_steps = 0
         self._collided = False
+        if self.crowd is not None:
+            clear = PEOPLE_KEEP_CLEAR + self.radius
+            self.crowd.reset(self.np_random, keep_clear=[(tuple(start[:2]), clear), (tuple(self.target[:2]), clear)])
         obs = self._observe()
         self._last_errors = self._errors()
         return obs, self._info(success=False)
@@ -297,10 +311,16 @@ class LocalizationEnv(MobimanipEnv):
         encoder_before = self.robot.encoder_pose
         err_before = self._last_errors
         self.robot.drive(command, self.control_dt, self.np_random)
-        collided = self.world.footprint_collides(self.robot.footprint())
+        footprint = self.robot.footprint()
+        collided = self.world.footprint_collides(footprint) or (self.crowd is not None
+                                                                 and self.crowd.touches(footprint))
         if collided:  # the bumper stops the robot where it touched
             self.robot.bump_back(before)
         self.odometry.update(encoder_before, self.robot.encoder_pose, self.np_random)
+        if self.crowd is not None:
+            pose, speed = self.robot.pose, float(self.robot.twist[0])
+            self.crowd.step(self.control_dt, self.np_random, pose[:2],
+                            (speed * math.cos(pose[2]), speed * math.sin(pose[2])), self.radius)
         self.time += self.control_dt
         if self.kidnap is not None and self.time - self.control_dt < self.kidnap[0] <= self.time:
             self.robot.set_pose(self.kidnap[1:])  # carried away: the wheels (odometry) see nothing
@@ -327,9 +347,13 @@ class LocalizationEnv(MobimanipEnv):
 
         next_inputs = self.sensing.scan_replay(self.robot.pose if poses is None else poses)
 
+        rng = np.random.default_rng(0)
+
         def call() -> None:
             position, quaternion, ray_from, ray_to = next_inputs()
             self.sim.set_base_pose("robot", position, quaternion)
+            if self.crowd is not None:  # people are simulated (kinematically), as in Approach-v0
+                self.crowd.step(self.control_dt, rng, position[:2], (0.0, 0.0), self.radius)
             self.sim.raw_ray_test(ray_from, ray_to, RAY_GROUP, self.lidar.num_threads)
 
         return call

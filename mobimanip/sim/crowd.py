@@ -77,6 +77,8 @@ LOOKAHEAD = 1.0
 #: distance is 0.45 m between bodies; these are what people accept while passing in a lobby).
 PERSON_GAP = 0.15
 ROBOT_GAP = 0.30
+#: Distance that a person is placed from the robot's start and goal at reset, metres (beyond the robot's radius).
+PEOPLE_KEEP_CLEAR = 1.0
 #: Time-to-collision horizon, s: threats further ahead cost nothing.
 HORIZON = 3.0
 #: Weight of the inverse time to collision against the velocity deviation, m (a collision 1 s ahead costs as much
