@@ -22,6 +22,7 @@ __all__ = [
     "TWO_PI",
     "back_project",
     "compose",
+    "fit_rigid",
     "inverse",
     "parse_detection",
     "project",
@@ -86,6 +87,24 @@ def inverse(a: np.ndarray) -> np.ndarray:
     """``(-) a``: the pose of the parent frame in frame ``a`` (heading wrapped)."""
     c, s = np.cos(a[2]), np.sin(a[2])
     return np.array([-c * a[0] - s * a[1], s * a[0] - c * a[1], wrap_angle(-a[2])])
+
+
+def fit_rigid(source: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """The planar rigid motion ``T = (x, y, theta)`` that best carries the points ``source (n, 2)`` onto
+    ``target (n, 2)`` in the least-squares sense (Kabsch/Umeyama without scale): ``target ~ compose(T, source)``.
+
+    Raises:
+        ValueError: for fewer than two point pairs or mismatched shapes.
+    """
+    source, target = np.asarray(source, float).reshape(-1, 2), np.asarray(target, float).reshape(-1, 2)
+    if source.shape != target.shape or len(source) < 2:
+        raise ValueError(f"need two or more matched points, got shapes {source.shape} and {target.shape}")
+    mu_s, mu_t = source.mean(axis=0), target.mean(axis=0)
+    a, b = source - mu_s, target - mu_t
+    theta = math.atan2(float(np.sum(a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0])), float(np.sum(a * b)))
+    c, s = math.cos(theta), math.sin(theta)
+    shift = mu_t - np.array([c * mu_s[0] - s * mu_s[1], s * mu_s[0] + c * mu_s[1]])
+    return np.array([shift[0], shift[1], theta])
 
 
 def unicycle_step(pose: Sequence[float] | np.ndarray, twist: Sequence[float] | np.ndarray,
