@@ -3,8 +3,8 @@ survey on its poses, as the paper built its map with Gmapping and marked the ref
 
 * :class:`OccupancyGridMapper`: a log-odds grid; each integrated scan marks the cells its beams cross free and
   the cells they end in occupied, with hector_mapping's update factors (free 0.4, occupied 0.9); exported as a
-  tri-state :class:`~mobimanip.maps.OccupancyMap` with map_saver's thresholds (occupied above 0.65, free below
-  0.196).
+  tri-state :class:`~mobimanip.maps.OccupancyMap` as hector_mapping publishes its grid (a cell is occupied where
+  its log-odds are positive, free where negative, unknown where never seen).
 * :class:`HectorSLAM`: predicts each pose by odometry, matches the scan against the map built so far
   (:class:`~mobimanip.classical.scan_matching.HectorMatcher`), and integrates the scan whenever the pose has moved
   hector_mapping's update thresholds (0.4 m or 0.9 rad) since the last integration.
@@ -38,9 +38,6 @@ def logit(p: float) -> float:
 #: hector_mapping's ``update_factor_free`` and ``update_factor_occupied`` (probabilities), as log-odds.
 FREE_UPDATE = logit(0.4)
 OCCUPIED_UPDATE = logit(0.9)
-#: map_saver's thresholds (ROS map_server): occupied above 0.65, free below 0.196.
-OCCUPIED_THRESHOLD = logit(0.65)
-FREE_THRESHOLD = logit(0.196)
 #: Log-odds are clamped to this magnitude, so a cell can still change its mind after many scans.
 CLAMP = 10.0
 
@@ -98,10 +95,11 @@ class OccupancyGridMapper:
         np.clip(self.log_odds, -CLAMP, CLAMP, out=self.log_odds)
 
     def occupancy_map(self) -> OccupancyMap:
-        """The grid as map_saver writes it: occupied, free or unknown by its thresholds."""
+        """The grid as hector_mapping publishes it: occupied where the log-odds are positive, free where negative,
+        unknown where no scan has reached."""
         grid = np.full(self.log_odds.shape, UNKNOWN, np.int8)
-        grid[self.log_odds > OCCUPIED_THRESHOLD] = OCCUPIED
-        grid[self.log_odds < FREE_THRESHOLD] = FREE
+        grid[self.log_odds > 0] = OCCUPIED
+        grid[self.log_odds < 0] = FREE
         return OccupancyMap(grid, self.resolution, self.origin)
 
 
