@@ -14,7 +14,8 @@ setup(
     python_requires=">=3.10",
     packages=find_packages(include=["mobimanip", "mobimanip.*"]),
     package_data={
-        "mobimanip": ["scenarios/*.yaml", "maps/*/*.yaml", "maps/*/*.pgm", "robot_model/*.urdf", "configs/*.yml",
+        "mobimanip": ["scenarios/*.yaml", "maps/*/*.yaml", "maps/*/*.pgm", "maps/*/*/*.yaml",
+                      "maps/*/*/*.pgm", "maps/*/*/*.json", "robot_model/*.urdf", "configs/*.yml",
                       "configs/*/*.yml", "policies/models/*/*"],
     },
     install_requires=[

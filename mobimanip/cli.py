@@ -1,5 +1,5 @@
 """The ``mobimanip`` command: ``demo``, ``eval``, ``train``, ``record``, ``bc``, ``leaderboard``, ``bench``,
-``sweep``, ``policies``, ``reproduce``, ``export-map``.
+``sweep``, ``policies``, ``reproduce``, ``export-map``, ``map``.
 
 A user error (a bad flag value, a missing or malformed file, an unknown env kwarg, a policy that does not
 fit the env) ends in one line, ``mobimanip COMMAND: error: ...``, and exit status 2; Ctrl-C keeps what the
@@ -250,6 +250,30 @@ def _cmd_export_map(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_map(args: argparse.Namespace) -> int:
+    from mobimanip.training.mapping import MappingSettings, build_map
+    from mobimanip.training.progress import progress_bar
+
+    settings = MappingSettings()
+    bar = progress_bar(desc="mapping run", unit="scan", disable=args.quiet)  # the tour decides its length
+    done = [0]
+
+    def advance(step: int, _: int) -> None:
+        bar.update(step - done[0])
+        done[0] = step
+
+    try:
+        directory, record = build_map(args.scenario, args.seed, args.out, settings, advance)
+    finally:
+        bar.close()
+    aligned = record["survey_error_aligned_m"]
+    print(f"wrote {directory}: {record['scans']} scans; SLAM pose error {record['pose_error_m']['mean'] * 100:.1f} cm "
+          f"mean ({record['pose_error_m']['max'] * 100:.1f} max); survey error {aligned['mean'] * 100:.2f} cm mean "
+          f"({aligned['max'] * 100:.2f} max) once the map's rigid offset from the world "
+          f"({record['survey_error_m']['mean'] * 100:.1f} cm raw) is taken out")
+    return 0
+
+
 def _epilog() -> str:
     """The registered env ids and policies (imported only when help is shown)."""
     from mobimanip.policies import list_policies
@@ -465,6 +489,14 @@ def build_parser() -> argparse.ArgumentParser:
     exp.add_argument("--out", required=True, help="output directory")
     exp.add_argument("--resolution", type=float, default=0.05, help="metres per cell")
     exp.set_defaults(func=_cmd_export_map)
+
+    mp = command("map", "build a scenario's map and reflector landmarks by a mapping run (SLAM with the v1 sensors), "
+                 "where the v1 envs look for them")
+    mp.add_argument("--scenario", default=None, help="scenario YAML (default: the paper's lobby)")
+    mp.add_argument("--seed", type=int, default=0, help="the mapping run's seed")
+    mp.add_argument("--out", default=None, help="output directory (default: the v1 envs' map cache)")
+    mp.add_argument("--quiet", action="store_true", help="no progress bar")
+    mp.set_defaults(func=_cmd_map)
     return parser
 
 

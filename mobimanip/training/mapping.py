@@ -14,17 +14,15 @@ aligned with the world and drifts as SLAM does. An operator marks each post she 
 surveyed reflector nearest to it.
 
 The result is written as the files a real robot loads (``map.yaml`` + ``map.pgm`` as map_server writes them, and
-``reflectors.yaml``) plus ``mapping.json`` (the run's settings and its measured pose and survey errors), into a
-cache directory keyed by the scenario file's content and the seed: built once, reused after.
+``reflectors.yaml``) plus ``mapping.json`` (the run's settings and its measured pose and survey errors), where the
+v1 envs look for them (:mod:`mobimanip.maps.built`): built once per scenario and seed, reused after.
 """
 
 from __future__ import annotations
 
-import hashlib
 import itertools
 import json
 import math
-import os
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -35,11 +33,10 @@ import numpy as np
 
 from mobimanip.classical.global_planner import GlobalPlanner
 from mobimanip.classical.mapping import HectorSLAM, OccupancyGridMapper, ReflectorSurvey
+from mobimanip.envs.realism import MAPPING_SENSING
 from mobimanip.geometry import compose, fit_rigid, wrap_angle
+from mobimanip.maps.built import built_map_dir
 from mobimanip.maps.io import save_landmarks, save_occupancy_map
-
-#: Where built maps are cached (``$MOBIMANIP_CACHE`` overrides it).
-CACHE_ROOT = Path(os.environ.get("MOBIMANIP_CACHE", Path.home() / ".cache" / "mobimanip")) / "maps"
 
 
 @dataclass(frozen=True)
@@ -135,13 +132,6 @@ def map_errors(truths: np.ndarray, estimates: np.ndarray, surveyed: np.ndarray, 
     }
 
 
-def scenario_key(scenario_path: Path, seed: int, settings: MappingSettings, env_kwargs: dict[str, Any]) -> str:
-    """The cache key: the scenario file's bytes, the seed, the run's settings and its sensors."""
-    digest = hashlib.sha256(Path(scenario_path).read_bytes())
-    digest.update(json.dumps([seed, asdict(settings), env_kwargs], sort_keys=True, default=str).encode())
-    return digest.hexdigest()[:16]
-
-
 def mapping_run(env_id: str, env_kwargs: dict[str, Any], seed: int, out_dir: Path,
                 settings: MappingSettings = MappingSettings(), progress: Callable[[int, int], None] | None = None
                 ) -> dict[str, Any]:
@@ -207,4 +197,23 @@ def mapping_run(env_id: str, env_kwargs: dict[str, Any], seed: int, out_dir: Pat
         env.close()
 
 
-__all__ = ["CACHE_ROOT", "MappingSettings", "mapping_run", "scenario_key", "tour_points"]
+def build_map(scenario: str | Path | None = None, seed: int = 0, out: str | Path | None = None,
+              settings: MappingSettings = MappingSettings(), progress: Callable[[int, int], None] | None = None
+              ) -> tuple[Path, dict[str, Any]]:
+    """The mapping run of ``scenario`` (a scenario file; None for the paper's lobby) with the paper's sensors,
+    from the middle of its start region facing east, written into ``out`` (default: where the v1 envs look,
+    :func:`mobimanip.maps.built.built_map_dir`). Returns the directory and the ``mapping.json`` record."""
+    from mobimanip.sim.scenario import DEFAULT_SCENARIO, load_scenario
+
+    scenario_file = Path(scenario) if scenario is not None else DEFAULT_SCENARIO
+    sc = load_scenario(scenario_file)
+    directory = Path(out) if out is not None else built_map_dir(scenario_file, sc.name, seed, DEFAULT_SCENARIO)
+    start = (*sc.start_region.center, 0.0)
+    kwargs = {**MAPPING_SENSING, "settle_steps": 100_000, "start": start}  # the operator stops when she likes
+    if scenario is not None:
+        kwargs["scenario"] = str(scenario_file)
+    record = mapping_run("mobimanip/Localization-v0", kwargs, seed, directory, settings, progress)
+    return directory, record
+
+
+__all__ = ["MappingSettings", "build_map", "map_errors", "mapping_run", "tour_points"]
