@@ -10,8 +10,10 @@ from typing import Any, ClassVar
 import gymnasium as gym
 import numpy as np
 
-from mobimanip.envs.config import BaseConfig, RenderConfig
-from mobimanip.maps import packaged_map_dir
+from mobimanip.envs.config import BaseConfig, MapConfig, RenderConfig
+from mobimanip.geometry import compose
+from mobimanip.maps import Landmarks, packaged_map_dir, save_landmarks
+from mobimanip.maps.built import built_map_dir, require_built_map
 from mobimanip.robot_model import ROBOT_URDF
 from mobimanip.sim import SimClient
 from mobimanip.sim.robot import MobileManipulator
@@ -76,22 +78,61 @@ class MobimanipEnv(gym.Env):
             self.sim.close()
             raise
         self._state_id: int | None = None
+        self._configure_map(MapConfig())
+
+    # -- the map and its frame --------------------------------------------------------------------
+    def _configure_map(self, config: MapConfig) -> None:
+        """Take the robot's map from ``config``: with a built one, its frame's offsets from the world.
+
+        Raises:
+            FileNotFoundError: for a built map that is not there (naming the command that builds it).
+        """
+        self.map_config = config
+        self.built_map = None
+        #: World poses into the map frame: fitted to the whole mapping run, and around the work area (the identity
+        #: for the exact map, whose frame is the world's).
+        self.world_to_map = np.zeros(3)
+        self.work_area_to_map = np.zeros(3)
+        if config.source == "built":
+            directory = built_map_dir(self.scenario.source, self.scenario.name, config.seed, DEFAULT_SCENARIO)
+            self.built_map = require_built_map(directory, self.scenario.source, config.seed)
+            self.world_to_map = np.array(self.built_map.world_to_map, float)
+            self.work_area_to_map = np.array(self.built_map.work_area_to_map, float)
+
+    def to_map(self, pose: np.ndarray, taught: bool = False) -> np.ndarray:
+        """A world pose ``(x, y, theta)`` in the robot's map frame; ``taught``: a place in the work area, taught to
+        the robot there (the local fit of the mapping run)."""
+        return compose(self.work_area_to_map if taught else self.world_to_map, np.asarray(pose, float))
 
     # -- prior knowledge --------------------------------------------------------------------------
     def prior_knowledge(self) -> dict[str, Path]:
         """Paths of the files a real robot would load: ``map_yaml``, ``landmarks``, ``robot_urdf``.
 
-        The paper's lobby ships its files; any other scenario gets them exported to a temporary
-        directory that lives as long as the env.
+        The paper's lobby ships its files (the exact map, and the built map of mapping seed 0); any other scenario
+        gets its exact map exported to a temporary directory that lives as long as the env, and its built map from
+        the cache. A ``landmark_survey_std`` study writes its own landmark file there.
         """
-        if Path(self.scenario.source) == DEFAULT_SCENARIO:
+        if self.built_map is not None:
+            directory = self.built_map.directory
+        elif Path(self.scenario.source) == DEFAULT_SCENARIO:
             directory = packaged_map_dir(self.scenario.name)
         else:
             directory = self._files_dir()
             if not (directory / "map.yaml").is_file():
                 export_map_files(self.scenario, directory, MAP_RESOLUTION, float(self.robot.lidar_offset[2]))
-        return {"map_yaml": directory / "map.yaml", "landmarks": directory / "reflectors.yaml",
-                "robot_urdf": ROBOT_URDF}
+        landmarks = directory / "reflectors.yaml"
+        if self.map_config.landmark_survey_std is not None:
+            landmarks = self._files_dir() / "reflectors_survey.yaml"
+            if not landmarks.is_file():
+                save_landmarks(self._surveyed_landmarks(self.map_config.landmark_survey_std), landmarks)
+        return {"map_yaml": directory / "map.yaml", "landmarks": landmarks, "robot_urdf": ROBOT_URDF}
+
+    def _surveyed_landmarks(self, std: float) -> Landmarks:
+        """The true posts in the map frame, each moved by ``N(0, std)`` per axis (drawn from the map seed)."""
+        rng = np.random.default_rng(self.map_config.seed)
+        posts = np.array([self.to_map(np.r_[p, 0.0])[:2] for p in self.scenario.reflector_positions])
+        return Landmarks(np.arange(len(posts)), posts + rng.normal(0.0, std, posts.shape),
+                         self.scenario.reflector_radius)
 
     def _files_dir(self) -> Path:
         """A temporary directory for the files this env writes for its policies; removed by :meth:`close`."""

@@ -311,6 +311,35 @@ class PeopleConfig:
             fail(self, "speed_range", "(min, max) with 0 < min <= max <= 3 (m/s)")
 
 
+#: Where the robot's map and landmark file come from.
+MAP_SOURCES = ("exact", "built")
+
+
+@dataclass(frozen=True)
+class MapConfig:
+    """The map and reflector landmark file the robot is given (its prior knowledge).
+
+    Attributes:
+        source: ``"exact"`` (the scenario's own geometry, exported: the v0 worlds) or ``"built"`` (a mapping run's
+            map and survey, :mod:`mobimanip.training.mapping`; ``mobimanip map`` builds it). With ``"built"``
+            the map frame is the mapping run's: targets and the initial pose guess are handed to the policy in
+            it, and success is judged in the world.
+        seed: the mapping run's seed (``"built"``).
+        landmark_survey_std: None, or a sensitivity study: the landmark file's positions are replaced by the true
+            posts (in the map frame) plus ``N(0, std)`` per axis, m, drawn from ``seed``.
+    """
+
+    source: str = "exact"
+    seed: int = 0
+    landmark_survey_std: float | None = None
+
+    def __post_init__(self) -> None:
+        check_choice(self, "source", MAP_SOURCES)
+        check_integer(self, "seed", low=0, high=2**31 - 1)
+        if self.landmark_survey_std is not None:
+            check_number(self, "landmark_survey_std", low=0.0, high=1.0, unit="m")
+
+
 @dataclass(frozen=True)
 class CameraConfig:
     """The RealSense D435i-like wrist camera (see :class:`~mobimanip.sim.sensors.WristCamera`).

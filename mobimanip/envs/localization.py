@@ -18,6 +18,7 @@ from mobimanip.envs.config import (
     BaseConfig,
     KwargTable,
     LidarConfig,
+    MapConfig,
     OdometryConfig,
     PeopleConfig,
     ReflectorSensorConfig,
@@ -90,6 +91,7 @@ class LocalizationConfig:
     reflectors: ReflectorSensorConfig = field(default_factory=ReflectorSensorConfig)
     odometry: OdometryConfig = field(default_factory=OdometryConfig)
     people: PeopleConfig = field(default_factory=lambda: PeopleConfig(count=0))
+    map: MapConfig = field(default_factory=MapConfig)
     render: RenderConfig = field(default_factory=RenderConfig)
 
 
@@ -106,6 +108,9 @@ KWARGS = KwargTable("LocalizationEnv", LocalizationConfig, {
     "target": ("task", "target"),
     "distance_range": ("task", "distance_range"),
     "kidnap": ("task", "kidnap"),
+    "map_source": ("map", "source"),
+    "map_seed": ("map", "seed"),
+    "landmark_survey_std": ("map", "landmark_survey_std"),
     "num_people": ("people", "count"),
     "people_speed_range": ("people", "speed_range"),
     "render_size": ("render", "size"),
@@ -202,6 +207,7 @@ class LocalizationEnv(MobimanipEnv):
 
     def _configure(self, config: LocalizationConfig) -> None:
         task = config.task
+        self._configure_map(config.map)
         self.control_dt = task.control_dt
         self.sensing = BaseSensing(self.sim, self.scenario, self.robot, self.world.reflector_positions, config.lidar,
                                    config.reflectors, config.odometry, task.control_dt)
@@ -227,6 +233,7 @@ class LocalizationEnv(MobimanipEnv):
         self.observation_space = spaces.Dict({**sensors, "initial_pose": pose_box, "target": pose_box})
         self._snapshot()
         self.target = np.zeros(3)
+        self._target_map = np.zeros(3)
         self.initial_pose_guess = np.zeros(3)
         self.time = 0.0
         self._still_steps = 0
@@ -292,7 +299,9 @@ class LocalizationEnv(MobimanipEnv):
                                     self.config.base.wheel_separation_std)
         self.sensing.reset()
         noise = self.np_random.normal(0.0, 1.0, 3) * self.initial_pose_std
-        guess = np.r_[start[:2] + noise[:2], wrap_angle(start[2] + noise[2])]
+        start_map = self.to_map(start)  # the map frame: the world's, or a built map's
+        guess = np.r_[start_map[:2] + noise[:2], wrap_angle(start_map[2] + noise[2])]
+        self._target_map = self.to_map(self.target, taught=True)
         box = self.observation_space["initial_pose"]
         self.initial_pose_guess = np.clip(guess, box.low, box.high)
         self.time = 0.0
@@ -366,7 +375,7 @@ class LocalizationEnv(MobimanipEnv):
     def _observe(self) -> dict[str, np.ndarray]:
         obs = {**self.sensing.observe(self.time, self.np_random),
                "initial_pose": self.initial_pose_guess.astype(np.float32),
-               "target": self.target.astype(np.float32)}
+               "target": self._target_map.astype(np.float32)}
         self._last_obs = obs
         return obs
 
