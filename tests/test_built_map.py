@@ -71,3 +71,17 @@ def test_map_config_is_validated():
         MapConfig(source="drawn")
     with pytest.raises(ConfigError, match="landmark_survey_std"):
         MapConfig(landmark_survey_std=-0.01)
+
+
+def test_approach_on_a_built_map_hands_the_goal_and_the_prior_in_its_frame():
+    record = json.loads((SHIPPED / "mapping.json").read_text())
+    world_to_map, taught = (np.array(record["world_to_map"][k]) for k in ("global", "work_area"))
+    exact = gym.make("mobimanip/Approach-v0", num_people=0, num_obstacles=0)
+    built = gym.make("mobimanip/Approach-v0", num_people=0, num_obstacles=0, map_source="built")
+    obs_exact, info = exact.reset(seed=5)
+    obs_built, _ = built.reset(seed=5)
+    np.testing.assert_allclose(obs_built["goal"], compose(taught, obs_exact["goal"]), atol=1e-5)
+    low, high = obs_built["start_prior"][:2], obs_built["start_prior"][2:]
+    start_in_map = compose(world_to_map, np.asarray(info["true_pose"]))
+    assert np.all(low <= start_in_map[:2]) and np.all(start_in_map[:2] <= high)  # the prior still holds the start
+    assert np.all(high - low >= obs_exact["start_prior"][2:] - obs_exact["start_prior"][:2] - 1e-5)

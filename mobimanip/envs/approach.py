@@ -17,6 +17,7 @@ from mobimanip.envs.config import (
     BaseConfig,
     KwargTable,
     LidarConfig,
+    MapConfig,
     OdometryConfig,
     PeopleConfig,
     ReflectorSensorConfig,
@@ -128,6 +129,7 @@ class ApproachConfig:
     odometry: OdometryConfig = field(default_factory=OdometryConfig)
     people: PeopleConfig = field(default_factory=PeopleConfig)
     clutter: ClutterConfig = field(default_factory=ClutterConfig)
+    map: MapConfig = field(default_factory=MapConfig)
     render: RenderConfig = field(default_factory=RenderConfig)
 
 
@@ -135,6 +137,9 @@ class ApproachConfig:
 KWARGS = KwargTable("ApproachEnv", ApproachConfig, {
     **BASE_SENSING_KWARGS,
     "control_dt": ("task", "control_dt"),
+    "map_source": ("map", "source"),
+    "map_seed": ("map", "seed"),
+    "landmark_survey_std": ("map", "landmark_survey_std"),
     "num_people": ("people", "count"),
     "people_speed_range": ("people", "speed_range"),
     "num_obstacles": ("clutter", "count"),
@@ -245,6 +250,7 @@ class ApproachEnv(MobimanipEnv):
         task, sc = config.task, self.scenario
         self.task = task
         self.control_dt = task.control_dt
+        self._configure_map(config.map)
         self.sensing = BaseSensing(self.sim, sc, self.robot, self.world.reflector_positions, config.lidar,
                                    config.reflectors, config.odometry, task.control_dt)
         self.start_region: Region = sc.approach_start_region
@@ -294,6 +300,12 @@ class ApproachEnv(MobimanipEnv):
                              f"{(*region.low, *region.high)} of {self.scenario.source}; the prior must contain "
                              f"every start the env draws")
         return box
+
+    def _prior_in_map(self) -> np.ndarray:
+        """The prior box in the map frame: the box around the world box's corners carried into it."""
+        x0, y0, x1, y1 = self.start_prior
+        corners = np.array([self.to_map(np.array([x, y, 0.0]))[:2] for x in (x0, x1) for y in (y0, y1)])
+        return np.r_[corners.min(axis=0), corners.max(axis=0)]
 
     def lidar_info(self) -> LidarInfo:
         """The scanner's geometry as a real robot's driver publishes it (beams, range, mounting in base_link)."""
@@ -368,7 +380,8 @@ class ApproachEnv(MobimanipEnv):
         self.min_person_distance = self.sensing.lidar.range_max
         self._update_person_distance()
         self._distance = self._geodesic_distance()
-        self._goal_f32, self._prior_f32 = self.goal.astype(np.float32), self.start_prior.astype(np.float32)
+        self._goal_f32 = self.to_map(self.goal, taught=True).astype(np.float32)  # the map frame: as taught there
+        self._prior_f32 = self._prior_in_map().astype(np.float32)
         return self._observe(), self._info()
 
     def step(self, action: Any) -> tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
