@@ -10,19 +10,23 @@ import gymnasium as gym
 
 __version__ = "0.1.0"
 
-#: Every env id: (entry point, max_episode_steps). One loop registers them all.
-ENV_TABLE: dict[str, tuple[str, int]] = {
-    "mobimanip/Localization-v0": ("mobimanip.envs.localization:LocalizationEnv", 800),
-    "mobimanip/Approach-v0": ("mobimanip.envs.approach:ApproachEnv", 4000),
-    "mobimanip/TrackGrasp-v0": ("mobimanip.envs.track_grasp:TrackGraspEnv", 400),
-    "mobimanip/TrackGraspGoal-v0": ("mobimanip.envs.track_grasp_goal:TrackGraspGoalEnv", 400),
+#: Every env id: (entry point, max_episode_steps, kwargs). One loop registers them all. ``-v0`` is the ideal world,
+#: ``-v1`` the world with the paper's physical imperfections (``realism="paper"``, docs/realism.md).
+ENV_TABLE: dict[str, tuple[str, int, dict]] = {
+    "mobimanip/Localization-v0": ("mobimanip.envs.localization:LocalizationEnv", 800, {}),
+    "mobimanip/Approach-v0": ("mobimanip.envs.approach:ApproachEnv", 4000, {}),
+    "mobimanip/TrackGrasp-v0": ("mobimanip.envs.track_grasp:TrackGraspEnv", 400, {}),
+    "mobimanip/TrackGraspGoal-v0": ("mobimanip.envs.track_grasp_goal:TrackGraspGoalEnv", 400, {}),
+    "mobimanip/Localization-v1": ("mobimanip.envs.localization:LocalizationEnv", 800, {"realism": "paper"}),
+    "mobimanip/Approach-v1": ("mobimanip.envs.approach:ApproachEnv", 4000, {"realism": "paper"}),
+    "mobimanip/TrackGrasp-v1": ("mobimanip.envs.track_grasp:TrackGraspEnv", 400, {"realism": "paper"}),
 }
 
 
 def _register_all() -> None:
-    for env_id, (entry_point, max_steps) in ENV_TABLE.items():
+    for env_id, (entry_point, max_steps, kwargs) in ENV_TABLE.items():
         if env_id not in gym.registry:
-            gym.register(id=env_id, entry_point=entry_point, max_episode_steps=max_steps)
+            gym.register(id=env_id, entry_point=entry_point, max_episode_steps=max_steps, kwargs=kwargs)
 
 
 _register_all()

@@ -57,8 +57,15 @@ def _rollout(env: gym.Env, seed: int, steps: int) -> list:
     return trace
 
 
+def info_keys(env_id: str) -> set[str]:
+    """The ground-truth metrics of ``env_id``'s stage (the same in every version of it)."""
+    return INFO_KEYS[env_id.rsplit("-v", 1)[0] + "-v0"]
+
+
 def test_registry_lists_every_stage_env() -> None:
-    assert set(INFO_KEYS) == set(ENV_IDS)
+    assert {e.rsplit("-v", 1)[0] + "-v0" for e in ENV_IDS} == set(INFO_KEYS)
+    assert {e for e in ENV_IDS if e.endswith("-v1")} == {"mobimanip/Localization-v1", "mobimanip/Approach-v1",
+                                                            "mobimanip/TrackGrasp-v1"}
     assert "mobimanip/Localization-v0" in gym.registry
     gym.register_envs(mobimanip)  # the documented idiom works
     for env_id in ENV_IDS:
@@ -115,7 +122,7 @@ def test_random_rollout_of_1000_steps_stays_in_spaces(env_id: str) -> None:
             assert env.observation_space.contains(obs)
             assert math.isfinite(reward)
             assert isinstance(info["is_success"], bool)
-            assert INFO_KEYS[env_id] <= info.keys()
+            assert info_keys(env_id) <= info.keys()
             assert _all_finite(info), info  # an undefined metric is a finite placeholder plus a flag
             if terminated or truncated:
                 episodes += 1
@@ -206,9 +213,10 @@ def test_subprocess_vector_env_steps_independent_copies(env_id: str) -> None:
         for _ in range(10):
             obs, rewards, _terminated, _truncated, _infos = envs.step(envs.action_space.sample())
         single = envs.single_observation_space
-        first_key = next(iter(single.spaces))
-        assert obs[first_key].shape == (2, *single[first_key].shape)
-        assert not np.array_equal(obs[first_key][0], obs[first_key][1])
+        for key in single.spaces:
+            assert obs[key].shape == (2, *single[key].shape)
+        # differently seeded copies see different things (some keys, such as v1's data ages, may agree)
+        assert any(not np.array_equal(obs[key][0], obs[key][1]) for key in single.spaces)
         assert rewards.shape == (2,)
     finally:
         envs.close()

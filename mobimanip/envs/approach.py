@@ -28,6 +28,7 @@ from mobimanip.envs.config import (
     document_kwargs,
     fail,
 )
+from mobimanip.envs.realism import APPROACH_REALISM, with_realism
 from mobimanip.lidar_info import LidarInfo, write_lidar_info
 from mobimanip.maps.geodesic import GeodesicField, GeodesicMap, polyline_length
 from mobimanip.sim.clutter import Clutter
@@ -228,17 +229,21 @@ class ApproachEnv(MobimanipEnv):
 
     kwargs_table: ClassVar[KwargTable] = KWARGS
 
-    def __init__(self, render_mode: str | None = None, scenario: str | Path | None = None, **kwargs: Any) -> None:
+    def __init__(self, render_mode: str | None = None, scenario: str | Path | None = None, realism: str = "ideal",
+                 **kwargs: Any) -> None:
         """
         Args:
             render_mode: ``"rgb_array"``, ``"human"`` or None.
             scenario: scenario YAML path; None for the paper's lobby.
+            realism: ``"ideal"`` (the v0 worlds) or ``"paper"`` (the v1 worlds: the imperfections of
+                :mod:`mobimanip.envs.realism`, under any keyword given here).
             **kwargs: the keywords of the class docstring's table, or whole parts.
 
         Raises:
             ValueError: for an unknown keyword, a bad value, or a ``start_prior`` that does not contain the starts.
         """
-        self.config: ApproachConfig = self.kwargs_table.build(kwargs)
+        self.realism = realism
+        self.config: ApproachConfig = self.kwargs_table.build(with_realism(APPROACH_REALISM, realism, kwargs))
         super().__init__(render_mode, scenario, self.config.base, self.config.render)
         try:
             self._configure(self.config)

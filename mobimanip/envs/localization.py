@@ -29,6 +29,7 @@ from mobimanip.envs.config import (
     document_kwargs,
     fail,
 )
+from mobimanip.envs.realism import LOCALIZATION_REALISM, with_realism
 from mobimanip.geometry import wrap_angle
 from mobimanip.lidar_info import LidarInfo, write_lidar_info
 from mobimanip.maps.clearance import ClearanceMap
@@ -186,18 +187,22 @@ class LocalizationEnv(MobimanipEnv):
     #: The keyword table: every flat kwarg and config part this env takes, by name.
     kwargs_table: ClassVar[KwargTable] = KWARGS
 
-    def __init__(self, render_mode: str | None = None, scenario: str | Path | None = None, **kwargs: Any) -> None:
+    def __init__(self, render_mode: str | None = None, scenario: str | Path | None = None, realism: str = "ideal",
+                 **kwargs: Any) -> None:
         """
         Args:
             render_mode: ``"rgb_array"``, ``"human"`` or None.
             scenario: scenario YAML path; None for the paper's lobby.
+            realism: ``"ideal"`` (the v0 worlds) or ``"paper"`` (the v1 worlds: the imperfections of
+                :mod:`mobimanip.envs.realism`, under any keyword given here).
             **kwargs: the keywords of the class docstring's table, or whole parts (``lidar=LidarConfig(...)``).
 
         Raises:
             ValueError: for an unknown keyword (naming the closest valid one) or a bad value (naming the keyword,
                 its config field, the value and what was expected).
         """
-        self.config: LocalizationConfig = self.kwargs_table.build(kwargs)
+        self.realism = realism
+        self.config: LocalizationConfig = self.kwargs_table.build(with_realism(LOCALIZATION_REALISM, realism, kwargs))
         super().__init__(render_mode, scenario, self.config.base, self.config.render)
         try:
             self._configure(self.config)

@@ -6,6 +6,7 @@ Each entry is an env keyword of the family's table; ``docs/realism.md`` gives ev
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import Any
 
 #: The NAV350-based base's sensors and drive in the paper's world (Localization, Approach, the mapping run).
@@ -31,5 +32,23 @@ PAPER_ARM_PERCEPTION: dict[str, Any] = {
 #: at once (a mapping run is processed offline, from a recording, as Gmapping and Hector maps often are).
 MAPPING_SENSING: dict[str, Any] = {**PAPER_BASE_SENSING, "lidar_latency": 0.0}
 
+#: Each env family's presets by realism: ``"ideal"`` (v0) switches nothing on.
+LOCALIZATION_REALISM: dict[str, dict[str, Any]] = {
+    "ideal": {}, "paper": {**PAPER_BASE_SENSING, "map_source": "built", "num_people": 3}}
+APPROACH_REALISM: dict[str, dict[str, Any]] = {"ideal": {}, "paper": {**PAPER_BASE_SENSING, "map_source": "built"}}
+TRACK_GRASP_REALISM: dict[str, dict[str, Any]] = {"ideal": {}, "paper": dict(PAPER_ARM_PERCEPTION)}
 
-__all__ = ["MAPPING_SENSING", "PAPER_ARM_PERCEPTION", "PAPER_BASE_SENSING"]
+
+def with_realism(presets: Mapping[str, Mapping[str, Any]], realism: str, kwargs: Mapping[str, Any]) -> dict[str, Any]:
+    """``kwargs`` over the preset of ``realism`` (what the caller names wins).
+
+    Raises:
+        ValueError: for a realism the family has no preset of.
+    """
+    if realism not in presets:
+        raise ValueError(f"realism must be one of {list(presets)}, got {realism!r}")
+    return {**presets[realism], **kwargs}
+
+
+__all__ = ["APPROACH_REALISM", "LOCALIZATION_REALISM", "MAPPING_SENSING", "PAPER_ARM_PERCEPTION",
+           "PAPER_BASE_SENSING", "TRACK_GRASP_REALISM", "with_realism"]

@@ -29,6 +29,7 @@ from mobimanip.envs.config import (
     document_kwargs,
     fail,
 )
+from mobimanip.envs.realism import TRACK_GRASP_REALISM, with_realism
 from mobimanip.geometry import project
 from mobimanip.sim.robot import ARM_DESK_VIEW
 from mobimanip.sim.sensors import LIGHTING, WristCamera, detect_from_mask
@@ -242,18 +243,22 @@ class TrackGraspEnv(MobimanipEnv):
     #: The keyword table (subclasses such as the PettingZoo env's check their keywords against it).
     kwargs_table: ClassVar[KwargTable] = KWARGS
 
-    def __init__(self, render_mode: str | None = None, scenario: str | Path | None = None, **kwargs: Any) -> None:
+    def __init__(self, render_mode: str | None = None, scenario: str | Path | None = None, realism: str = "ideal",
+                 **kwargs: Any) -> None:
         """
         Args:
             render_mode: ``"rgb_array"``, ``"human"`` or None.
             scenario: scenario YAML path; None for the paper's lobby.
+            realism: ``"ideal"`` (the v0 worlds) or ``"paper"`` (the v1 worlds: the imperfections of
+                :mod:`mobimanip.envs.realism`, under any keyword given here).
             **kwargs: the keywords of the class docstring's list, or whole parts (``camera=CameraConfig(...)``).
 
         Raises:
             ValueError: for an unknown keyword (naming the closest valid one) or a bad value (naming the keyword,
                 its config field, the value and what was expected).
         """
-        self.config: TrackGraspConfig = self.kwargs_table.build(kwargs)
+        self.realism = realism
+        self.config: TrackGraspConfig = self.kwargs_table.build(with_realism(TRACK_GRASP_REALISM, realism, kwargs))
         super().__init__(render_mode, scenario, PARKED_BASE, self.config.render)
         try:
             self._configure(self.config)
@@ -286,6 +291,8 @@ class TrackGraspEnv(MobimanipEnv):
         substeps_late = round(detection.latency / self.sim.time_step)
         self.frame_delay_steps, late_in_step = divmod(substeps_late, self.substeps)
         self.frame_substep = None if late_in_step == 0 else self.substeps - 1 - late_in_step
+        if task.obs_mode == "state":  # no camera frames: the state is the simulator's, at once
+            self.frame_delay_steps, self.frame_substep = 0, None
         self.detection_latency = substeps_late * self.sim.time_step
         self.camera = WristCamera(self.sim, *config.camera.size, lighting=config.camera.lighting)
         desk = self.scenario.desk
