@@ -7,7 +7,7 @@
 # the env's action units), no orthogonal init and separate 256-256 actor and critic networks; written
 # from memory of the zoo's hyperparams/ppo.yml, not tuned on these envs.
 # Use: mobimanip train --algo ppo --env mobimanip/Localization-v0 --out runs/ppo-localization
-mobimanip/Localization-v0:
+mobimanip/Localization-v0: &localization
   n_timesteps: 1000000
   max_minutes: 85
   policy: MultiInputPolicy
@@ -15,13 +15,13 @@ mobimanip/Localization-v0:
   gae_lambda: 0.92
   n_epochs: 20
   policy_kwargs: {log_std_init: -2, ortho_init: false, net_arch: {pi: [256, 256], vf: [256, 256]}}
-mobimanip/Approach-v0:
+mobimanip/Approach-v0: &approach
   n_timesteps: 1000000
   max_minutes: 85
   policy: MultiInputPolicy
   gamma: 0.995              # 8 Hz and episodes of a minute or more: a horizon of about 25 s
   policy_kwargs: {log_std_init: -1, ortho_init: false, net_arch: {pi: [256, 256], vf: [256, 256]}}
-mobimanip/TrackGrasp-v0:
+mobimanip/TrackGrasp-v0: &trackgrasp
   state:
     env_kwargs: {obs_mode: state, control: ee_twist}
     n_timesteps: 1000000
@@ -63,3 +63,7 @@ mobimanip/TrackGraspGoal-v0:  # no HER for an on-policy algorithm: the dense goa
     gae_lambda: 0.92
     n_epochs: 20
     policy_kwargs: {log_std_init: -2, ortho_init: false, net_arch: {pi: [256, 256], vf: [256, 256]}}
+# The v1 worlds (realism="paper") train with their v0 settings.
+mobimanip/Localization-v1: *localization
+mobimanip/Approach-v1: *approach
+mobimanip/TrackGrasp-v1: *trackgrasp

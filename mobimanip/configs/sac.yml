@@ -7,7 +7,7 @@
 # (mobimanip.envs.wrappers.ScaledObservation, which stands in for the zoo's `normalize`); the SB3 adapter
 # re-applies it at eval time.
 # Use: mobimanip train --algo sac --env mobimanip/TrackGrasp-v0 --variant state --out runs/sac-state
-mobimanip/Localization-v0:
+mobimanip/Localization-v0: &localization
   n_timesteps: 1000000
   max_minutes: 85
   policy: MultiInputPolicy
@@ -15,7 +15,7 @@ mobimanip/Localization-v0:
                             # (SB3's default gamma 0.99 at 8 Hz: a horizon of about 12 s)
   tau: 0.02
   learning_starts: 5000
-mobimanip/Approach-v0:
+mobimanip/Approach-v0: &approach
   n_timesteps: 1000000
   max_minutes: 85
   policy: MultiInputPolicy
@@ -23,7 +23,7 @@ mobimanip/Approach-v0:
   gamma: 0.995              # 8 Hz and episodes of a minute or more: a horizon of about 25 s
   tau: 0.02
   learning_starts: 5000
-mobimanip/TrackGrasp-v0:
+mobimanip/TrackGrasp-v0: &trackgrasp
   state:
     env_kwargs: {obs_mode: state, control: ee_twist}
     n_timesteps: 1000000      # the time budget below usually ends training first on 2 cores
@@ -61,3 +61,7 @@ mobimanip/TrackGraspGoal-v0:  # goal-conditioned (HER relabels the stored goals;
     learning_starts: 5000
     replay_buffer_class: HerReplayBuffer
     replay_buffer_kwargs: {n_sampled_goal: 4, goal_selection_strategy: future}
+# The v1 worlds (realism="paper") train with their v0 settings.
+mobimanip/Localization-v1: *localization
+mobimanip/Approach-v1: *approach
+mobimanip/TrackGrasp-v1: *trackgrasp

@@ -7,7 +7,7 @@
 # of 0.1; SB3's default net_arch [400, 300] is the zoo's), written from memory of the zoo's
 # hyperparams/td3.yml, not tuned on these envs. Observations are scaled as for SAC (see sac.yml).
 # Use: mobimanip train --algo td3 --env mobimanip/Localization-v0 --out runs/td3-localization
-mobimanip/Localization-v0:
+mobimanip/Localization-v0: &localization
   n_timesteps: 1000000
   max_minutes: 85
   policy: MultiInputPolicy
@@ -15,7 +15,7 @@ mobimanip/Localization-v0:
   learning_starts: 10000
   noise_type: normal
   noise_std: 0.1
-mobimanip/Approach-v0:
+mobimanip/Approach-v0: &approach
   n_timesteps: 1000000
   max_minutes: 85
   policy: MultiInputPolicy
@@ -24,7 +24,7 @@ mobimanip/Approach-v0:
   learning_starts: 10000
   noise_type: normal
   noise_std: 0.1
-mobimanip/TrackGrasp-v0:
+mobimanip/TrackGrasp-v0: &trackgrasp
   state:
     env_kwargs: {obs_mode: state, control: ee_twist}
     n_timesteps: 1000000
@@ -70,3 +70,7 @@ mobimanip/TrackGraspGoal-v0:  # goal-conditioned (HER relabels the stored goals;
     noise_std: 0.1
     replay_buffer_class: HerReplayBuffer
     replay_buffer_kwargs: {n_sampled_goal: 4, goal_selection_strategy: future}
+# The v1 worlds (realism="paper") train with their v0 settings.
+mobimanip/Localization-v1: *localization
+mobimanip/Approach-v1: *approach
+mobimanip/TrackGrasp-v1: *trackgrasp

@@ -8,14 +8,14 @@
 # stored goals).
 # Use: mobimanip train --algo tqc --env mobimanip/TrackGrasp-v0 --variant state --out runs/tqc-state
 #      mobimanip train --algo tqc --her --env mobimanip/TrackGrasp-v0 --variant state --out runs/tqc-her-state
-mobimanip/Localization-v0:
+mobimanip/Localization-v0: &localization
   n_timesteps: 1000000
   max_minutes: 85
   policy: MultiInputPolicy
   buffer_size: 100000       # a transition holds two 1440-beam scans: 12 kB, 1.2 GB when full
   tau: 0.02
   learning_starts: 5000
-mobimanip/Approach-v0:
+mobimanip/Approach-v0: &approach
   n_timesteps: 1000000
   max_minutes: 85
   policy: MultiInputPolicy
@@ -23,7 +23,7 @@ mobimanip/Approach-v0:
   gamma: 0.995              # 8 Hz and episodes of a minute or more: a horizon of about 25 s
   tau: 0.02
   learning_starts: 5000
-mobimanip/TrackGrasp-v0:
+mobimanip/TrackGrasp-v0: &trackgrasp
   state:
     env_kwargs: {obs_mode: state, control: ee_twist}
     n_timesteps: 1000000
@@ -61,3 +61,7 @@ mobimanip/TrackGraspGoal-v0:  # goal-conditioned (HER relabels the stored goals;
     learning_starts: 5000
     replay_buffer_class: HerReplayBuffer
     replay_buffer_kwargs: {n_sampled_goal: 4, goal_selection_strategy: future}
+# The v1 worlds (realism="paper") train with their v0 settings.
+mobimanip/Localization-v1: *localization
+mobimanip/Approach-v1: *approach
+mobimanip/TrackGrasp-v1: *trackgrasp
