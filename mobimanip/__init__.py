@@ -6,6 +6,8 @@
 
 from __future__ import annotations
 
+import warnings
+
 import gymnasium as gym
 
 __version__ = "0.1.0"
@@ -30,6 +32,11 @@ def _register_all() -> None:
 
 
 _register_all()
+
+# Gymnasium calls every version below the newest "out of date". Here v0 is not an older v1 but the ideal world,
+# kept on purpose beside the paper's (v1): making it is no deprecated use, so its warning is not shown.
+warnings.filterwarnings("ignore", message=r".*The environment mobimanip/\S+-v0 is out of date",
+                        category=DeprecationWarning)
 
 ENV_IDS: tuple[str, ...] = tuple(ENV_TABLE)
 

@@ -56,3 +56,20 @@ def test_the_measured_lag_is_the_configured_latency_in_control_steps():
 def test_detection_latency_is_validated():
     with pytest.raises(ConfigError, match="latency"):
         DetectionConfig(latency=-0.01)
+
+
+def test_delivered_frames_say_how_old_they_are():
+    """``frame_age`` is the time stamp's age: the configured latency once frames flow, and at the start of an episode
+    the age of the first frame, which stands in for older ones."""
+    env = gym.make("mobimanip/TrackGrasp-v0", **EXACT, detection_latency=0.055)
+    obs, _ = env.reset(seed=0)
+    assert obs["frame_age"][0] == pytest.approx(0.0)
+    still = np.zeros(env.action_space.shape, np.float32)
+    ages = []
+    for _ in range(5):
+        obs, *_ = env.step(still)
+        ages.append(float(obs["frame_age"][0]))
+    assert ages[0] == pytest.approx(STEP, abs=1e-6)  # the first frame, one step on
+    np.testing.assert_allclose(ages[1:], 13 / 240, atol=1e-6)
+    assert env.observation_space.contains(obs)
+    assert "frame_age" not in gym.make("mobimanip/TrackGrasp-v0", obs_mode="detection").observation_space.spaces

@@ -57,6 +57,9 @@ def target_cam_space() -> spaces.Box:
     return spaces.Box(-TARGET_CAM_RANGE, TARGET_CAM_RANGE, (3,), np.float32)
 
 
+#: The largest ``frame_age`` reported, s.
+FRAME_AGE_MAX = 5.0
+
 #: The base parks this far (m) before the desk centre, facing it: ``ARM_DESK_VIEW`` is calibrated for it.
 DESK_STANDOFF = 0.75
 
@@ -336,6 +339,10 @@ class TrackGraspEnv(MobimanipEnv):
         else:
             obs["rgb"] = spaces.Box(0, 255, (h, w, 3), np.uint8)
             obs["depth"] = spaces.Box(0.0, self.camera.far * 1.1, (h, w, 1), np.float32)
+        #: Whether observations carry ``frame_age`` (the camera's frames arrive late: their time stamps' age).
+        self.stamped = detection.latency > 0 and task.obs_mode != "state"
+        if self.stamped:
+            obs["frame_age"] = spaces.Box(0.0, FRAME_AGE_MAX, (1,), np.float32)
         self.observation_space = spaces.Dict(obs)
         self._sensor_space = self.observation_space  # what _observe builds and clips to (a subclass may re-present it)
         self.target_name = names[0]
@@ -417,6 +424,7 @@ class TrackGraspEnv(MobimanipEnv):
         self.target_name = self.target_choice or names[int(self.np_random.integers(len(names)))]
         self._start_motion()
         self.time = 0.0
+        self._substep: int | None = None
         self._held = 0.0
         self._grasped = False
         self._released = False
@@ -445,7 +453,9 @@ class TrackGraspEnv(MobimanipEnv):
             self._before_physics_step(dt)
             self.sim.step()
             if k == self.frame_substep:  # after the substep's physics, as the end-of-step frame is taken
+                self._substep = k
                 self._frames.append(self._perceive())
+                self._substep = None
             if (k + 1) % CONTACT_CHECK_EVERY == 0 or k == self.substeps - 1:
                 left, right = self.robot.finger_contacts(self.target_name)
                 self._grasped = left > 0 and right > 0
@@ -485,11 +495,16 @@ class TrackGraspEnv(MobimanipEnv):
         if self.frame_substep is None:
             self._frames.append(self._perceive(position, rotation))
         # the frame taken frame_delay_steps steps ago (at the start of an episode, the first one)
-        return {**obs, **{key: value.copy() for key, value in self._frames[0].items()}}
+        frame = {key: value.copy() for key, value in self._frames[0].items()}
+        taken = float(frame.pop("time")[0])
+        if self.stamped:
+            frame["frame_age"] = np.array([min(self.time - taken, FRAME_AGE_MAX)], np.float32)
+        return {**obs, **frame}
 
     def _perceive(self, position: np.ndarray | None = None, rotation: np.ndarray | None = None
                   ) -> dict[str, np.ndarray]:
-        """What the camera and the detector make of the scene now: ``detection``, or ``rgb`` and ``depth``."""
+        """What the camera and the detector make of the scene now: ``detection``, or ``rgb`` and ``depth``, and the
+        episode ``time`` it is taken at (s; within a step, at the substep's end)."""
         if position is None or rotation is None:
             position, rotation = self.robot.camera_pose()
         frame = self.camera.capture(position, rotation, self.np_random, segmentation=self.obs_mode == "detection")
@@ -497,9 +512,15 @@ class TrackGraspEnv(MobimanipEnv):
             detection = detect_from_mask(frame, self.sim.bodies[self.target_name], self.np_random, self.jitter_px,
                                          self.miss_prob, contrast_scale=self.contrast_scale,
                                          noise_std=LIGHTING[self.camera.lighting]["noise_std"])
-            return {"detection": detection.astype(np.float32)}
+            return {"detection": detection.astype(np.float32), "time": np.array([self._frame_time()])}
         depth = np.clip(frame.depth, 0.0, self._sensor_space["depth"].high.max())[..., None]
-        return {"rgb": frame.rgb, "depth": depth}
+        return {"rgb": frame.rgb, "depth": depth, "time": np.array([self._frame_time()])}
+
+    def _frame_time(self) -> float:
+        """The episode time now: at a mid-step frame, the end of its physics substep; else the step's end."""
+        if self._substep is None:
+            return self.time
+        return self.time + (self._substep + 1) * self.sim.time_step
 
     def _target_cam_observation(self) -> np.ndarray:
         return np.clip(self._target_cam, -TARGET_CAM_RANGE, TARGET_CAM_RANGE).astype(np.float32)
