@@ -394,3 +394,38 @@ def test_grasp_success_rate_over_a_block_of_test_seeds(name: str, speed: float) 
 @pytest.mark.parametrize("name, speed", RATE_CASES)
 def test_grasp_success_rate_over_40_test_seeds(name: str, speed: float) -> None:
     _check_rate(name, speed, test_seeds(40))
+
+
+def _tracking_error(latency: float, compensate: bool, seed: int) -> float:
+    """Mean horizontal error (m) of ``ibvs-predictive``'s target estimate now against the truth, over the tracking
+    steps 15-29 of an episode with frames ``latency`` s late (a cube moving at 0.1 m/s)."""
+    env = gym.make("mobimanip/TrackGrasp-v0", obs_mode="detection", object_speed=0.1, motion="linear",
+                   detection_latency=latency, target="cube")
+    policy = policies.make("ibvs-predictive", env, compensate_latency=compensate)
+    obs, _ = env.reset(seed=seed)
+    errors = []
+    for k in range(30):
+        action, _ = policy.predict(obs, episode_start=np.array([k == 0]))
+        state = policy._states[0]
+        if k >= 15 and state.phase == "track" and policy._tracked(state) is not None:
+            truth = np.array(env.unwrapped.sim.base_pose(env.unwrapped.target_name)[0])  # map frame
+            x, y, th = env.unwrapped.robot.pose  # the parked base
+            c, s = np.cos(th), np.sin(th)
+            in_base = np.array([c * (truth[0] - x) + s * (truth[1] - y), -s * (truth[0] - x) + c * (truth[1] - y)])
+            errors.append(float(np.hypot(*(policy._tracked(state)[0][:2] - in_base))))
+        obs, *_ = env.step(action)
+    env.close()
+    assert len(errors) >= 5
+    return float(np.mean(errors))
+
+
+def test_latency_compensation_tracks_where_the_target_is_now() -> None:
+    """Frames 100 ms late on a target at 0.1 m/s: without compensation the estimate trails the target by about
+    v x latency (1 cm); with it (late frames back-projected from the camera pose of their time, the tracker updated
+    as of then and its estimate carried to now) it is as good as with prompt frames. Development seeds 4-7."""
+    seeds = range(4, 8)
+    prompt = np.mean([_tracking_error(0.0, True, s) for s in seeds])
+    compensated = np.mean([_tracking_error(0.1, True, s) for s in seeds])
+    raw = np.mean([_tracking_error(0.1, False, s) for s in seeds])
+    assert compensated < prompt + 0.003
+    assert raw > prompt + 0.005

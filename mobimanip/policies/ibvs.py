@@ -23,6 +23,7 @@ y down, z forward) for image quantities and camera twists.
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
@@ -109,6 +110,11 @@ class GraspParams:
         accel_std: the Kalman filter's process noise [m/s^2] (the target bounces off the desk edges).
         measurement_std: its measurement noise [m] (box jitter and depth noise at about 0.3 m).
         max_coast: seconds the predictive policy follows the prediction without a detection [s].
+        compensate_latency: (ours, with ``predictive``) where observations carry ``frame_age`` (late frames), the
+            detection is back-projected from the camera pose at the frame's time (the joints then) and updates
+            the tracker as of that time (so the tracker runs that far behind), and the servo steers on the tracker's
+            estimate carried to now, projected into the current view, rather than on the late box. (Not the
+            measurement shifted by the estimated velocity: fed back, that would reinforce a velocity error.)
     """
 
     gain: float | None = None
@@ -134,6 +140,7 @@ class GraspParams:
     accel_std: float = 1.0
     measurement_std: float = 0.006
     max_coast: float = 1.0
+    compensate_latency: bool = True
 
     def __post_init__(self) -> None:
         if self.gain is None:
@@ -170,6 +177,8 @@ class GraspState:
     q_home: np.ndarray | None = None  # the arm joints at the first step: the view ``search`` returns to [rad]
     tracker: ConstantVelocityKalman | None = None
     attempts: int = 0  # grasps that missed or dropped the target (for diagnostics)
+    joint_track: list[tuple[float, np.ndarray]] = field(default_factory=list)  # (clock, q) of recent steps
+    frame_age: float = 0.0  # how far behind now the tracker runs: the age of the latest frame [s]
     history: dict[str, list] = field(default_factory=lambda: {"phase": [], "error_px": [], "manipulability": []})
 
 
@@ -417,20 +426,54 @@ class IBVSGraspPolicy(Policy):
             state.R_down = pointing_down(T_bc[:3, :3])
             state.q_home = q.copy()
         target_velocity = np.zeros(3)  # base_link, m/s: the feed-forward (ours) or nothing (the paper)
+        age = self._frame_age(observation)
+        if age > 0:
+            state.joint_track.append((state.clock, q.copy()))
+            del state.joint_track[:-16]
         if state.tracker is not None:
             # Measure only while the target is seen from the standoff: closer in, the seen surface point slides
             # down and towards the camera (a 4 cm bias at the grasp depth, measured), so the tracker predicts.
             seen = trusted and state.phase in ("track", "approach")
-            z = self._target_in_base(T_bc, *detection) if seen else None
+            # A late frame was seen from where the camera was then; the tracker runs that far behind (it is updated
+            # with what was seen, at the time it was seen) and its estimate is carried to now for the servo.
+            z = self._target_in_base(self._camera_at(state, q, age), *detection) if seen else None
             state.tracker.step(self.dt, z)
-            tracked = self._tracked(state.tracker)
+            state.frame_age = age
+            tracked = self._tracked(state)
             if tracked is not None:
                 target_velocity = tracked[1]
+                if age > 0 and detection is not None:  # ours: steer on the estimate now, not the late box
+                    predicted = self._predicted_detection(T_bc, tracked[0])
+                    if predicted is not None:
+                        detection = predicted
                 if not trusted:  # ours: servo on where the prediction puts it while it is missing or cut
                     predicted = self._predicted_detection(T_bc, tracked[0])
                     if predicted is not None:
                         detection, trusted = predicted, True
         return Sensed(q, gap, row, measured, detection, trusted, T_bc, target_velocity)
+
+    def _frame_age(self, observation: dict[str, np.ndarray]) -> float:
+        """How old the observation's frame is [s]: its ``frame_age`` where compensated, else 0 (taken now)."""
+        if not (self.params.predictive and self.params.compensate_latency) or "frame_age" not in observation:
+            return 0.0
+        return float(np.asarray(observation["frame_age"]).reshape(-1)[0])
+
+    def _camera_at(self, state: GraspState, q: np.ndarray, age: float) -> np.ndarray:
+        """The camera pose (base_link, 4x4) ``age`` seconds ago: the joints of the steps around that time,
+        interpolated (the arm moves smoothly within a step); now for ``age`` 0."""
+        if age <= 0:
+            return self.kinematics.forward(q, self.camera.frame_id)
+        when = state.clock - age
+        track = state.joint_track
+        joints = track[0][1]
+        for (t0, q0), (t1, q1) in itertools.pairwise(track):
+            if t0 <= when <= t1:
+                joints = q0 + (when - t0) / max(t1 - t0, 1e-9) * (q1 - q0)
+                break
+        else:
+            if when >= track[-1][0]:
+                joints = track[-1][1]
+        return self.kinematics.forward(joints, self.camera.frame_id)
 
     def _enter(self, state: GraspState, phase: str) -> None:
         """Hand over from ``state.phase`` to ``phase`` (one of :data:`TRANSITIONS`); tracking starts afresh
@@ -648,18 +691,22 @@ class IBVSGraspPolicy(Policy):
         state.grasp_offset = self._target_estimate(state)[0] - grasp_point
 
     @staticmethod
-    def _tracked(tracker: ConstantVelocityKalman | None) -> tuple[np.ndarray, np.ndarray] | None:
-        """The Kalman estimate: position and horizontal velocity (base_link, m and m/s; the target moves on the
-        desk), or None without a tracker, before its first fix or once it has coasted too long."""
+    def _tracked(state: GraspState) -> tuple[np.ndarray, np.ndarray] | None:
+        """The Kalman estimate now: position and horizontal velocity (base_link, m and m/s; the target moves on the
+        desk), the position carried forward by the age of the frames the tracker runs on (0 for prompt frames);
+        None without a tracker, before its first fix or once it has coasted too long."""
+        tracker = state.tracker
         if tracker is None or not tracker.initialized or tracker.lost:
             return None
         velocity = tracker.velocity.copy()
         velocity[2] = 0.0
+        if state.frame_age > 0:
+            return tracker.position + velocity * state.frame_age, velocity
         return tracker.position.copy(), velocity
 
     def _target_estimate(self, state: GraspState) -> tuple[np.ndarray, np.ndarray]:
         """Position and velocity (base_link, m and m/s) of the target that the blind part steers along."""
-        tracked = self._tracked(state.tracker)  # ours; the paper's law has no tracker
+        tracked = self._tracked(state)  # ours; the paper's law has no tracker
         if tracked is not None:
             return tracked
         return state.blind_start + state.hold_velocity * (state.clock - state.blind_clock), state.hold_velocity
