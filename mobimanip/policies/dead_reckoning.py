@@ -29,6 +29,7 @@ class NavigatorState:
     controller: GoToPoseController | DockingController
     pose: np.ndarray = field(default_factory=lambda: np.zeros(3))
     localizer: Any = None
+    clock: float = 0.0  # time since the episode began, s (for localizers that use time stamps)
 
     @property
     def route(self) -> Route | None:
@@ -53,6 +54,7 @@ class DeadReckoningNavigator(Policy):
     def __init__(self, observation_space: gym.Space, action_space: gym.spaces.Box, control_dt: float,
                  occupancy: OccupancyMap | None = None, **controller_kwargs: Any) -> None:
         super().__init__(observation_space, action_space)
+        self.dt = float(control_dt)
         self.controller_kwargs = {"max_linear_speed": float(action_space.high[0]),
                                   "max_angular_speed": float(action_space.high[1]),
                                   "dt": control_dt, **controller_kwargs}

@@ -26,6 +26,7 @@ from mobimanip.classical.localizers import (
     TrilaterationLocalizer,
 )
 from mobimanip.classical.reflector_amcl import ReflectorAMCLParams
+from mobimanip.classical.timed_localization import TimedLocalizer
 from mobimanip.lidar_info import LidarInfo, read_lidar_info
 from mobimanip.maps import Landmarks, OccupancyMap, load_landmarks, load_occupancy_map
 from mobimanip.policies.base import episode_rng
@@ -87,8 +88,14 @@ class LocalizingNavigator(DeadReckoningNavigator):
             state.localizer.reset(initial)
         mask = np.asarray(observation["reflector_mask"]).astype(bool)
         returns = np.asarray(observation["reflectors"], float)[mask]
-        return state.localizer.update(np.asarray(observation["odometry"], float),
-                                      np.asarray(observation["lidar"], float), self.angles, returns)
+        odometry, ranges = np.asarray(observation["odometry"], float), np.asarray(observation["lidar"], float)
+        if isinstance(state.localizer, TimedLocalizer):
+            ages = np.asarray(observation.get("data_age", np.zeros(2)), float)
+            pose = state.localizer.update(state.clock, odometry, float(ages[1]), ranges, self.angles, returns,
+                                          float(ages[0]))
+            state.clock += self.dt
+            return pose
+        return state.localizer.update(odometry, ranges, self.angles, returns)
 
 
 def _prior(env: gym.Env) -> tuple[OccupancyMap, Landmarks, LidarInfo]:
@@ -134,6 +141,23 @@ def make_reflector_amcl(env: gym.Env, seed: int = 0, amcl: dict[str, Any] | None
                       seed, controller, occupancy, lidar)
 
 
+def make_reflector_amcl_plus(env: gym.Env, seed: int = 0, amcl: dict[str, Any] | None = None,
+                             reflector: dict[str, Any] | None = None,
+                             controller: dict[str, Any] | None = None) -> LocalizingNavigator:
+    """Ours, beyond the paper: the reflector-enhanced AMCL on de-skewed scans at their own times, its estimate carried
+    to now by odometry (:class:`~mobimanip.classical.timed_localization.TimedLocalizer`; the time stamps are the
+    observation's ``data_age`` and the scanner's ``time_increment``). In the ideal world (no stamps, no skew) it is
+    the paper's filter."""
+    occupancy, landmarks, lidar = _prior(env)
+    params, rparams = _amcl_params(amcl), ReflectorAMCLParams(**(reflector or {}))
+
+    def make(rng: np.random.Generator) -> TimedLocalizer:
+        inner = ReflectorAMCLLocalizer(occupancy, landmarks, params, rparams, rng, **_scanner(lidar))
+        return TimedLocalizer(inner, lidar.angle_min, lidar.time_increment, lidar.range_max)
+
+    return _navigator(env, "reflector-amcl-plus", make, seed, controller, occupancy, lidar)
+
+
 def make_t_amcl(env: gym.Env, seed: int = 0, amcl: dict[str, Any] | None = None,
                 controller: dict[str, Any] | None = None) -> LocalizingNavigator:
     """AMCL re-initialised by trilateration when the two disagree."""
@@ -163,6 +187,8 @@ def make_scan_matching(env: gym.Env, seed: int = 0, matcher: dict[str, Any] | No
 LOCALIZATION_POLICIES = {
     "amcl": (make_amcl, "AMCL (nav2 likelihood field, KLD sampling) + docking navigator"),
     "reflector-amcl": (make_reflector_amcl, "the paper's reflector-enhanced AMCL (Alg. 1) + docking navigator"),
+    "reflector-amcl-plus": (make_reflector_amcl_plus, "ours: the reflector AMCL on de-skewed scans at their own "
+                            "times, its estimate carried to now (latency compensation) + docking navigator"),
     "t-amcl": (make_t_amcl, "AMCL re-initialised by reflector trilateration + docking navigator"),
     "trilateration": (make_trilateration, "reflector trilateration only (Eq. 1-2) + docking navigator"),
     "scan-matching": (make_scan_matching, "Hector-style scan-to-map matching + docking navigator"),
