@@ -94,3 +94,18 @@ def test_in_the_ideal_world_the_plus_filter_is_the_papers(env_id):
         np.testing.assert_allclose(plus.pose_estimate(), plain.pose_estimate(), atol=1e-9)
         obs, *_ = env.step(action)
     env.close()
+
+
+def test_the_navigator_uses_the_time_stamps_of_the_papers_world():
+    """Approach-v1 (late scans, the wheel drive, a built map): the navigator reaches the goal; it did not, 8-10
+    degrees off, before its filter ran at the scans' own times (development seeds 0-2)."""
+    env = gym.make("mobimanip/Approach-v1")
+    navigator = policies.make("navigator", env)
+    obs, info = env.reset(seed=0)
+    done, k = False, 0
+    while not done:
+        action, _ = navigator.predict(obs, episode_start=np.array([k == 0]))
+        obs, _, terminated, truncated, info = env.step(action)
+        done, k = terminated or truncated, k + 1
+    assert info["is_success"] and info["collision"] == "none"
+    env.close()

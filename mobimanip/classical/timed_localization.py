@@ -81,38 +81,34 @@ def deskew(ranges: np.ndarray, bearings: np.ndarray, beam_poses: np.ndarray) -> 
     return np.hypot(x, y), np.arctan2(y, x)
 
 
-class TimedLocalizer:
-    """A localizer that knows when its measurements were taken (see the module docstring).
+class ScanTiming:
+    """What a localizer needs to use a late, skewed scan: the odometry of its time and the scan de-skewed to it,
+    and, afterwards, the estimate carried to now (steps 1-4 of the module docstring).
 
     Args:
-        inner: the localizer to run on the de-skewed scans at their own times.
         angle_min: the scanner's beam 0 bearing, rad.
         time_increment: the time between beams, s (``LaserScan.time_increment``; 0: no skew to remove).
         range_max: beams that read it had no return (left as they are).
     """
 
-    def __init__(self, inner: Localizer, angle_min: float, time_increment: float, range_max: float) -> None:
-        self.inner = inner
-        self.name = f"{inner.name}+timing"
+    def __init__(self, angle_min: float, time_increment: float, range_max: float) -> None:
         self.angle_min, self.time_increment = float(angle_min), float(time_increment)
         self.range_max = float(range_max)
         self.track = OdometryTrack()
-        self.pose = np.zeros(3)
 
-    def reset(self, initial_pose: np.ndarray) -> None:
-        """A new episode from the map-frame guess ``initial_pose``."""
-        self.inner.reset(initial_pose)
+    def reset(self) -> None:
+        """A new episode: no odometry yet."""
         self.track = OdometryTrack()
-        self.pose = np.asarray(initial_pose, float).copy()
 
     def _beam_times(self, bearings: np.ndarray, num_beams: int) -> np.ndarray:
         """How long before the rotation's end each bearing was swept, s."""
         fraction = np.mod(bearings - self.angle_min, 2 * math.pi) / (2 * math.pi)
         return (1.0 - fraction) * num_beams * self.time_increment
 
-    def update(self, now: float, odometry: np.ndarray, odometry_age: float, ranges: np.ndarray, angles: np.ndarray,
-               returns: np.ndarray, scan_age: float) -> np.ndarray:
-        """One step's measurements with their ages (s) at time ``now``; returns the map-frame pose estimate now."""
+    def prepare(self, now: float, odometry: np.ndarray, odometry_age: float, ranges: np.ndarray,
+                angles: np.ndarray, returns: np.ndarray, scan_age: float
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``(odometry at the scan's time, ranges, angles, returns)``, the scan de-skewed to the rotation's end."""
         self.track.add(now - odometry_age, odometry)
         scan_time = now - scan_age
         at_scan = self.track.at(scan_time)
@@ -128,10 +124,47 @@ class TimedLocalizer:
                 posts = relative_poses(at_scan, self.track.at(
                     scan_time - self._beam_times(returns[:, 1], len(angles))))
                 returns = np.c_[deskew(returns[:, 0], returns[:, 1], posts)]
+        return at_scan, ranges, angles, returns
+
+    @staticmethod
+    def carry(estimate: np.ndarray, at_scan: np.ndarray, odometry: np.ndarray) -> np.ndarray:
+        """The estimate at the scan's time moved on by what odometry saw since (its latest tick)."""
+        return compose(estimate, compose(inverse(at_scan), np.asarray(odometry, float)))
+
+
+class TimedLocalizer:
+    """A localizer that knows when its measurements were taken (see the module docstring).
+
+    Args:
+        inner: the localizer to run on the de-skewed scans at their own times.
+        angle_min, time_increment, range_max: the scanner's (:class:`ScanTiming`).
+    """
+
+    def __init__(self, inner: Localizer, angle_min: float, time_increment: float, range_max: float) -> None:
+        self.inner = inner
+        self.name = f"{inner.name}+timing"
+        self.timing = ScanTiming(angle_min, time_increment, range_max)
+        self.pose = np.zeros(3)
+
+    @property
+    def track(self) -> OdometryTrack:
+        """The odometry track (odometry poses against their times)."""
+        return self.timing.track
+
+    def reset(self, initial_pose: np.ndarray) -> None:
+        """A new episode from the map-frame guess ``initial_pose``."""
+        self.inner.reset(initial_pose)
+        self.timing.reset()
+        self.pose = np.asarray(initial_pose, float).copy()
+
+    def update(self, now: float, odometry: np.ndarray, odometry_age: float, ranges: np.ndarray, angles: np.ndarray,
+               returns: np.ndarray, scan_age: float) -> np.ndarray:
+        """One step's measurements with their ages (s) at time ``now``; returns the map-frame pose estimate now."""
+        at_scan, ranges, angles, returns = self.timing.prepare(now, odometry, odometry_age, ranges, angles, returns,
+                                                               scan_age)
         estimate = self.inner.update(at_scan, ranges, angles, returns)
-        # the estimate at the scan's time, moved on by what odometry saw since (its latest tick)
-        self.pose = compose(estimate, compose(inverse(at_scan), np.asarray(odometry, float)))
+        self.pose = self.timing.carry(estimate, at_scan, odometry)
         return self.pose.copy()
 
 
-__all__ = ["OdometryTrack", "TimedLocalizer", "deskew", "relative_poses"]
+__all__ = ["OdometryTrack", "ScanTiming", "TimedLocalizer", "deskew", "relative_poses"]

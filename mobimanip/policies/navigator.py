@@ -50,6 +50,7 @@ from mobimanip.classical.navigation import GoToPoseController
 from mobimanip.classical.obstacle_memory import ObstacleMemory
 from mobimanip.classical.people_tracking import PeoplePerception, Track
 from mobimanip.classical.reflector_amcl import ReflectorAMCL, ReflectorAMCLParams
+from mobimanip.classical.timed_localization import ScanTiming
 from mobimanip.geometry import compose, inverse, wrap_angle
 from mobimanip.lidar_info import LidarInfo
 from mobimanip.maps import OCCUPIED, Landmarks, OccupancyMap
@@ -171,6 +172,7 @@ class ApproachState:
     walkers: dict[int, float] = field(default_factory=dict)
     walking_streak: dict[int, int] = field(default_factory=dict)
     hold_until: float = -math.inf
+    timing: ScanTiming | None = None  # late, skewed scans (the observation's data_age): their time stamps' use
 
 
 class Navigator(Policy):
@@ -265,9 +267,18 @@ class Navigator(Policy):
             return compose(state.fix, np.asarray(observation["odometry"], float))
         mask = np.asarray(observation["reflector_mask"]).astype(bool)
         returns = np.asarray(observation["reflectors"], float)[mask]
-        state.localizer.update(np.asarray(observation["odometry"], float), np.asarray(observation["lidar"], float),
-                               self.angles, returns)
-        return state.localizer.estimate()[0]
+        odometry, ranges = np.asarray(observation["odometry"], float), np.asarray(observation["lidar"], float)
+        if "data_age" not in observation:
+            state.localizer.update(odometry, ranges, self.angles, returns)
+            return state.localizer.estimate()[0]
+        # the paper's world: the filter runs at the scan's time on the de-skewed scan, its estimate carried to now
+        if state.timing is None:
+            state.timing = ScanTiming(self.lidar.angle_min, self.lidar.time_increment, self.lidar.range_max)
+        ages = np.asarray(observation["data_age"], float)
+        at_scan, ranges, angles, returns = state.timing.prepare(state.time, odometry, float(ages[1]), ranges,
+                                                                self.angles, returns, float(ages[0]))
+        state.localizer.update(at_scan, ranges, angles, returns)
+        return state.timing.carry(state.localizer.estimate()[0], at_scan, odometry)
 
     # -- phases -------------------------------------------------------------------------------------
     def _localize(self, observation: dict[str, np.ndarray], state: ApproachState) -> np.ndarray:
