@@ -356,3 +356,19 @@ def test_locate_identifies_and_trilaterates_in_one_call(lobby: Landmarks, librar
     np.testing.assert_allclose(fix.trilateration.pose, pose, atol=1e-9)
     assert locate(library, np.c_[ranges, bearings][:2]) is None  # two reflectors cannot give a fix
     np.testing.assert_allclose(library.positions_of(lobby.ids[[3, 0]]), lobby.positions[[3, 0]])
+
+
+def test_a_survey_error_raises_the_bound_as_extra_measurement_noise():
+    """With the survey error counted, the bound equals that of noise grown by it (radial survey_std, tangential
+    survey_std / r), is larger than without, and tends to it as the survey error vanishes."""
+    xy = np.array([[3.0, 0.0], [0.0, 4.0], [-3.0, -1.0], [1.0, -5.0]])
+    pose = np.array([0.2, -0.1, 0.3])
+    plain = crlb_position_rms(xy, pose)
+    surveyed = crlb_position_rms(xy, pose, survey_std=0.01)
+    assert surveyed > plain > 0
+    assert crlb_position_rms(xy, pose, survey_std=1e-9) == pytest.approx(plain, rel=1e-9)
+    # far above the noise, the survey error alone sets it: each landmark then tells the position to about 1 cm in
+    # two directions, four of them to about 1 cm * sqrt(2 / 4) per axis, 1 cm RMS in the plane
+    assert 0.006 < crlb_position_rms(xy, pose, 1e-6, 1e-8, survey_std=0.01) < 0.014
+    with pytest.raises(ValueError, match="survey_std"):
+        crlb_position_rms(xy, pose, survey_std=-1.0)

@@ -524,9 +524,12 @@ def _measurement_jacobian(landmarks_xy: np.ndarray, pose: np.ndarray) -> tuple[n
     return r, phi, jac
 
 
-def _fisher(jac: np.ndarray, range_std: float, bearing_std: float) -> np.ndarray:
-    """Fisher information ``J^T W J`` with ``W = diag(1/range_std^2, 1/bearing_std^2)`` per landmark."""
-    a = (jac * np.array([1.0 / range_std, 1.0 / bearing_std])[None, :, None]).reshape(-1, 3)
+def _fisher(jac: np.ndarray, range_std: float | np.ndarray, bearing_std: float | np.ndarray) -> np.ndarray:
+    """Fisher information ``J^T W J`` with ``W = diag(1/range_std^2, 1/bearing_std^2)`` per landmark (each std a
+    number, or one per landmark)."""
+    scale = np.stack(np.broadcast_arrays(1.0 / np.asarray(range_std, float), 1.0 / np.asarray(bearing_std, float)),
+                     axis=-1).reshape(-1, 2)
+    a = (jac * scale[:, :, None]).reshape(-1, 3)
     return a.T @ a
 
 
@@ -672,18 +675,22 @@ def locate(library: TriangleLibrary, returns: np.ndarray, range_std: float = 0.0
 
 
 def position_crlb(landmarks_xy: np.ndarray, pose: np.ndarray, range_std: float = 0.004,
-                  bearing_std: float = math.radians(0.1)) -> np.ndarray:
+                  bearing_std: float = math.radians(0.1), survey_std: float = 0.0) -> np.ndarray:
     """Cramer-Rao lower bound of ``(x, y, theta)`` from one range and one bearing to each landmark.
 
     The inverse of the Fisher information ``sum_i J_i^T W J_i``, with ``J_i`` the Jacobian of
     ``(r_i, phi_i)`` (the model of Eqs. 1-2) at the true ``pose`` and ``W = diag(1/range_std^2,
-    1/bearing_std^2)``: no unbiased estimator of the pose has a smaller covariance.
+    1/bearing_std^2)``: no unbiased estimator of the pose has a smaller covariance. A landmark surveyed with an
+    isotropic position error of ``survey_std`` adds ``survey_std^2`` to its range's variance and
+    ``survey_std^2 / r_i^2`` to its bearing's (a survey error does not average out over scans, as the noise does:
+    for one scan it counts as noise).
 
     Args:
         landmarks_xy: ``(k, 2)`` landmark positions, map frame, metres.
         pose: ``(3,)`` true robot pose ``(x, y, theta)``, map frame, metres/radians.
         range_std: range noise (1 sigma), metres.
         bearing_std: bearing noise (1 sigma), radians.
+        survey_std: the landmarks' survey error (1 sigma per axis), metres.
 
     Returns:
         ``(3, 3)`` covariance bound (m^2, m rad, rad^2).
@@ -696,15 +703,17 @@ def position_crlb(landmarks_xy: np.ndarray, pose: np.ndarray, range_std: float =
     _check_finite("landmarks_xy", xy)
     _check_finite("pose", pose)
     _check_std(range_std, bearing_std)
-    _, _, jac = _measurement_jacobian(xy, pose)
-    info = _fisher(jac, range_std, bearing_std)
+    if not (math.isfinite(survey_std) and survey_std >= 0):
+        raise ValueError(f"survey_std must be finite and >= 0, got {survey_std!r}")
+    r, _, jac = _measurement_jacobian(xy, pose)
+    info = _fisher(jac, np.sqrt(range_std**2 + survey_std**2), np.sqrt(bearing_std**2 + (survey_std / r) ** 2))
     if np.linalg.matrix_rank(info) < 3:
         raise ValueError(f"the pose is not observable from {len(xy)} landmark(s): singular Fisher information")
     return np.linalg.inv(info)
 
 
 def crlb_position_rms(landmarks_xy: np.ndarray, pose: np.ndarray, range_std: float = 0.004,
-                      bearing_std: float = math.radians(0.1)) -> float:
+                      bearing_std: float = math.radians(0.1), survey_std: float = 0.0) -> float:
     """``sqrt(trace)`` of the position block of :func:`position_crlb`: the smallest RMS position error, metres."""
-    bound = position_crlb(landmarks_xy, pose, range_std, bearing_std)
+    bound = position_crlb(landmarks_xy, pose, range_std, bearing_std, survey_std)
     return float(math.sqrt(bound[0, 0] + bound[1, 1]))
