@@ -27,6 +27,7 @@ __all__ = [
     "parse_detection",
     "project",
     "quaternion_to_matrix",
+    "unicycle_arc",
     "unicycle_step",
     "wrap_angle",
     "yaw_from_quaternion",
@@ -107,6 +108,17 @@ def fit_rigid(source: np.ndarray, target: np.ndarray) -> np.ndarray:
     return np.array([shift[0], shift[1], theta])
 
 
+def unicycle_arc(x: float, y: float, th: float, v: float, w: float, dt: float) -> tuple[float, float, float]:
+    """:func:`unicycle_step` for one pose and twist in plain floats (m, rad, m/s, rad/s, s): its scalar path, for
+    loops that integrate many short parts."""
+    if abs(w) < STRAIGHT_YAW_RATE:
+        x, y = x + v * dt * math.cos(th), y + v * dt * math.sin(th)
+    else:
+        x += v / w * (math.sin(th + w * dt) - math.sin(th))
+        y -= v / w * (math.cos(th + w * dt) - math.cos(th))
+    return x, y, wrap_angle(th + w * dt)
+
+
 def unicycle_step(pose: Sequence[float] | np.ndarray, twist: Sequence[float] | np.ndarray,
                   dt: float | np.ndarray) -> np.ndarray:
     """Integrate the unicycle model exactly over one step of constant twist (a straight line or a circular arc).
@@ -128,14 +140,7 @@ def unicycle_step(pose: Sequence[float] | np.ndarray, twist: Sequence[float] | n
         The new ``(x, y, theta)`` (or ``(..., 3)`` of them), theta wrapped to ``[-pi, pi)``.
     """
     if np.ndim(pose) == 1 and np.ndim(twist) == 1 and np.ndim(dt) == 0:
-        x, y, th = (float(p) for p in pose)
-        v, w = float(twist[0]), float(twist[1])
-        if abs(w) < STRAIGHT_YAW_RATE:
-            x, y = x + v * dt * math.cos(th), y + v * dt * math.sin(th)
-        else:
-            x += v / w * (math.sin(th + w * dt) - math.sin(th))
-            y -= v / w * (math.cos(th + w * dt) - math.cos(th))
-        return np.array([x, y, wrap_angle(th + w * dt)])
+        return np.array(unicycle_arc(*(float(p) for p in pose), float(twist[0]), float(twist[1]), dt))
     pose, twist, dt = np.asarray(pose, float), np.asarray(twist, float), np.asarray(dt, float)
     x, y, th = pose[..., 0], pose[..., 1], pose[..., 2]
     v, w = twist[..., 0], twist[..., 1]

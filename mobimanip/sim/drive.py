@@ -10,7 +10,7 @@ systematic odometry errors in mobile robots", IEEE T-RA 12(6), 1996).
 Within one env step the drive is integrated in ``substeps`` equal parts: each wheel's speed follows its command,
 delayed by ``motor_delay``, as a first-order lag of time constant ``motor_time_constant`` (exact for a constant
 command over the part); the body twist of the true geometry moves the pose (``unicycle_step``) and the nominal
-geometry the encoder pose.
+geometry the encoder pose (:func:`~mobimanip.geometry.unicycle_arc`).
 
 Frames: poses ``(x, y, theta)`` of ``base_link`` in the map frame; the encoder pose in its own frame, which
 coincides with the map frame at the last :meth:`WheelDrive.place`. Units: m, rad, s.
@@ -24,7 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mobimanip.geometry import unicycle_step
+from mobimanip.geometry import unicycle_arc
 
 
 @dataclass(frozen=True)
@@ -84,27 +84,38 @@ class WheelDrive:
         self.encoder_pose = self.pose.copy()
         self.wheels = np.zeros(2)
         self.twist = np.zeros(2)
-        self._commands: deque[tuple[float, np.ndarray]] = deque()  # (time it acts, wheel speeds)
-        self._acting = np.zeros(2)
+        self._commands: deque[tuple[float, tuple[float, float]]] = deque()  # (time it acts, wheel speeds)
+        self._acting = (0.0, 0.0)
         self._clock = 0.0
 
     def step(self, command: tuple[float, float], dt: float) -> np.ndarray:
         """Command the twist ``(v, omega)`` for ``dt`` s (the controller's wheel speeds, nominal geometry); returns
         the new true pose. :attr:`twist` is the true body twist at the end, :attr:`encoder_pose` the odometry's."""
-        self._commands.append((self._clock + self.motor_delay, np.array(self.nominal.wheel_speeds(*command))))
+        self._commands.append((self._clock + self.motor_delay, self.nominal.wheel_speeds(*command)))
         h = dt / self.substeps
-        decay = math.exp(-h / self.motor_time_constant) if self.motor_time_constant > 0 else 0.0
-        for _ in range(self.substeps):
+        tau = self.motor_time_constant
+        decay = math.exp(-h / tau) if tau > 0 else 0.0
+        mean_share = tau / h * (1.0 - decay) if tau > 0 else 0.0  # of the gap, in the mean speed over a part
+        left, right = float(self.wheels[0]), float(self.wheels[1])
+        x, y, th = (float(v) for v in self.pose)
+        ex, ey, eth = (float(v) for v in self.encoder_pose)
+        true, nominal = self.true, self.nominal
+        for _ in range(self.substeps):  # plain floats: an env step runs this loop on every base stage's step
             while self._commands and self._commands[0][0] <= self._clock + 1e-12:
                 self._acting = self._commands.popleft()[1]
-            gap = self.wheels - self._acting
+            act_left, act_right = self._acting
             # the lag's mean speed over the part, exactly: acting + gap * tau / h * (1 - exp(-h / tau))
-            mean = self._acting + gap * (self.motor_time_constant / h * (1.0 - decay) if decay else 0.0)
-            self.wheels = self._acting + gap * decay
-            self.pose = unicycle_step(self.pose, self.true.body_twist(*mean), h)
-            self.encoder_pose = unicycle_step(self.encoder_pose, self.nominal.body_twist(*mean), h)
+            mean_left = act_left + (left - act_left) * mean_share
+            mean_right = act_right + (right - act_right) * mean_share
+            left = act_left + (left - act_left) * decay
+            right = act_right + (right - act_right) * decay
+            x, y, th = unicycle_arc(x, y, th, *true.body_twist(mean_left, mean_right), h)
+            ex, ey, eth = unicycle_arc(ex, ey, eth, *nominal.body_twist(mean_left, mean_right), h)
             self._clock += h
-        self.twist = np.array(self.true.body_twist(*self.wheels))
+        self.wheels = np.array([left, right])
+        self.pose = np.array([x, y, th])
+        self.encoder_pose = np.array([ex, ey, eth])
+        self.twist = np.array(true.body_twist(left, right))
         return self.pose.copy()
 
 

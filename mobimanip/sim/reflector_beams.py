@@ -166,7 +166,7 @@ def glossy_returns(beam_angles: np.ndarray, contour_ranges: np.ndarray, origin_x
             continue  # no beam meets the face near enough to normal: each would come back with a chance < 1e-9
         # only the beams between the bearings of the face's two ends can hit it
         end_a = math.atan2(y0 - origin[1], x0 - origin[0]) - yaw
-        span = math.remainder(math.atan2(y1 - origin[1], x1 - origin[0]) - yaw - end_a, 2 * math.pi)
+        span = float(wrap_angle(math.atan2(y1 - origin[1], x1 - origin[0]) - yaw - end_a))
         first = math.floor((min(end_a, end_a + span) - float(beam_angles[0])) / increment) - 1
         candidates = np.arange(first, first + math.ceil(abs(span) / increment) + 3) % num_beams
         angles = beam_angles[candidates] + yaw
