@@ -124,3 +124,16 @@ def test_the_survey_error_follows_from_the_mapping_runs_own_error(tmp_path):
     assert record["pose_error_m"]["max"] < 0.2
     assert record["survey_error_aligned_m"]["mean"] < record["pose_error_m"]["mean"]
     assert 0.002 < record["survey_error_aligned_m"]["mean"] < 0.03
+
+
+@pytest.mark.slow
+def test_the_shipped_built_map_is_what_mobimanip_map_builds(tmp_path):
+    """The lobby's built map in the package (mapping seed 0) is exactly what the mapping run makes today: a change to
+    the run, its sensors or SLAM must rebuild it (``mobimanip map``) and bump ``MAPPING_VERSION``."""
+    from mobimanip.maps import packaged_map_dir
+    from mobimanip.training.mapping import build_map
+
+    directory, _ = build_map(None, 0, tmp_path)
+    shipped = packaged_map_dir("paper_lobby") / "built_seed0"
+    for name in ("map.pgm", "map.yaml", "reflectors.yaml", "mapping.json"):
+        assert (directory / name).read_bytes() == (shipped / name).read_bytes(), name
