@@ -226,7 +226,11 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     if args.what == "localization":
         from mobimanip.training.reproduce_localization import reproduce_localization
 
-        reproduce_localization(args.runs, seed, args.out or "reproduce/localization")
+        env_id = args.env or "mobimanip/Localization-v0"
+        if env_id not in ("mobimanip/Localization-v0", "mobimanip/Localization-v1"):
+            raise ValueError(f"--env must be mobimanip/Localization-v0 or -v1 for localization, got {env_id!r}")
+        default_out = "reproduce/localization" + ("" if env_id.endswith("-v0") else "-v1")
+        reproduce_localization(args.runs, seed, args.out or default_out, env_id=env_id)
     elif args.what == "tracking":
         from mobimanip.training.reproduce_tracking import reproduce_tracking
 
@@ -481,6 +485,8 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--episodes", type=int, default=100, help="approach: episodes per policy")
     rep.add_argument("--seed", type=int, default=None,
                      help="seed of the first run / trial (default 0; approach: 100, the first test seed)")
+    rep.add_argument("--env", default=None,
+                     help="localization: mobimanip/Localization-v0 (default) or -v1 (the paper's world)")
     rep.add_argument("--out", default=None, help="output directory (default: reproduce/<what>)")
     rep.set_defaults(func=_cmd_reproduce)
 

@@ -13,7 +13,7 @@ from mobimanip.training.results import Interrupted
 def test_ctrl_c_keeps_the_finished_methods_and_runs(tmp_path, monkeypatch) -> None:
     calls = {"n": 0}
 
-    def fake_trace(method, seed, env_kwargs=None):
+    def fake_trace(method, seed, env_kwargs=None, env_id=rl.ENV_ID):
         calls["n"] += 1
         if calls["n"] == 5:  # the second run of the second method
             raise KeyboardInterrupt
@@ -31,3 +31,29 @@ def test_ctrl_c_keeps_the_finished_methods_and_runs(tmp_path, monkeypatch) -> No
     assert "| Ours |" in (tmp_path / "table2.md").read_text()
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["complete"] is False and summary["parts_done"] == []
+
+
+def test_outages_are_the_stretches_with_too_few_reflectors() -> None:
+    trace = rl.Trace("x", 0)
+    trace.time = [0.125 * k for k in range(20)]
+    trace.visible = [5] * 4 + [2] * 6 + [4] * 3 + [1] * 2 + [3] * 5  # 0.75 s out, then 0.25 s (too short)
+    assert rl.outages(trace) == [(0.5, 1.25)]
+    assert rl.outages(trace, at_least=0.2) == [(0.5, 1.25), (1.625, 1.875)]
+
+
+def test_in_the_papers_world_a_trace_measures_the_estimate_in_the_built_maps_frame() -> None:
+    """On a built map the estimate lives in the map's frame, which is off the world's by centimetres: the trace
+    compares it with the truth carried into that frame, not with the world pose."""
+    import gymnasium as gym
+    import numpy as np
+
+    from mobimanip.geometry import compose
+
+    trace = rl.run_trace("dead-reckoning", 1, env_id="mobimanip/Localization-v1")
+    env = gym.make("mobimanip/Localization-v1")
+    world_to_map = env.unwrapped.world_to_map
+    env.close()
+    assert len(trace.true_pose_map) == len(trace.true_pose) > 10
+    for world, in_map in zip(trace.true_pose, trace.true_pose_map, strict=True):
+        np.testing.assert_allclose(in_map, compose(world_to_map, np.asarray(world)), atol=1e-12)
+    assert np.hypot(*world_to_map[:2]) > 0.01  # the frames differ, so the choice matters

@@ -17,6 +17,7 @@ was finished; ``summary.json`` then says ``"complete": false`` and which parts a
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -41,7 +42,8 @@ from mobimanip.training.results import Interrupted, write_json_atomic
 ENV_ID = "mobimanip/Localization-v0"
 TABLE_METHODS = ("dead-reckoning", "trilateration", "amcl", "t-amcl", "scan-matching", "reflector-amcl")
 LABELS = {"dead-reckoning": "Dead reckoning", "trilateration": "Trilateration only", "amcl": "AMCL [5]",
-          "t-amcl": "T-AMCL", "scan-matching": "Scan matching (Hector-style) [35]", "reflector-amcl": "Ours"}
+          "t-amcl": "T-AMCL", "scan-matching": "Scan matching (Hector-style) [35]", "reflector-amcl": "Ours",
+          "reflector-amcl-plus": "Ours + timing (beyond the paper)"}
 #: The paper's Table 2 (cm, cm, cm, rad, success rate), for the side-by-side.
 PAPER_TABLE2 = {"amcl": (3.91, 3.32, 5.14, 0.027, 0.20), "scan-matching": (4.63, 3.84, 6.12, 0.032, 0.35),
                 "reflector-amcl": (0.82, 0.73, 1.09, 0.017, 0.90)}
@@ -56,13 +58,16 @@ class Trace:
     seed: int
     time: list[float] = field(default_factory=list)
     true_pose: list[tuple[float, float, float]] = field(default_factory=list)
+    true_pose_map: list[np.ndarray] = field(default_factory=list)  # the truth in the map frame (a built map's)
     estimate: list[np.ndarray] = field(default_factory=list)
     visible: list[int] = field(default_factory=list)
     final: dict[str, Any] = field(default_factory=dict)
 
     def errors(self) -> tuple[np.ndarray, np.ndarray]:
-        """Position (m) and yaw (rad) error of the estimate at every step."""
-        truth, est = np.array(self.true_pose), np.array(self.estimate)
+        """Position (m) and yaw (rad) error of the estimate at every step, against the truth in the map frame
+        (the world's for the exact map of v0; a built map's frame in v1)."""
+        truth = np.array(self.true_pose_map if self.true_pose_map else self.true_pose)
+        est = np.array(self.estimate)
         pos = np.hypot(*(est[:, :2] - truth[:, :2]).T)
         yaw = np.abs(wrap_angle(est[:, 2] - truth[:, 2]))
         return pos, yaw
@@ -75,10 +80,10 @@ class Trace:
         return None if len(hits) == 0 else float(t[hits[0]] - after)
 
 
-def run_trace(method: str, seed: int, env_kwargs: dict[str, Any] | None = None) -> Trace:
+def run_trace(method: str, seed: int, env_kwargs: dict[str, Any] | None = None, env_id: str = ENV_ID) -> Trace:
     """One episode of ``method`` from ``reset(seed=seed)``, recording the estimate after every step."""
-    kwargs, _ = resolve_env_kwargs(ENV_ID, method, env_kwargs)  # what the method needs (none so far)
-    env = gym.make(ENV_ID, **kwargs)
+    kwargs, _ = resolve_env_kwargs(env_id, method, env_kwargs)  # what the method needs (none so far)
+    env = gym.make(env_id, **kwargs)
     trace = Trace(method, seed)
     try:
         policy = policies.make(method, env)
@@ -91,6 +96,7 @@ def run_trace(method: str, seed: int, env_kwargs: dict[str, Any] | None = None) 
             start = np.array([False])
             trace.time.append(info["time"])
             trace.true_pose.append(info["true_pose"])
+            trace.true_pose_map.append(env.unwrapped.to_map(np.asarray(info["true_pose"], float)))
             trace.estimate.append(np.array(policy.pose_estimate(), float))
             trace.visible.append(info["reflectors_visible"])
             obs, _, terminated, truncated, info = env.step(action)
@@ -122,7 +128,7 @@ def table2_row(finals: list[dict[str, Any]]) -> dict[str, Any]:
 
 
 def table2(runs: int, seed: int, methods=TABLE_METHODS,
-           on_row: Callable[[dict[str, Any]], None] | None = None) -> dict[str, Any]:
+           on_row: Callable[[dict[str, Any]], None] | None = None, env_id: str = ENV_ID) -> dict[str, Any]:
     """Table 2 analogue: per method, means over ``runs`` episodes seeded ``seed..seed+runs-1``.
 
     ``on_row(rows)`` is called after each method. On Ctrl-C the method under way gets a row of its finished
@@ -133,7 +139,7 @@ def table2(runs: int, seed: int, methods=TABLE_METHODS,
         finals: list[dict[str, Any]] = []
         try:
             for k in progress_bar(range(runs), desc=f"table 2: {method}", unit="run", mininterval=1.0):
-                finals.append(run_trace(method, seed + k).final)
+                finals.append(run_trace(method, seed + k, env_id=env_id).final)
         except KeyboardInterrupt:
             if finals:
                 rows[method] = {**table2_row(finals), "complete": False}
@@ -182,16 +188,28 @@ def _plot_errors(traces: list[Trace], path: Path, title: str, shade: tuple[float
     return path
 
 
-def crlb_at_target(seed: int) -> dict[str, float]:
-    """CRLB of the position error for the reflectors visible at the target of episode ``seed``."""
-    env = gym.make(ENV_ID)
+def survey_std(env: gym.Env) -> float:
+    """The per-axis standard deviation of a built map's landmark survey error (m; 0 for the exact map): from the
+    mapping run's mean error once the map's rigid offset is out, a Rayleigh mean ``sigma sqrt(pi / 2)``."""
+    built = env.unwrapped.built_map
+    if built is None:
+        return 0.0
+    return float(built.record["survey_error_aligned_m"]["mean"]) / math.sqrt(math.pi / 2)
+
+
+def crlb_at_target(seed: int, env_id: str = ENV_ID) -> dict[str, float]:
+    """CRLB of the position error for the reflectors visible at the target of episode ``seed``; on a built map with
+    its survey error counted (:func:`~mobimanip.classical.reflectors.position_crlb`'s ``survey_std``)."""
+    env = gym.make(env_id)
     env.reset(seed=seed)
     target = env.unwrapped.target.copy()
+    target_map = env.unwrapped.to_map(target, taught=True)
     sensor = env.unwrapped.reflector_sensor
     files = env.unwrapped.prior_knowledge()
+    survey = survey_std(env)
     env.close()
-    env = gym.make(ENV_ID, start=tuple(target), target=tuple(target), reflector_range_noise=0.0,
-                   reflector_bearing_noise=0.0)
+    env = gym.make(env_id, start=tuple(target), target=tuple(target), reflector_range_noise=0.0,
+                   reflector_bearing_noise=0.0, num_people=0, reflector_spurious=False)
     obs, _ = env.reset(seed=seed)
     env.close()
     landmarks = load_landmarks(files["landmarks"])
@@ -200,8 +218,9 @@ def crlb_at_target(seed: int) -> dict[str, float]:
     if fix is None:
         raise RuntimeError(f"fewer than 3 reflectors identified at the target {target} of seed {seed}")
     xy = fix.landmarks_xy
-    rms = crlb_position_rms(xy, target, sensor.range_std, sensor.bearing_std)
-    return {"crlb_position_rms_m": float(rms), "reflectors": len(xy), "target": target.tolist()}
+    rms = crlb_position_rms(xy, target_map, sensor.range_std, sensor.bearing_std, survey)
+    return {"crlb_position_rms_m": float(rms), "reflectors": len(xy), "target": target.tolist(),
+            "survey_std_m": survey}
 
 
 def _write_table2(out: Path, rows: dict[str, Any]) -> None:
@@ -209,8 +228,24 @@ def _write_table2(out: Path, rows: dict[str, Any]) -> None:
     write_json_atomic(rows, out / "table2.json")
 
 
+def outages(trace: Trace, fewer_than: int = 3, at_least: float = 0.5) -> list[tuple[float, float]]:
+    """The intervals ``(start, end)`` (s) in which fewer than ``fewer_than`` reflectors were seen for at least
+    ``at_least`` seconds: the outages of a trace, forced or caused by people."""
+    t, visible = np.array(trace.time), np.array(trace.visible)
+    low = visible < fewer_than
+    found, start = [], None
+    for time, is_low in zip(t, low, strict=True):
+        if is_low and start is None:
+            start = time
+        elif not is_low and start is not None:
+            if time - start >= at_least:
+                found.append((float(start), float(time)))
+            start = None
+    return found
+
+
 def reproduce_localization(runs: int = 20, seed: int = 0, out: str | Path = "reproduce/localization",
-                           methods=TABLE_METHODS) -> dict[str, Any]:
+                           methods: tuple[str, ...] | None = None, env_id: str = ENV_ID) -> dict[str, Any]:
     """Everything above; writes ``table2.md``, ``table2.json``, ``fig9.png``, ``fig10.png``, ``kidnap.png``,
     ``summary.json``, each part as soon as it is done.
 
@@ -220,8 +255,10 @@ def reproduce_localization(runs: int = 20, seed: int = 0, out: str | Path = "rep
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     done: list[str] = []
+    if methods is None:  # the paper's world adds ours, built for it
+        methods = TABLE_METHODS if env_id == ENV_ID else (*TABLE_METHODS, "reflector-amcl-plus")
     try:
-        summary = _reproduce(runs, seed, out, methods, done)
+        summary = _reproduce(runs, seed, out, tuple(methods), done, env_id)
     except KeyboardInterrupt:
         note = {"runs": runs, "seed": seed, "complete": False, "parts_done": done, "version": mobimanip.__version__}
         write_json_atomic(note, out / "summary.json")
@@ -230,44 +267,62 @@ def reproduce_localization(runs: int = 20, seed: int = 0, out: str | Path = "rep
     return summary
 
 
-def _reproduce(runs: int, seed: int, out: Path, methods: tuple[str, ...], done: list[str]) -> dict[str, Any]:
-    """The body of :func:`reproduce_localization`; appends each part's name to ``done`` once it is written."""
-    rows = table2(runs, seed, methods, on_row=lambda rows: _write_table2(out, rows))
-    done.append("table2")
+def _reproduce(runs: int, seed: int, out: Path, methods: tuple[str, ...], done: list[str],
+               env_id: str = ENV_ID) -> dict[str, Any]:
+    """The body of :func:`reproduce_localization`; appends each part's name to ``done`` once it is written.
 
-    fig9 = [run_trace(m, seed) for m in ("amcl", "scan-matching", "reflector-amcl")]
+    In v0 the Fig. 10 outage is forced (at most 2 reflectors from 6 to 14 s); in the paper's world (v1) people cause
+    them, and each trace's own outages (:func:`outages`) are measured.
+    """
+    rows = table2(runs, seed, methods, on_row=lambda rows: _write_table2(out, rows), env_id=env_id)
+    done.append("table2")
+    forced = env_id == ENV_ID
+    ours = tuple(m for m in ("reflector-amcl", "reflector-amcl-plus") if m in methods)
+
+    fig9 = [run_trace(m, seed, env_id=env_id) for m in ("amcl", "scan-matching", *ours)]
     _plot_errors(fig9, out / "fig9.png", f"Fig. 9 analogue (seed {seed}): estimate error against time")
     done.append("fig9")
 
     outage = (6.0, 14.0)
-    kwargs = {"reflector_blackouts": [(outage[0], outage[1], 2)], "distance_range": (6.0, 8.0)}
-    fig10 = [run_trace(m, seed, kwargs) for m in ("trilateration", "amcl", "t-amcl", "reflector-amcl")]
-    _plot_errors(fig10, out / "fig10.png", f"Fig. 10 analogue: at most 2 reflectors from {outage[0]} to "
-                 f"{outage[1]} s", shade=outage)
+    kwargs = {"distance_range": (6.0, 8.0)}
+    if forced:
+        kwargs["reflector_blackouts"] = [(outage[0], outage[1], 2)]
+    fig10 = [run_trace(m, seed, kwargs, env_id) for m in ("trilateration", "amcl", "t-amcl", *ours)]
+    title = (f"Fig. 10 analogue: at most 2 reflectors from {outage[0]} to {outage[1]} s" if forced
+             else "Fig. 10 analogue: reflector outages caused by people (fewer than 3 seen for 0.5 s or more)")
+    _plot_errors(fig10, out / "fig10.png", title, shade=outage if forced else None)
     done.append("fig10")
-    after_outage = {t.method: t.time_under(RECOVERED, outage[1]) for t in fig10}
-    during_outage = {}
+    after_outage, during_outage = {}, {}
     for t in fig10:
+        found = [outage] if forced else outages(t)
+        if not found:
+            after_outage[t.method], during_outage[t.method] = None, {"max_cm": None, "mean_cm": None, "outages": 0}
+            continue
         pos, _ = t.errors()
-        inside = (np.array(t.time) >= outage[0]) & (np.array(t.time) < outage[1])
-        during_outage[t.method] = {"max_cm": 100 * float(pos[inside].max()) if inside.any() else None,
-                                   "mean_cm": 100 * float(pos[inside].mean()) if inside.any() else None}
+        times = np.array(t.time)
+        inside = np.zeros(len(times), bool)
+        for start, end in found:
+            inside |= (times >= start) & (times < end)
+        longest = max(found, key=lambda o: o[1] - o[0])
+        after_outage[t.method] = t.time_under(RECOVERED, longest[1])
+        during_outage[t.method] = {"max_cm": 100 * float(pos[inside].max()), "mean_cm": 100 * float(pos[inside].mean()),
+                                   "outages": len(found), "longest_s": list(longest)}
 
     kidnap_time = 4.0
-    env = gym.make(ENV_ID)
+    env = gym.make(env_id)
     env.reset(seed=seed)
     work = env.unwrapped.scenario.work_area
     env.close()
     kidnap = {"kidnap": (kidnap_time, work.center[0] - 2.5, work.center[1] + 1.0, 0.5), "distance_range": (6.0, 8.0)}
-    kid = [run_trace(m, seed, kidnap) for m in ("amcl", "t-amcl", "scan-matching", "reflector-amcl")]
+    kid = [run_trace(m, seed, kidnap, env_id) for m in ("amcl", "t-amcl", "scan-matching", *ours)]
     after_kidnap = {t.method: t.time_under(RECOVERED, kidnap_time + 1e-9) for t in kid}
     _plot_errors(kid, out / "kidnap.png", f"Kidnapping at {kidnap_time} s: carried to {kidnap['kidnap'][1:]}",
                  shade=(kidnap_time, kidnap_time + 0.125), shade_label="kidnapping")
     done.append("kidnap")
 
-    bound = crlb_at_target(seed)
+    bound = crlb_at_target(seed, env_id)
     summary = {
-        "runs": runs, "seed": seed,
+        "env_id": env_id, "runs": runs, "seed": seed,
         "table2": {m: {k: v for k, v in r.items() if k != "runs"} for m, r in rows.items()},
         "outage": {"interval_s": outage, "time_to_under_2cm_after_s": after_outage,
                    "estimate_error_during": during_outage},
@@ -279,15 +334,24 @@ def _reproduce(runs: int, seed: int, out: Path, methods: tuple[str, ...], done: 
     write_json_atomic(summary, out / "summary.json")
     print(table2_markdown(rows))
     print()
-    ours = rows.get("reflector-amcl")
-    if ours:
-        print(f"single-scan CRLB of the position error at the target of seed {seed} ({bound['reflectors']} "
-              f"reflectors): {100 * bound['crlb_position_rms_m']:.3f} cm rms; ours: {ours['position_cm']:.3f} cm "
-              "mean final error (the filter combines many scans while it docks, so it can go below it)")
+    crlb_cm = 100 * bound["crlb_position_rms_m"]
+    survey = f", the survey error of {100 * bound['survey_std_m']:.2f} cm per axis counted" \
+        if bound["survey_std_m"] else ""
+    print(f"single-scan CRLB of the position error at the target of seed {seed} ({bound['reflectors']} "
+          f"reflectors{survey}): {crlb_cm:.3f} cm rms")
+    for name in ours:
+        if name in rows:
+            mean_cm = rows[name]["position_cm"]
+            print(f"  {LABELS[name]}: {mean_cm:.3f} cm mean final error, {mean_cm / crlb_cm:.2f} times the bound (the "
+                  "filter combines many scans while it docks, so it can go below it)")
     for name, value in after_outage.items():
         during = during_outage[name]
-        print(f"reflector outage {outage[0]}-{outage[1]} s: {LABELS[name]} estimate error during it mean "
-              f"{during['mean_cm']:.2f} cm, max {during['max_cm']:.2f} cm; back under 2 cm after it in "
+        when = f"{outage[0]}-{outage[1]} s" if forced else f"{during['outages']} outage(s) caused by people"
+        if during["mean_cm"] is None:
+            print(f"reflector outages: {LABELS[name]}'s run had none")
+            continue
+        print(f"reflector outage {when}: {LABELS[name]} estimate error during it mean {during['mean_cm']:.2f} cm, "
+              f"max {during['max_cm']:.2f} cm; back under 2 cm after it in "
               f"{'never' if value is None else f'{value:.2f} s'}")
     for name, value in after_kidnap.items():
         print(f"after the kidnapping, {LABELS[name]} back under 2 cm in "
@@ -296,4 +360,5 @@ def _reproduce(runs: int, seed: int, out: Path, methods: tuple[str, ...], done: 
     return summary
 
 
-__all__ = ["Trace", "crlb_at_target", "reproduce_localization", "run_trace", "table2", "table2_markdown"]
+__all__ = ["Trace", "crlb_at_target", "outages", "reproduce_localization", "run_trace", "survey_std", "table2",
+           "table2_markdown"]
