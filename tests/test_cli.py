@@ -64,7 +64,8 @@ def test_eval_writes_results_and_bad_input_exits_2(tmp_path) -> None:
 
 @pytest.mark.parametrize("seconds", ["0.2"])
 def test_bench_writes_the_documented_json(tmp_path, seconds: str) -> None:
-    out = _run("bench", "--seconds", seconds, "--out", str(tmp_path / "b.json"), "--quiet")
+    out = _run("bench", "--env", "mobimanip/Localization-v0", "--seconds", seconds, "--out", str(tmp_path / "b.json"),
+               "--quiet")  # one env: the JSON layout is the same for every id
     assert out.returncode == 0, out.stderr
     doc = json.loads((tmp_path / "b.json").read_text())
     entry = doc["envs"]["mobimanip/Localization-v0"]

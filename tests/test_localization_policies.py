@@ -13,13 +13,14 @@ from mobimanip.lidar_info import read_lidar_info
 from mobimanip.maps import load_landmarks, load_occupancy_map, packaged_map_dir
 from mobimanip.training.reproduce_localization import run_trace
 
-LOCALIZERS = ("amcl", "reflector-amcl", "t-amcl", "trilateration", "scan-matching")
+LOCALIZERS = ("amcl", "reflector-amcl", "reflector-amcl-plus", "t-amcl", "trilateration", "scan-matching")
 
 
 def test_every_localization_policy_is_registered_for_the_env() -> None:
+    """Each localizer runs in both worlds: the ideal one and the paper's."""
     names = {p.name: p for p in policies.list_policies()}
     for name in LOCALIZERS:
-        assert names[name].env_ids == ("mobimanip/Localization-v0",)
+        assert names[name].env_ids == ("mobimanip/Localization-v0", "mobimanip/Localization-v1")
 
 
 def test_localizers_take_the_lidar_geometry_the_env_publishes() -> None:
