@@ -23,6 +23,7 @@ __all__ = [
     "back_project",
     "compose",
     "fit_rigid",
+    "interpolate_pose",
     "inverse",
     "parse_detection",
     "project",
@@ -106,6 +107,16 @@ def fit_rigid(source: np.ndarray, target: np.ndarray) -> np.ndarray:
     c, s = math.cos(theta), math.sin(theta)
     shift = mu_t - np.array([c * mu_s[0] - s * mu_s[1], s * mu_s[0] + c * mu_s[1]])
     return np.array([shift[0], shift[1], theta])
+
+
+def interpolate_pose(a: np.ndarray, b: np.ndarray, fraction: float | np.ndarray) -> np.ndarray:
+    """Planar poses ``fraction`` of the way from ``a`` to ``b`` (``(..., 3)`` each, ``(x, y, theta)``; m, rad):
+    the position on the straight line, the heading along the shorter turn. The heading is NOT wrapped (wrap it
+    where a wrapped one is needed). Vectorised: ``a``, ``b`` and ``fraction (...)`` broadcast."""
+    a, b, f = np.asarray(a, float), np.asarray(b, float), np.asarray(fraction, float)
+    xy = a[..., :2] + f[..., None] * (b[..., :2] - a[..., :2])
+    heading = a[..., 2] + f * wrap_angle(b[..., 2] - a[..., 2])
+    return np.concatenate([xy, np.asarray(heading)[..., None]], axis=-1)
 
 
 def unicycle_arc(x: float, y: float, th: float, v: float, w: float, dt: float) -> tuple[float, float, float]:

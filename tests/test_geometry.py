@@ -15,6 +15,7 @@ from mobimanip.classical.ibvs import pointing_down, rotation_vector
 from mobimanip.geometry import (
     back_project,
     compose,
+    interpolate_pose,
     inverse,
     parse_detection,
     project,
@@ -221,3 +222,13 @@ def test_each_piece_of_geometry_has_one_home(what: str) -> None:
               for number, line in enumerate(path.read_text(encoding="utf-8").splitlines(), 1)
               if pattern.search(line.split("#")[0])]
     assert not copies, f"{what}: retyped in\n" + "\n".join(copies)
+
+
+def test_interpolate_pose_goes_straight_and_turns_the_short_way() -> None:
+    a, b = np.array([0.0, 0.0, 3.0]), np.array([2.0, -4.0, -3.0])  # 0.28 rad apart across +-pi
+    mid = interpolate_pose(a, b, 0.5)
+    np.testing.assert_allclose(mid[:2], [1.0, -2.0])
+    assert wrap_angle(mid[2]) == pytest.approx(wrap_angle(3.0 + (2 * np.pi - 6.0) / 2))
+    rows = interpolate_pose(a, b, np.array([0.0, 1.0]))
+    np.testing.assert_allclose(rows[0], a)
+    np.testing.assert_allclose(wrap_angle(rows[1, 2]), -3.0)  # unwrapped: 3 + 0.28, the same heading as -3

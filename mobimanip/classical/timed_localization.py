@@ -25,7 +25,7 @@ import math
 import numpy as np
 
 from mobimanip.classical.localizers import Localizer
-from mobimanip.geometry import compose, inverse, wrap_angle
+from mobimanip.geometry import compose, interpolate_pose, inverse, wrap_angle
 
 
 class OdometryTrack:
@@ -58,10 +58,8 @@ class OdometryTrack:
             out = np.repeat(poses[:1], len(t), axis=0)
         else:
             i = np.clip(np.searchsorted(times, t, side="right") - 1, 0, len(times) - 2)
-            f = (t - times[i]) / np.maximum(times[i + 1] - times[i], 1e-12)
-            xy = poses[i, :2] + f[:, None] * (poses[i + 1, :2] - poses[i, :2])
-            th = poses[i, 2] + f * wrap_angle(poses[i + 1, 2] - poses[i, 2])
-            out = np.c_[xy, wrap_angle(th)]
+            out = interpolate_pose(poses[i], poses[i + 1], (t - times[i]) / np.maximum(times[i + 1] - times[i], 1e-12))
+            out[:, 2] = wrap_angle(out[:, 2])
         return out[0] if np.ndim(time) == 0 else out
 
 

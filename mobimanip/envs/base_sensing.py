@@ -16,7 +16,7 @@ from gymnasium import spaces
 
 from mobimanip import robot_model
 from mobimanip.envs.config import LidarConfig, OdometryConfig, ReflectorSensorConfig
-from mobimanip.geometry import wrap_angle, yaw_quaternion
+from mobimanip.geometry import interpolate_pose, wrap_angle, yaw_quaternion
 from mobimanip.lidar_info import LidarInfo
 from mobimanip.maps.clearance import ClearanceMap
 from mobimanip.sim import SimClient
@@ -187,8 +187,9 @@ class BaseSensing:
         for i in range(len(track) - 1, 0, -1):  # the tick is nearly always within the latest step
             (t0, p0), (t1, p1) = track[i - 1], track[i]
             if t0 <= t <= t1:
-                f = (t - t0) / (t1 - t0) if t1 > t0 else 1.0
-                return np.r_[p0[:2] + f * (p1[:2] - p0[:2]), wrap_angle(p0[2] + f * wrap_angle(p1[2] - p0[2]))]
+                pose = interpolate_pose(p0, p1, (t - t0) / (t1 - t0) if t1 > t0 else 1.0)
+                pose[2] = wrap_angle(pose[2])
+                return pose
         return track[-1][1]
 
 

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mobimanip.geometry import wrap_angle
+from mobimanip.geometry import interpolate_pose, wrap_angle
 from mobimanip.sim.client import RAY_GROUP, SimClient
 from mobimanip.sim.reflector_beams import beam_centroids, glossy_returns
 from mobimanip.sim.scenario import GlossySurface
@@ -104,10 +104,11 @@ class Lidar:
         """Where each beam of a scan is cast from while the sensor moves from ``start`` (origin, heading) to
         ``(origin_xyz, yaw)`` over the scan: ``(origins (num_beams, 3) m, headings (num_beams,) rad)``, beam ``k``
         at ``k / num_beams`` of the way (the rotation's beams are evenly spread over the scan period)."""
-        start_origin, start_yaw = np.asarray(start[0], float), float(start[1])
+        start_origin = np.asarray(start[0], float)
         fraction = np.arange(self.num_beams) / self.num_beams
-        origins = start_origin + fraction[:, None] * (np.asarray(origin_xyz, float) - start_origin)
-        return origins, start_yaw + fraction * wrap_angle(yaw - start_yaw)
+        poses = interpolate_pose(np.r_[start_origin[:2], start[1]], np.r_[origin_xyz[:2], yaw], fraction)
+        heights = start_origin[2] + fraction * (float(origin_xyz[2]) - start_origin[2])
+        return np.c_[poses[:, :2], heights], poses[:, 2]
 
     def scan(self, origin_xyz: np.ndarray, yaw: float, rng: np.random.Generator,
              start: tuple[np.ndarray, float] | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -248,9 +249,8 @@ class ReflectorSensor:
         if self.beams is None:
             raise ValueError("a scan taken while moving needs the scanner's beam grid (beams=BeamGrid(...))")
         fraction = np.mod(bearing - self.beams.angle_min, 2 * math.pi) / (2 * math.pi)
-        start_xy, start_yaw = np.asarray(start[0], float)[:2], float(start[1])
-        origins = start_xy + fraction[:, None] * (np.asarray(origin_xy, float)[:2] - start_xy)
-        return origins, start_yaw + fraction * wrap_angle(yaw - start_yaw)
+        poses = interpolate_pose(np.r_[np.asarray(start[0], float)[:2], start[1]], np.r_[origin_xy[:2], yaw], fraction)
+        return poses[:, :2], poses[:, 2]
 
     def measure(self, origin_xy: np.ndarray, yaw: float, scan_height: float, los_distances: np.ndarray,
                 time: float, rng: np.random.Generator, contour_ranges: np.ndarray | None = None,
