@@ -366,8 +366,7 @@ class ApproachEnv(MobimanipEnv):
         start, self.goal = self._sample_ends()
         self._geodesic = self._place_clutter(start, self.goal)
         self.robot.set_pose(start)
-        self.robot.calibrate_wheels(self.np_random, self.config.base.wheel_radius_std,
-                                    self.config.base.wheel_separation_std)
+        self.robot.calibrate_wheels(self.np_random)
         self.sensing.reset()
         person_clear = PEOPLE_KEEP_CLEAR + self.radius
         self.crowd.reset(self.np_random, keep_clear=[(tuple(start[:2]), person_clear),
@@ -406,9 +405,7 @@ class ApproachEnv(MobimanipEnv):
         pose = self.robot.pose
         self.path_length += math.hypot(pose[0] - before[0], pose[1] - before[1])
         self.sensing.odometry.update(encoder_before, self.robot.encoder_pose, self.np_random)
-        speed = float(self.robot.twist[0])
-        self.crowd.step(dt, self.np_random, pose[:2], (speed * math.cos(pose[2]), speed * math.sin(pose[2])),
-                        self.radius)
+        self.crowd.step(dt, self.np_random, pose[:2], self.robot.ground_velocity, self.radius)
         self.time += dt
         self._update_person_distance(footprint)
         obs = self._observe()

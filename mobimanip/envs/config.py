@@ -181,7 +181,8 @@ class BaseConfig:
         return {"base_model": self.model, "max_linear_speed": self.max_linear_speed,
                 "max_angular_speed": self.max_angular_speed, "max_linear_accel": self.max_linear_accel,
                 "max_angular_accel": self.max_angular_accel, "slip_std": self.slip_std,
-                "motor_delay": self.motor_delay, "motor_time_constant": self.motor_time_constant}
+                "motor_delay": self.motor_delay, "motor_time_constant": self.motor_time_constant,
+                "wheel_radius_std": self.wheel_radius_std, "wheel_separation_std": self.wheel_separation_std}
 
 
 @dataclass(frozen=True)

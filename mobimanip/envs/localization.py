@@ -300,8 +300,7 @@ class LocalizationEnv(MobimanipEnv):
         self._restore()
         start, self.target = self._sample_task()
         self.robot.set_pose(start)
-        self.robot.calibrate_wheels(self.np_random, self.config.base.wheel_radius_std,
-                                    self.config.base.wheel_separation_std)
+        self.robot.calibrate_wheels(self.np_random)
         self.sensing.reset()
         noise = self.np_random.normal(0.0, 1.0, 3) * self.initial_pose_std
         start_map = self.to_map(start)  # the map frame: the world's, or a built map's
@@ -332,9 +331,8 @@ class LocalizationEnv(MobimanipEnv):
             self.robot.bump_back(before)
         self.odometry.update(encoder_before, self.robot.encoder_pose, self.np_random)
         if self.crowd is not None:
-            pose, speed = self.robot.pose, float(self.robot.twist[0])
-            self.crowd.step(self.control_dt, self.np_random, pose[:2],
-                            (speed * math.cos(pose[2]), speed * math.sin(pose[2])), self.radius)
+            self.crowd.step(self.control_dt, self.np_random, self.robot.pose[:2], self.robot.ground_velocity,
+                            self.radius)
         self.time += self.control_dt
         if self.kidnap is not None and self.time - self.control_dt < self.kidnap[0] <= self.time:
             self.robot.set_pose(self.kidnap[1:])  # carried away: the wheels (odometry) see nothing

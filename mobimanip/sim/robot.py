@@ -76,12 +76,15 @@ class MobileManipulator:
         arm_stow: arm joint positions while driving, radians.
         motor_delay: ``"wheels"``: dead time from a command to the wheel motors acting on it, s.
         motor_time_constant: ``"wheels"``: the wheel-speed loops' time constant, s.
+        wheel_radius_std: ``"wheels"``: relative error of each true wheel radius, drawn by :meth:`calibrate_wheels`.
+        wheel_separation_std: ``"wheels"``: relative error of the true track, likewise.
     """
 
     def __init__(self, sim: SimClient, base_model: str = "kinematic", max_linear_speed: float = 0.5,
                  max_angular_speed: float = 1.0, max_linear_accel: float = 1.0, max_angular_accel: float = 2.5,
                  slip_std: Sequence[float] = (0.01, 0.01), arm_stow: Sequence[float] = ARM_STOW,
-                 motor_delay: float = 0.0, motor_time_constant: float = 0.0) -> None:
+                 motor_delay: float = 0.0, motor_time_constant: float = 0.0, wheel_radius_std: float = 0.0,
+                 wheel_separation_std: float = 0.0) -> None:
         if base_model not in BASE_MODELS:
             raise ValueError(f"base_model must be one of {BASE_MODELS}, got {base_model!r}")
         for name, value in (("max_linear_speed", max_linear_speed), ("max_angular_speed", max_angular_speed),
@@ -120,6 +123,7 @@ class MobileManipulator:
         self._encoder_before = np.zeros(3)
         self.wheel_drive = WheelDrive(NOMINAL_WHEELS, motor_delay, motor_time_constant) \
             if base_model == "wheels" else None
+        self.wheel_radius_std, self.wheel_separation_std = float(wheel_radius_std), float(wheel_separation_std)
         # Motors off for every joint: the kinematic model resets joint states directly.
         sim.velocity_control("robot", self.wheel_joints + self.arm_joints + self.finger_joints,
                              [0.0] * 10, [0.0] * 10)
@@ -161,12 +165,20 @@ class MobileManipulator:
         of its last placement; the other models: the true pose, which their odometry perturbs)."""
         return self.wheel_drive.encoder_pose.copy() if self.wheel_drive is not None else self.pose.copy()
 
-    def calibrate_wheels(self, rng: np.random.Generator, radius_std: float, separation_std: float) -> None:
+    @property
+    def ground_velocity(self) -> tuple[float, float]:
+        """``(vx, vy)`` of ``base_link`` in the map frame, m/s: the executed forward speed along the heading."""
+        speed, heading = float(self.twist[0]), float(self.pose[2])
+        return speed * math.cos(heading), speed * math.sin(heading)
+
+    def calibrate_wheels(self, rng: np.random.Generator) -> None:
         """Draw the true wheel radii and track of ``"wheels"`` about the nominal ones: each a relative error
-        ``N(0, std)``, left and right radius independently (an episode's base; nothing for the other models)."""
+        ``N(0, wheel_radius_std)`` (left and right independently) or ``N(0, wheel_separation_std)``: an episode's
+        base; nothing for the other models."""
         if self.wheel_drive is None:
             return
-        e_left, e_right, e_track = rng.normal(0.0, 1.0, 3) * (radius_std, radius_std, separation_std)
+        stds = (self.wheel_radius_std, self.wheel_radius_std, self.wheel_separation_std)
+        e_left, e_right, e_track = rng.normal(0.0, 1.0, 3) * stds
         n = NOMINAL_WHEELS
         self.wheel_drive.calibrate(WheelGeometry(n.left_radius * (1 + e_left), n.right_radius * (1 + e_right),
                                                  n.separation * (1 + e_track)))
