@@ -4,7 +4,8 @@ A built map (``mobimanip map``; :mod:`mobimanip.training.mapping`) is a director
 ``reflectors.yaml`` and ``mapping.json``, for one scenario file and one mapping seed. The paper lobby's map of seed
 0 ships with the package (``mobimanip/maps/paper_lobby/built_seed0``); others are built into the cache,
 ``$MOBIMANIP_CACHE/maps/<scenario name>-<key>`` (default ``~/.cache/mobimanip``), keyed by the scenario file's bytes,
-the seed and :data:`MAPPING_VERSION`. Pure standard library + PyYAML-free JSON, so envs and policies may read it.
+the seed and :data:`MAPPING_VERSION`. It imports only the standard library and :mod:`mobimanip.maps.io`, so envs
+and policies may read it.
 """
 
 from __future__ import annotations
