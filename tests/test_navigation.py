@@ -344,3 +344,47 @@ def test_the_reference_controller_latches_its_stop_and_the_memoryless_one_does_n
     np.testing.assert_array_equal(reference.command(turned, target), [0.0, 0.0])
     v, omega = memoryless.command(turned, target)
     assert v == 0.0 and omega < -0.1  # turns back towards the target heading (rad/s)
+
+
+def _align_on_a_lagged_drive(pulse_align: bool, start_error: float, estimate_age: float = 0.025) -> float:
+    """Final heading error (rad) of the controller turning the v1 base: its twist ramped under the base's
+    acceleration limit (2.5 rad/s^2, ``Robot``'s default), then the wheel drive's dead time and lag; on the true
+    heading ``estimate_age`` s ago, until the episode's end rule (four still commands)."""
+    from mobimanip.sim.drive import WheelDrive, WheelGeometry
+
+    drive = WheelDrive(WheelGeometry(0.08, 0.08, 0.5), motor_delay=0.02, motor_time_constant=0.05)
+    controller = GoToPoseController(dt=0.125, heading_tolerance=math.radians(0.3), align_angular_speed=0.4,
+                                    pulse_align=pulse_align)
+    target = np.array([0.0, 0.0, start_error])
+    part = 0.025  # the drive is stepped in parts of a control period, to keep the poses an estimate is late by
+    history = [drive.pose.copy()]
+    omega = 0.0
+    still = 0
+    for _ in range(200):
+        command = controller.command(history[max(0, len(history) - 1 - round(estimate_age / part))], target)
+        omega += float(np.clip(command[1] - omega, -2.5 * 0.125, 2.5 * 0.125))
+        for _ in range(5):
+            history.append(drive.step((0.0, omega), part))
+        still = still + 1 if not command.any() else 0
+        if still >= 4:
+            break
+    assert still >= 4, "the controller never came to rest"
+    return abs(float(drive.pose[2]) - start_error)
+
+
+@pytest.mark.parametrize("start_error", [0.05, 0.3, -1.2])
+def test_the_pulsed_alignment_ends_inside_the_tolerance_where_the_continuous_one_coasts_past_it(
+        start_error: float) -> None:
+    # The continuous alignment stops once the heading is inside 0.3 deg, and the base turns on: its ramp down under
+    # the acceleration limit, the drive's dead time and lag, the estimate's age. Measured 1.5-2.6 deg here, as in
+    # Localization-v1 (reflector-amcl-plus, development seeds 0-9: 0.5-2.4 deg at the end, the estimate within
+    # 0.1 deg). The pulsed one looks again once the base has settled.
+    assert _align_on_a_lagged_drive(True, start_error) < math.radians(0.3)
+    assert _align_on_a_lagged_drive(False, start_error) > math.radians(1.0)
+
+
+def test_pulse_settings_are_checked() -> None:
+    with pytest.raises(ValueError, match="settle_steps"):
+        GoToPoseController(pulse_align=True, settle_steps=-1)
+    with pytest.raises(ValueError, match="max_pulses"):
+        GoToPoseController(pulse_align=True, max_pulses=0)

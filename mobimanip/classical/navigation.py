@@ -51,6 +51,15 @@ class GoToPoseController:
             and the latched stop: the command is then a function of the pose, as a teacher's labels must be
             when a learner imitates it on states of its own (DAgger), whose history the teacher's phase would
             otherwise carry.
+        pulse_align: align the final heading by pulses the base settles from: once the heading error is within
+            one period's turn at ``align_angular_speed``, command it as one period's turn, hold still for
+            ``settle_steps`` periods, look again, and repeat (up to ``max_pulses`` times) until the error is inside
+            ``heading_tolerance``. A drive with a lag keeps turning after its last command (speed x lag), and a
+            continuous turn that stops when the estimate reaches the tolerance ends beyond it by that much; a
+            drive whose speed loop has unit gain does turn one pulse's angle in total, coast included. Without
+            it (the default), the first time inside the tolerance ends the alignment.
+        settle_steps: periods held still after a pulse before the heading is looked at again.
+        max_pulses: pulses per alignment; then the alignment ends where it is.
     """
 
     max_linear_speed: float = 0.5
@@ -66,14 +75,24 @@ class GoToPoseController:
     max_redrives: int = 3
     align_angular_speed: float | None = None
     memoryless: bool = False
+    pulse_align: bool = False
+    settle_steps: int = 1
+    max_pulses: int = 4
 
     def __post_init__(self) -> None:
+        for name in ("settle_steps", "max_pulses"):
+            value = getattr(self, name)
+            if not isinstance(value, int) or isinstance(value, bool) or value < (0 if name == "settle_steps" else 1):
+                raise ValueError(f"{name} must be an integer >= {0 if name == 'settle_steps' else 1}, got {value!r}")
         self.reset()
 
     def reset(self) -> None:
         """Forget the phase (call at the start of every episode)."""
         self.phase = "drive"
         self.redrives = 0
+        self.pulses = 0
+        self.settling = 0
+        self.moving = True  # the pulsed alignment lets the base settle before its first pulse
 
     def _speed(self, distance: float, limit: float, decel: float) -> float:
         """Largest speed that can still stop within ``distance`` and does not overshoot in one period."""
@@ -92,6 +111,7 @@ class GoToPoseController:
             self.phase = "drive"
             self.redrives += 1
         if self.phase == "drive":
+            self.moving = True
             bearing = float(wrap_angle(math.atan2(dy, dx) - pose[2]))
             direction = 1.0
             if distance < self.reverse_distance and abs(bearing) > math.pi / 2:
@@ -104,12 +124,36 @@ class GoToPoseController:
             v = self._speed(distance, self.max_linear_speed, self.linear_decel) * math.cos(bearing)
             return np.array([direction * v, omega if distance > 0.05 else 0.5 * omega])
         heading_error = float(wrap_angle(target[2] - pose[2]))
+        limit = self.max_angular_speed if self.align_angular_speed is None else self.align_angular_speed
+        if self.pulse_align and self.phase != "done":
+            return self._pulse(heading_error, limit)
         if self.phase == "done" or abs(heading_error) <= self.heading_tolerance:
             self.phase = "done"
             return np.zeros(2)
-        limit = self.max_angular_speed if self.align_angular_speed is None else self.align_angular_speed
         speed = self._speed(abs(heading_error), limit, self.angular_decel)
         return np.array([0.0, math.copysign(speed, heading_error)])
+
+    def _pulse(self, heading_error: float, limit: float) -> np.ndarray:
+        """One period of the pulsed alignment (see ``pulse_align``): the twist to command."""
+        if self.settling > 0:  # the base is still coasting from the last pulse
+            self.settling -= 1
+            return np.zeros(2)
+        if abs(heading_error) <= self.heading_tolerance:
+            return np.zeros(2)  # inside: hold, and look again next period (the estimate may still move)
+        if self.pulses >= self.max_pulses:
+            self.phase = "done"
+            return np.zeros(2)
+        if abs(heading_error) > limit * self.dt:  # too far for one pulse: turn on, slowing down, as without pulses
+            speed = self._speed(abs(heading_error), limit, self.angular_decel)
+            self.moving = True
+            return np.array([0.0, math.copysign(speed, heading_error)])
+        if self.moving:  # from a drive or a continuous turn: let it coast out, then look again
+            self.moving = False
+            self.settling = self.settle_steps
+            return self._pulse(heading_error, limit) if self.settle_steps == 0 else np.zeros(2)
+        self.pulses += 1
+        self.settling = self.settle_steps
+        return np.array([0.0, heading_error / self.dt])
 
 
 @dataclass(frozen=True)

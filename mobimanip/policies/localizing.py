@@ -41,6 +41,10 @@ from mobimanip.policies.dead_reckoning import DeadReckoningNavigator, NavigatorS
 DOCKING_AMCL = {"update_min_d": 0.02, "update_min_a": 0.02, "alpha1": 0.05, "alpha2": 0.05, "alpha3": 0.05,
                 "alpha4": 0.05, "recovery_alpha_slow": 0.001, "recovery_alpha_fast": 0.1}
 
+#: What reflector-amcl-plus's docking adds: the final heading aligned by pulses the base settles from (the drive turns
+#: on after its last command; see GoToPoseController.pulse_align).
+PLUS_CONTROLLER = {"pulse_align": True}
+
 #: Docking on a localizer: stop translating within 2 mm of the estimate, drive again beyond 4 mm (the
 #: estimates jitter by a millimetre or two from scan to scan), and turn to the final heading at 0.4 rad/s
 #: (fast turns spread the particle cloud and the estimate wanders by up to a centimetre).
@@ -147,7 +151,7 @@ def make_reflector_amcl_plus(env: gym.Env, seed: int = 0, amcl: dict[str, Any] |
     """Ours, beyond the paper: the reflector-enhanced AMCL on de-skewed scans at their own times, its estimate carried
     to now by odometry (:class:`~mobimanip.classical.timed_localization.TimedLocalizer`; the time stamps are the
     observation's ``data_age`` and the scanner's ``time_increment``). In the ideal world (no stamps, no skew) it is
-    the paper's filter."""
+    the paper's filter. Its docking aligns the final heading by pulses (:data:`PLUS_CONTROLLER`)."""
     occupancy, landmarks, lidar = _prior(env)
     params, rparams = _amcl_params(amcl), ReflectorAMCLParams(**(reflector or {}))
 
@@ -155,7 +159,8 @@ def make_reflector_amcl_plus(env: gym.Env, seed: int = 0, amcl: dict[str, Any] |
         inner = ReflectorAMCLLocalizer(occupancy, landmarks, params, rparams, rng, **_scanner(lidar))
         return TimedLocalizer(inner, lidar.angle_min, lidar.time_increment, lidar.range_max)
 
-    return _navigator(env, "reflector-amcl-plus", make, seed, controller, occupancy, lidar)
+    return _navigator(env, "reflector-amcl-plus", make, seed, {**PLUS_CONTROLLER, **(controller or {})}, occupancy,
+                      lidar)
 
 
 def make_t_amcl(env: gym.Env, seed: int = 0, amcl: dict[str, Any] | None = None,
