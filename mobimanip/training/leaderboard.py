@@ -23,7 +23,7 @@ import platform
 import re
 import shutil
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -78,6 +78,13 @@ STAGES: dict[str, Stage] = {
     "mobimanip/TrackGrasp-v0": Stage("mobimanip/TrackGrasp-v0", ("time", "return"),
                                      variants=("mobimanip/TrackGraspGoal-v0",), observation_modes="state"),
 }
+# The paper's world (realism="paper"): the same tables, a version apart (results of one never count for the other).
+STAGES.update({
+    "mobimanip/Localization-v1": replace(STAGES["mobimanip/Localization-v0"], env_id="mobimanip/Localization-v1"),
+    "mobimanip/Approach-v1": replace(STAGES["mobimanip/Approach-v0"], env_id="mobimanip/Approach-v1"),
+    "mobimanip/TrackGrasp-v1": replace(STAGES["mobimanip/TrackGrasp-v0"], env_id="mobimanip/TrackGrasp-v1",
+                                       variants=()),
+})
 
 _VERSION = re.compile(r"-v(\d+)$")
 _COMMIT = re.compile(r"^[0-9a-f]{40}$")
@@ -374,10 +381,11 @@ def build_leaderboard(out: str | Path = ".", results: str | Path = "leaderboard_
     sections = []
     for stage in stages:
         folder = results / stage.env_id.split("/")[-1]
-        rows = []
+        rows, missing = [], []
         for policy in classical_rows(stage.env_id):
             path = folder / f"{policy}.json"
             if not run and not path.is_file():
+                missing.append(policy)
                 continue
             doc = reuse_or_run(path, stage.env_id, policy, episodes, progress, log) if run else _read(path)
             check_results(doc, stage.env_id, episodes, str(path))
@@ -404,8 +412,12 @@ def build_leaderboard(out: str | Path = ".", results: str | Path = "leaderboard_
             continue
         figure = plot_stage(stage, rows, out / "docs" / "leaderboard" / f"{folder.name}.png")
         profile = plot_profiles(stage, rows, out / "docs" / "leaderboard" / f"{folder.name}_profiles.png")
-        section = [f"## {stage.env_id}", "", stage_table(stage, rows), "",
-                   f"![{folder.name}]({figure.relative_to(out).as_posix()})"]
+        section = [f"## {stage.env_id}", "", stage_table(stage, rows), ""]
+        if missing:
+            names = ", ".join(f"`{name}`" for name in missing)
+            section += [f"Not evaluated yet (no results file; `mobimanip leaderboard --env {stage.env_id}` runs them): "
+                        f"{names}.", ""]
+        section += [f"![{folder.name}]({figure.relative_to(out).as_posix()})"]
         if profile is not None:
             section += ["", f"![{folder.name} profiles]({profile.relative_to(out).as_posix()})"]
         sections.append("\n".join(section))
