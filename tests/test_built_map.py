@@ -85,3 +85,23 @@ def test_approach_on_a_built_map_hands_the_goal_and_the_prior_in_its_frame():
     start_in_map = compose(world_to_map, np.asarray(info["true_pose"]))
     assert np.all(low <= start_in_map[:2]) and np.all(start_in_map[:2] <= high)  # the prior still holds the start
     assert np.all(high - low >= obs_exact["start_prior"][2:] - obs_exact["start_prior"][:2] - 1e-5)
+
+
+def test_the_posts_frame_of_the_shipped_map_sits_a_measured_distance_from_the_taught_frame():
+    # docs/realism.md quotes this floor of every localizer that trusts the landmark file: 0.94 cm at the work
+    # area's centre for the shipped map. A post moved in the landmark file moves it.
+    from mobimanip.sim.scenario import load_scenario
+    from mobimanip.training.mapping import taught_frame_offset
+
+    scenario = load_scenario(DEFAULT_SCENARIO)
+    built = require_built_map(built_map_dir(DEFAULT_SCENARIO, scenario.name, 0, DEFAULT_SCENARIO), DEFAULT_SCENARIO, 0)
+    surveyed = load_landmarks(built.directory / "reflectors.yaml").positions
+    true_posts = np.asarray(scenario.reflector_positions, float)
+    centre = np.asarray(scenario.work_area.center, float)
+    position, heading = taught_frame_offset(surveyed, true_posts, built.work_area_to_map, centre)
+    assert position == pytest.approx(0.0094, abs=0.0005)
+    assert np.degrees(heading) == pytest.approx(0.058, abs=0.01)
+    assert taught_frame_offset(surveyed, true_posts, built.work_area_to_map, centre)[0] == position  # deterministic
+    moved = surveyed.copy()
+    moved[0] += [0.05, 0.0]
+    assert abs(taught_frame_offset(moved, true_posts, built.work_area_to_map, centre)[0] - position) > 0.002

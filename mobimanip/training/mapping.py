@@ -132,6 +132,31 @@ def map_errors(truths: np.ndarray, estimates: np.ndarray, surveyed: np.ndarray, 
     }
 
 
+def taught_frame_offset(surveyed: np.ndarray, true_posts: np.ndarray, work_area_to_map: np.ndarray,
+                        place: np.ndarray) -> tuple[float, float]:
+    """How far a localizer anchored on the surveyed posts puts a taught place from where it was taught.
+
+    A localizer that trusts the landmark file locates the robot in the frame the surveyed posts define: the rigid
+    fit of the true posts onto them. A place taught in the work area has the map coordinates of the work-area fit
+    (:func:`map_errors`'s ``world_to_map["work_area"]``). Where the two fits differ, a robot docked perfectly in the
+    posts' frame stands off the world place by their difference there: a floor no such localizer can go below.
+
+    Args:
+        surveyed: ``(n, 2)`` the posts as the landmark file has them, map frame, m.
+        true_posts: ``(n, 2)`` the same posts in the world, m.
+        work_area_to_map: ``(x, y, theta)`` the work-area fit.
+        place: ``(x, y)`` or ``(x, y, theta)`` a world place, m (and rad).
+
+    Returns:
+        ``(position m, heading rad)`` of the difference at ``place``.
+    """
+    posts_frame = fit_rigid(np.asarray(true_posts, float), np.asarray(surveyed, float))
+    pose = np.zeros(3)
+    pose[:len(place)] = np.asarray(place, float)[:3]
+    a, b = compose(posts_frame, pose), compose(np.asarray(work_area_to_map, float), pose)
+    return float(np.hypot(*(a - b)[:2])), float(abs(wrap_angle(a[2] - b[2])))
+
+
 def mapping_run(env_id: str, env_kwargs: dict[str, Any], seed: int, out_dir: Path,
                 settings: MappingSettings = MappingSettings(), progress: Callable[[int, int], None] | None = None
                 ) -> dict[str, Any]:
@@ -216,4 +241,4 @@ def build_map(scenario: str | Path | None = None, seed: int = 0, out: str | Path
     return directory, record
 
 
-__all__ = ["MappingSettings", "build_map", "map_errors", "mapping_run", "tour_points"]
+__all__ = ["MappingSettings", "build_map", "map_errors", "mapping_run", "taught_frame_offset", "tour_points"]
