@@ -234,8 +234,12 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     elif args.what == "tracking":
         from mobimanip.training.reproduce_tracking import reproduce_tracking
 
-        reproduce_tracking(args.trials, seed, args.out or "reproduce/tracking",
-                           tuple(args.part or ("sweep", "table3")))
+        env_id = args.env or "mobimanip/TrackGrasp-v0"
+        if env_id not in ("mobimanip/TrackGrasp-v0", "mobimanip/TrackGrasp-v1"):
+            raise ValueError(f"--env must be mobimanip/TrackGrasp-v0 or -v1 for tracking, got {env_id!r}")
+        default_out = "reproduce/tracking" + ("" if env_id.endswith("-v0") else "-v1")
+        reproduce_tracking(args.trials, seed, args.out or default_out, tuple(args.part or ("sweep", "table3")),
+                           env_id=env_id)
     elif args.what == "approach":
         from mobimanip.training.reproduce_approach import reproduce_approach
 
@@ -486,7 +490,8 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--seed", type=int, default=None,
                      help="seed of the first run / trial (default 0; approach: 100, the first test seed)")
     rep.add_argument("--env", default=None,
-                     help="localization: mobimanip/Localization-v0 (default) or -v1 (the paper's world)")
+                     help="localization: mobimanip/Localization-v0 (default) or -v1 (the paper's world); "
+                          "tracking: mobimanip/TrackGrasp-v0 (default) or -v1")
     rep.add_argument("--out", default=None, help="output directory (default: reproduce/<what>)")
     rep.set_defaults(func=_cmd_reproduce)
 

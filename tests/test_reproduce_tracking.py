@@ -47,8 +47,8 @@ def test_wilson_interval_matches_the_closed_form_and_stays_in_0_1() -> None:
         wilson_interval(41, 40)
 
 
-def _fake_row(policy_name, env_kwargs, trials, seed, bar=None):
-    return {"policy": policy_name, "env_kwargs": env_kwargs, "trials": trials, "success_rate": 0.5,
+def _fake_row(policy_name, env_kwargs, trials, seed, bar=None, env_id="mobimanip/TrackGrasp-v0"):
+    return {"policy": policy_name, "env_id": env_id, "env_kwargs": env_kwargs, "trials": trials, "success_rate": 0.5,
             "mean_tracking_error_px": 3.0, "mean_tracking_error_m": 0.01, "mean_time_s": 4.0, "episodes": []}
 
 
@@ -105,3 +105,12 @@ def test_ctrl_c_keeps_the_finished_rows(tmp_path, monkeypatch) -> None:
     assert (tmp_path / "velocity_sweep.md").read_text().count("| ibvs |") == 2
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["complete"] is False and len(summary["sweep"]) == 2
+
+
+def test_the_sweep_runs_in_the_papers_world_and_says_so(tmp_path) -> None:
+    rows = velocity_sweep(1, 1, speeds=(0.0,), names=("ibvs-predictive",), progress=False,
+                          env_id="mobimanip/TrackGrasp-v1")
+    assert rows[0]["env_id"] == "mobimanip/TrackGrasp-v1"
+    assert rows[0]["episodes"][0]["length"] > 0
+    with pytest.raises(ValueError, match="env_id"):
+        reproduce_tracking(1, 0, tmp_path, parts=("sweep",), progress=False, env_id="mobimanip/Approach-v1")

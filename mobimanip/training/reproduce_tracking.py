@@ -7,10 +7,11 @@
   light presets, with the noisy-mask detection (its recall falls with the target's contrast, so light
   matters; the learned detector replaces it in a later issue). The objects stand still, as in Table 3.
 
-Every trial is one seeded TrackGrasp-v0 episode (``control="joint_velocity"``, and the ``obs_mode="detection"``
-that the IBVS policies declare they need); trial ``i`` uses seed ``seed + i`` for every row, so rows differ
-only in what the row changes. Each part's files are rewritten after every row, so that Ctrl-C keeps the
-finished rows (``summary.json`` then says ``"complete": false``).
+Every trial is one seeded TrackGrasp-v0 episode, or TrackGrasp-v1's in the paper's world (``env_id``: late
+detections and a calibration with errors, ``docs/realism.md``), with ``control="joint_velocity"`` and the
+``obs_mode="detection"`` that the IBVS policies declare they need; trial ``i`` uses seed ``seed + i`` for every
+row, so rows differ only in what the row changes. Each part's files are rewritten after every row, so that Ctrl-C
+keeps the finished rows (``summary.json`` then says ``"complete": false``).
 """
 
 from __future__ import annotations
@@ -34,6 +35,8 @@ from mobimanip.training.progress import progress_bar
 from mobimanip.training.results import Interrupted, wilson_interval, write_json_atomic
 
 ENV_ID = "mobimanip/TrackGrasp-v0"
+#: The envs the reproduction runs in: the ideal world and the paper's.
+ENV_IDS = (ENV_ID, "mobimanip/TrackGrasp-v1")
 SPEEDS = (0.0, 0.05, 0.1, 0.2, 0.3)
 SWEEP_POLICIES = ("ibvs", "ibvs-predictive")
 LIGHTS = ("high", "normal", "dark")
@@ -51,12 +54,12 @@ RowsCallback = Callable[[list[dict[str, Any]]], None]
 
 
 def run_trials(policy_name: str, env_kwargs: dict[str, Any], trials: int, seed: int,
-               bar: tqdm | None = None) -> dict[str, Any]:
+               bar: tqdm | None = None, env_id: str = ENV_ID) -> dict[str, Any]:
     """``trials`` seeded episodes; success rate, the tracking error averaged over the steps before the
     grasp in which the target was in view (px from the image centre; m from the TCP), and the mean episode
     duration (s, at the env's own control rate)."""
-    kwargs, _ = resolve_env_kwargs(ENV_ID, policy_name, {**BASE_KWARGS, **env_kwargs})
-    env = make_env(ENV_ID, kwargs)
+    kwargs, _ = resolve_env_kwargs(env_id, policy_name, {**BASE_KWARGS, **env_kwargs})
+    env = make_env(env_id, kwargs)
     try:
         control_dt = float(env.unwrapped.control_dt)
         policy = policies.make(policy_name, env)
@@ -81,7 +84,7 @@ def run_trials(policy_name: str, env_kwargs: dict[str, Any], trials: int, seed: 
     finally:
         env.close()
     success = [r["is_success"] for r in records]
-    return {"policy": policy_name, "env_kwargs": env_kwargs, "trials": trials,
+    return {"policy": policy_name, "env_id": env_id, "env_kwargs": env_kwargs, "trials": trials,
             "success_rate": float(np.mean(success)),
             "mean_tracking_error_px": float(np.nanmean([r["mean_tracking_error_px"] for r in records])),
             "mean_tracking_error_m": float(np.nanmean([r["mean_tracking_error_m"] for r in records])),
@@ -89,13 +92,13 @@ def run_trials(policy_name: str, env_kwargs: dict[str, Any], trials: int, seed: 
 
 
 def _rows(cells: list[tuple[str, dict[str, Any]]], trials: int, seed: int, desc: str, progress: bool,
-          on_row: RowsCallback | None) -> list[dict[str, Any]]:
+          on_row: RowsCallback | None, env_id: str = ENV_ID) -> list[dict[str, Any]]:
     """One :func:`run_trials` row per ``(policy, env_kwargs)`` cell, ``on_row`` after each."""
     bar = progress_bar(total=len(cells) * trials, desc=desc, unit="ep", disable=not progress)
     rows: list[dict[str, Any]] = []
     try:
         for name, kwargs in cells:
-            rows.append(run_trials(name, kwargs, trials, seed, bar))
+            rows.append(run_trials(name, kwargs, trials, seed, bar, env_id))
             if on_row is not None:
                 on_row(list(rows))
     finally:
@@ -104,18 +107,18 @@ def _rows(cells: list[tuple[str, dict[str, Any]]], trials: int, seed: int, desc:
 
 
 def velocity_sweep(trials: int, seed: int, speeds=SPEEDS, names=SWEEP_POLICIES, progress: bool = True,
-                   on_row: RowsCallback | None = None) -> list[dict[str, Any]]:
+                   on_row: RowsCallback | None = None, env_id: str = ENV_ID) -> list[dict[str, Any]]:
     """One row per (policy, speed): the target moves ``linear`` at that speed, a random object each trial."""
     cells = [(name, {"object_speed": speed, "motion": "linear"}) for name in names for speed in speeds]
-    return _rows(cells, trials, seed, "velocity sweep", progress, on_row)
+    return _rows(cells, trials, seed, "velocity sweep", progress, on_row, env_id)
 
 
 def table3(trials: int, seed: int, objects=OBJECTS, lights=LIGHTS, policy_name: str = "ibvs",
-           progress: bool = True, on_row: RowsCallback | None = None) -> list[dict[str, Any]]:
+           progress: bool = True, on_row: RowsCallback | None = None, env_id: str = ENV_ID) -> list[dict[str, Any]]:
     """One row per (object, light): that object, standing still, grasped by ``policy_name``."""
     cells = [(policy_name, {"target": name, "object_speed": 0.0, "lighting": light})
              for name in objects for light in lights]
-    return _rows(cells, trials, seed, "table 3", progress, on_row)
+    return _rows(cells, trials, seed, "table 3", progress, on_row, env_id)
 
 
 def sweep_markdown(rows: list[dict[str, Any]]) -> str:
@@ -163,7 +166,8 @@ def sweep_figure(rows: list[dict[str, Any]]) -> Figure:
     b.set(xlabel="target speed (m/s)", ylabel="mean tracking error (px from image centre)")
     handles, labels = a.get_legend_handles_labels()
     fig.legend(handles, labels, loc="lower center", ncol=max(1, len(labels)), frameon=False)
-    fig.suptitle(f"TrackGrasp-v0 velocity sweep ({_trials_label(rows)})")
+    env_name = str(rows[0].get("env_id", ENV_ID)).split("/")[-1] if rows else ENV_ID.split("/")[-1]
+    fig.suptitle(f"{env_name} velocity sweep ({_trials_label(rows)})")
     fig.tight_layout(rect=(0.0, 0.07, 1.0, 1.0))
     return fig
 
@@ -192,7 +196,8 @@ def _write_table3(out: Path, rows: list[dict[str, Any]]) -> str:
 
 
 def reproduce_tracking(trials: int = 10, seed: int = 0, out: str | Path = "reproduce/tracking",
-                       parts: tuple[str, ...] = ("sweep", "table3"), progress: bool = True) -> dict[str, Any]:
+                       parts: tuple[str, ...] = ("sweep", "table3"), progress: bool = True,
+                       env_id: str = ENV_ID) -> dict[str, Any]:
     """Run the chosen parts, write their Markdown/JSON/PNG into ``out``, print the tables; returns the summary.
 
     Each part's files are rewritten after every row. Ctrl-C writes ``summary.json`` with ``"complete": false``
@@ -200,6 +205,8 @@ def reproduce_tracking(trials: int = 10, seed: int = 0, out: str | Path = "repro
     """
     if trials < 1:
         raise ValueError(f"trials must be >= 1, got {trials}")
+    if env_id not in ENV_IDS:
+        raise ValueError(f"env_id must be one of {list(ENV_IDS)}, got {env_id!r}")
     unknown = set(parts) - {"sweep", "table3"}
     if unknown:
         raise ValueError(f"parts must be 'sweep' and/or 'table3', got {sorted(unknown)}")
@@ -207,10 +214,11 @@ def reproduce_tracking(trials: int = 10, seed: int = 0, out: str | Path = "repro
     out.mkdir(parents=True, exist_ok=True)
     used = [*(SWEEP_POLICIES if "sweep" in parts else ()), *(("ibvs",) if "table3" in parts else ())]
     for name in dict.fromkeys(used):
-        _, note = resolve_env_kwargs(ENV_ID, name, BASE_KWARGS)
+        _, note = resolve_env_kwargs(env_id, name, BASE_KWARGS)
         if note:
             print(note)
-    summary: dict[str, Any] = {"trials": trials, "seed": seed, "complete": False, "version": mobimanip.__version__}
+    summary: dict[str, Any] = {"env_id": env_id, "trials": trials, "seed": seed, "complete": False,
+                               "version": mobimanip.__version__}
     rows_so_far: dict[str, list[dict[str, Any]]] = {}
 
     def keep(part: str, write: Callable[[Path, list[dict[str, Any]]], str]) -> RowsCallback:
@@ -221,10 +229,10 @@ def reproduce_tracking(trials: int = 10, seed: int = 0, out: str | Path = "repro
 
     try:
         if "sweep" in parts:
-            rows = velocity_sweep(trials, seed, progress=progress, on_row=keep("sweep", _write_sweep))
+            rows = velocity_sweep(trials, seed, progress=progress, on_row=keep("sweep", _write_sweep), env_id=env_id)
             print(_write_sweep(out, rows))
         if "table3" in parts:
-            rows = table3(trials, seed, progress=progress, on_row=keep("table3", _write_table3))
+            rows = table3(trials, seed, progress=progress, on_row=keep("table3", _write_table3), env_id=env_id)
             print(_write_table3(out, rows))
     except KeyboardInterrupt:
         done = {part: len(rows) for part, rows in rows_so_far.items()}
