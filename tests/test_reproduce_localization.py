@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 
 import pytest
 
@@ -57,3 +58,19 @@ def test_in_the_papers_world_a_trace_measures_the_estimate_in_the_built_maps_fra
     for world, in_map in zip(trace.true_pose, trace.true_pose_map, strict=True):
         np.testing.assert_allclose(in_map, compose(world_to_map, np.asarray(world)), atol=1e-12)
     assert np.hypot(*world_to_map[:2]) > 0.01  # the frames differ, so the choice matters
+
+
+def test_table2_counts_collisions_apart_and_as_failures() -> None:
+    from mobimanip.training.reproduce_localization import table2_markdown, table2_row
+
+    def final(error: float, collision: bool) -> dict:
+        return {"is_success": error < 0.011 and not collision, "position_error": error, "heading_error": 0.01,
+                "x_error": error, "y_error": 0.0, "time": 10.0, "collision": collision, "truncated": False}
+
+    row = table2_row([final(0.005, False), final(0.009, False), final(3.0, True), final(0.002, True)])
+    assert row["collisions"] == 2
+    assert row["position_cm"] == pytest.approx(0.7)  # the two runs without a collision
+    assert row["success_rate"] == 0.5  # a collision fails, however close it stood
+    assert "| 0.50 | 2 of 4 |" in table2_markdown({"amcl": row})
+    everyone_collided = table2_row([final(0.5, True)])
+    assert math.isnan(everyone_collided["position_cm"]) and everyone_collided["success_rate"] == 0.0

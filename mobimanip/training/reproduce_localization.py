@@ -1,7 +1,8 @@
 """``mobimanip reproduce localization``: the paper's localization results (Sec. 4.3.1) in simulation.
 
 * Table 2 analogue: N runs from random starts per method; mean |x|, |y| and position error (cm), heading
-  error (rad) and success rate (final position error < 1.1 cm), as Markdown and JSON.
+  error (rad) over the runs without a collision, success rate (final position error < 1.1 cm, no collision) and
+  the collisions (people walking into the robot, in the paper's world), as Markdown and JSON.
 * Fig. 9 analogue: the position and yaw error of the estimate against time, AMCL vs scan matching vs ours.
 * Fig. 10 analogue: fewer than three reflectors visible for an interval; error against time for
   trilateration only, AMCL, T-AMCL and ours, and each one's time to get back under 2 cm.
@@ -114,15 +115,24 @@ def run_trace(method: str, seed: int, env_kwargs: dict[str, Any] | None = None, 
 
 
 def table2_row(finals: list[dict[str, Any]]) -> dict[str, Any]:
-    """One method's row of Table 2 from its runs' :attr:`Trace.final` records."""
+    """One method's row of Table 2 from its runs' :attr:`Trace.final` records.
+
+    The errors are means over the runs that ended without a collision (in the paper's world a passer-by may walk
+    into the robot, which ends the run wherever it stands; ``collisions`` counts those runs, NaN errors when every
+    run collided); the success rate counts a collision as a failure.
+    """
+    clean = [f for f in finals if not f.get("collision")] or [{k: math.nan for k in finals[0]}] if finals else []
+
+    def mean(key: str, scale: float = 1.0) -> float:
+        return scale * float(np.mean([f[key] for f in clean]))
+
     return {
-        "x_cm": 100 * float(np.mean([f["x_error"] for f in finals])),
-        "y_cm": 100 * float(np.mean([f["y_error"] for f in finals])),
-        "position_cm": 100 * float(np.mean([f["position_error"] for f in finals])),
-        "position_cm_std": 100 * float(np.std([f["position_error"] for f in finals])),
-        "theta_rad": float(np.mean([f["heading_error"] for f in finals])),
-        "success_rate": float(np.mean([f["position_error"] < 0.011 for f in finals])),
+        "x_cm": mean("x_error", 100), "y_cm": mean("y_error", 100), "position_cm": mean("position_error", 100),
+        "position_cm_std": 100 * float(np.std([f["position_error"] for f in clean])),
+        "theta_rad": mean("heading_error"),
+        "success_rate": float(np.mean([f["position_error"] < 0.011 and not f.get("collision") for f in finals])),
         "env_success_rate": float(np.mean([f["is_success"] for f in finals])),
+        "collisions": int(sum(bool(f.get("collision")) for f in finals)),
         "runs": finals,
     }
 
@@ -153,14 +163,14 @@ def table2(runs: int, seed: int, methods=TABLE_METHODS,
 
 
 def table2_markdown(rows: dict[str, Any]) -> str:
-    lines = ["| Method | x (cm) | y (cm) | position (cm) | theta (rad) | success (< 1.1 cm) | paper |",
-             "| --- | ---: | ---: | ---: | ---: | ---: | --- |"]
+    lines = ["| Method | x (cm) | y (cm) | position (cm) | theta (rad) | success (< 1.1 cm) | collisions | paper |",
+             "| --- | ---: | ---: | ---: | ---: | ---: | ---: | --- |"]
     for method, r in rows.items():
         paper = PAPER_TABLE2.get(method)
         ref = f"{paper[2]:.2f} cm, {paper[3]:.3f} rad, {paper[4]:.2f}" if paper else ""
         lines.append(f"| {LABELS.get(method, method)} | {r['x_cm']:.2f} | {r['y_cm']:.2f} | "
                      f"{r['position_cm']:.2f} ± {r['position_cm_std']:.2f} | {r['theta_rad']:.4f} | "
-                     f"{r['success_rate']:.2f} | {ref} |")
+                     f"{r['success_rate']:.2f} | {r.get('collisions', 0)} of {len(r['runs'])} | {ref} |")
     return "\n".join(lines)
 
 
