@@ -277,46 +277,58 @@ def reproduce_localization(runs: int = 20, seed: int = 0, out: str | Path = "rep
     return summary
 
 
+def fig10_part(seed: int, out: Path, env_id: str = ENV_ID, ours: tuple[str, ...] = ("reflector-amcl",)
+               ) -> tuple[dict[str, Any], dict[str, Any], tuple[float, float]]:
+    """The Fig. 10 analogue: at most two reflectors from 6 to 14 s (forced, in either world), the robot started 6-8 m
+    from its target; trilateration only, AMCL, T-AMCL and ``ours``. Writes ``fig10.png`` into ``out``.
+
+    In the paper's world people walk through the lobby too, but with its nine posts they rarely leave fewer than
+    three in view (over development seeds 0-4 with six people, the fewest seen at once was four), so the outage is
+    forced there as well; any the people add are counted with it (:func:`outages`).
+
+    Returns:
+        ``(time back under 2 cm after the outage, s or None; the estimate error during it; the forced interval)``,
+        the first two keyed by method.
+    """
+    outage = (6.0, 14.0)
+    kwargs = {"distance_range": (6.0, 8.0), "reflector_blackouts": [(outage[0], outage[1], 2)]}
+    fig10 = [run_trace(m, seed, kwargs, env_id) for m in ("trilateration", "amcl", "t-amcl", *ours)]
+    title = f"Fig. 10 analogue: at most 2 reflectors from {outage[0]} to {outage[1]} s"
+    if env_id != ENV_ID:
+        title += " (and the people)"
+    _plot_errors(fig10, out / "fig10.png", title, shade=outage)
+    after_outage: dict[str, Any] = {}
+    during_outage: dict[str, Any] = {}
+    for t in fig10:
+        by_people = [o for o in outages(t) if o[1] <= outage[0] or o[0] >= outage[1]]  # apart from the forced one
+        found = [outage, *by_people]
+        pos, _ = t.errors()
+        times = np.array(t.time)
+        inside = np.zeros(len(times), bool)
+        for start, end in found:
+            inside |= (times >= start) & (times < end)
+        after_outage[t.method] = t.time_under(RECOVERED, outage[1])
+        during_outage[t.method] = {"max_cm": 100 * float(pos[inside].max()), "mean_cm": 100 * float(pos[inside].mean()),
+                                   "outages": len(found)}
+    return after_outage, during_outage, outage
+
+
 def _reproduce(runs: int, seed: int, out: Path, methods: tuple[str, ...], done: list[str],
                env_id: str = ENV_ID) -> dict[str, Any]:
     """The body of :func:`reproduce_localization`; appends each part's name to ``done`` once it is written.
 
-    In v0 the Fig. 10 outage is forced (at most 2 reflectors from 6 to 14 s); in the paper's world (v1) people cause
-    them, and each trace's own outages (:func:`outages`) are measured.
+    The Fig. 10 outage is forced in both worlds (:func:`fig10_part`).
     """
     rows = table2(runs, seed, methods, on_row=lambda rows: _write_table2(out, rows), env_id=env_id)
     done.append("table2")
-    forced = env_id == ENV_ID
     ours = tuple(m for m in ("reflector-amcl", "reflector-amcl-plus") if m in methods)
 
     fig9 = [run_trace(m, seed, env_id=env_id) for m in ("amcl", "scan-matching", *ours)]
     _plot_errors(fig9, out / "fig9.png", f"Fig. 9 analogue (seed {seed}): estimate error against time")
     done.append("fig9")
 
-    outage = (6.0, 14.0)
-    kwargs = {"distance_range": (6.0, 8.0)}
-    if forced:
-        kwargs["reflector_blackouts"] = [(outage[0], outage[1], 2)]
-    fig10 = [run_trace(m, seed, kwargs, env_id) for m in ("trilateration", "amcl", "t-amcl", *ours)]
-    title = (f"Fig. 10 analogue: at most 2 reflectors from {outage[0]} to {outage[1]} s" if forced
-             else "Fig. 10 analogue: reflector outages caused by people (fewer than 3 seen for 0.5 s or more)")
-    _plot_errors(fig10, out / "fig10.png", title, shade=outage if forced else None)
+    after_outage, during_outage, outage = fig10_part(seed, out, env_id, ours)
     done.append("fig10")
-    after_outage, during_outage = {}, {}
-    for t in fig10:
-        found = [outage] if forced else outages(t)
-        if not found:
-            after_outage[t.method], during_outage[t.method] = None, {"max_cm": None, "mean_cm": None, "outages": 0}
-            continue
-        pos, _ = t.errors()
-        times = np.array(t.time)
-        inside = np.zeros(len(times), bool)
-        for start, end in found:
-            inside |= (times >= start) & (times < end)
-        longest = max(found, key=lambda o: o[1] - o[0])
-        after_outage[t.method] = t.time_under(RECOVERED, longest[1])
-        during_outage[t.method] = {"max_cm": 100 * float(pos[inside].max()), "mean_cm": 100 * float(pos[inside].mean()),
-                                   "outages": len(found), "longest_s": list(longest)}
 
     kidnap_time = 4.0
     env = gym.make(env_id)
@@ -356,10 +368,8 @@ def _reproduce(runs: int, seed: int, out: Path, methods: tuple[str, ...], done: 
                   "filter combines many scans while it docks, so it can go below it)")
     for name, value in after_outage.items():
         during = during_outage[name]
-        when = f"{outage[0]}-{outage[1]} s" if forced else f"{during['outages']} outage(s) caused by people"
-        if during["mean_cm"] is None:
-            print(f"reflector outages: {LABELS[name]}'s run had none")
-            continue
+        when = f"{outage[0]}-{outage[1]} s" + (f" ({during['outages'] - 1} more from people)"
+                                               if during["outages"] > 1 else "")
         print(f"reflector outage {when}: {LABELS[name]} estimate error during it mean {during['mean_cm']:.2f} cm, "
               f"max {during['max_cm']:.2f} cm; back under 2 cm after it in "
               f"{'never' if value is None else f'{value:.2f} s'}")
@@ -370,5 +380,5 @@ def _reproduce(runs: int, seed: int, out: Path, methods: tuple[str, ...], done: 
     return summary
 
 
-__all__ = ["Trace", "crlb_at_target", "outages", "reproduce_localization", "run_trace", "survey_std", "table2",
-           "table2_markdown"]
+__all__ = ["Trace", "crlb_at_target", "fig10_part", "outages", "reproduce_localization", "run_trace", "survey_std",
+           "table2", "table2_markdown"]
