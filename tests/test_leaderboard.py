@@ -87,6 +87,8 @@ def test_a_learned_row_is_the_iqm_across_training_seeds() -> None:
     low, high = row["success_ci"]
     assert 0.5 <= low <= 0.75 <= high <= 1.0
     assert row["episodes"] == 12 and row["training"] == "3 seeds, 1k steps and 2 min each"
+    uneven = [{"timesteps": 59782, "wall_seconds": 2700.0}, {"timesteps": 37542, "wall_seconds": 2700.1}]
+    assert learned_row(STAGES[ENV_ID], "sac", docs[:2], uneven)["training"] == "2 seeds, 38-60k steps and 45 min each"
     assert iqm_interval([0.5, 0.75, 1.0]) == iqm_interval([0.5, 0.75, 1.0])  # seeded bootstrap
 
 

@@ -267,7 +267,9 @@ def learned_row(stage: Stage, name: str, docs: Sequence[Mapping[str, Any]],
                     f"{np.mean(transitions) / 1e3:.0f}k "
                     f"labelled transitions and {np.mean(minutes):.0f} min each")
     else:
-        training = f"{count}, {np.mean(steps) / 1e3:.0f}k steps and {np.mean(minutes):.0f} min each"
+        # the seeds' own step counts: under one wall-clock budget a busier machine gives a seed fewer
+        training = (f"{count}, {_span([round(s / 1e3) for s in steps])}k steps and "
+                    f"{_span([round(m) for m in minutes])} min each")
     return {"policy": name, "kind": "learned", "success": iqm, "success_ci": ci,
             "success_text": f"{iqm:.2f} [{ci[0]:.2f}, {ci[1]:.2f}] (IQM)", "episodes": len(episodes),
             "training": training, "commit": ", ".join(sorted({str(d["commit"])[:7] for d in docs})),
