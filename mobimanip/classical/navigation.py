@@ -130,8 +130,11 @@ class GoToPoseController:
         if self.phase == "done" or abs(heading_error) <= self.heading_tolerance:
             self.phase = "done"
             return np.zeros(2)
-        speed = self._speed(abs(heading_error), limit, self.angular_decel)
-        return np.array([0.0, math.copysign(speed, heading_error)])
+        return self._turn(heading_error, limit)
+
+    def _turn(self, heading_error: float, limit: float) -> np.ndarray:
+        """Turn on the spot towards the heading, slowing down to stop on it (``limit``: rad/s)."""
+        return np.array([0.0, math.copysign(self._speed(abs(heading_error), limit, self.angular_decel), heading_error)])
 
     def _pulse(self, heading_error: float, limit: float) -> np.ndarray:
         """One period of the pulsed alignment (see ``pulse_align``): the twist to command."""
@@ -144,9 +147,8 @@ class GoToPoseController:
             self.phase = "done"
             return np.zeros(2)
         if abs(heading_error) > limit * self.dt:  # too far for one pulse: turn on, slowing down, as without pulses
-            speed = self._speed(abs(heading_error), limit, self.angular_decel)
             self.moving = True
-            return np.array([0.0, math.copysign(speed, heading_error)])
+            return self._turn(heading_error, limit)
         if self.moving:  # from a drive or a continuous turn: let it coast out, then look again
             self.moving = False
             self.settling = self.settle_steps

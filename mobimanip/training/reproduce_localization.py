@@ -121,7 +121,9 @@ def table2_row(finals: list[dict[str, Any]]) -> dict[str, Any]:
     into the robot, which ends the run wherever it stands; ``collisions`` counts those runs, NaN errors when every
     run collided); the success rate counts a collision as a failure.
     """
-    clean = [f for f in finals if not f.get("collision")] or [{k: math.nan for k in finals[0]}] if finals else []
+    clean = [f for f in finals if not f.get("collision")]
+    if finals and not clean:  # every run collided: NaN errors
+        clean = [{k: math.nan for k in finals[0]}]
 
     def mean(key: str, scale: float = 1.0) -> float:
         return scale * float(np.mean([f[key] for f in clean]))
