@@ -34,6 +34,7 @@ setup(
         "arch>=7,<8",  # rliable 1.2's bootstrap passes random_state=None, which arch 8 refuses
         "pyyaml>=6",
         "tqdm>=4.60",
+        "pycocotools>=2.0.7",  # mobimanip detector eval's mAP
         "matplotlib>=3.7",
         "scipy>=1.15",  # the results' Wilson and bootstrap intervals (stats.bootstrap's rng= is from 1.15)
         "pandas>=1.5,<3",  # SB3's load_results reads monitor.csv with it; arch 7 does not import beside pandas 3

@@ -1,5 +1,6 @@
 """The ``mobimanip`` command: ``demo``, ``eval``, ``train``, ``record``, ``bc``, ``leaderboard``, ``bench``,
-``sweep``, ``policies``, ``reproduce``, ``export-map``, ``map``.
+``sweep``, ``policies``, ``reproduce``, ``export-map``, ``map``, ``detector`` (``dataset``, ``train``, ``eval``,
+``prune``).
 
 A user error (a bad flag value, a missing or malformed file, an unknown env kwarg, a policy that does not
 fit the env) ends in one line, ``mobimanip COMMAND: error: ...``, and exit status 2; Ctrl-C keeps what the
@@ -247,6 +248,13 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
             raise ValueError(f"--episodes must be >= 1, got {args.episodes}")
         print(reproduce_approach(args.episodes, seed, args.out or "reproduce/approach"))
     return 0
+
+
+def _cmd_detector(args: argparse.Namespace) -> int:
+    _torch_one_thread()
+    from mobimanip.training import detector_cli
+
+    return detector_cli.run(args)
 
 
 def _cmd_export_map(args: argparse.Namespace) -> int:
@@ -508,6 +516,12 @@ def build_parser() -> argparse.ArgumentParser:
     mp.add_argument("--out", default=None, help="output directory (default: the v1 envs' map cache)")
     mp.add_argument("--quiet", action="store_true", help="no progress bar")
     mp.set_defaults(func=_cmd_map)
+
+    from mobimanip.training.detector_cli import add_arguments
+
+    det = command("detector", "the learned object detector: make its data, train, evaluate and prune it")
+    add_arguments(det, parents=[common])
+    det.set_defaults(func=_cmd_detector)
     return parser
 
 

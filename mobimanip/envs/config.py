@@ -20,12 +20,16 @@ import difflib
 import math
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any, Generic, TypeVar
 
 import numpy as np
 
 from mobimanip.sim.robot import BASE_MODELS
 from mobimanip.sim.sensors import LIGHTING, REFLECTOR_MODELS, Blackout
+
+#: The detectors TrackGrasp's ``detection`` mode can use (:class:`DetectionConfig`).
+DETECTORS = ("mask", "color", "learned")
 
 
 class ConfigError(ValueError):
@@ -397,9 +401,15 @@ class CalibrationConfig:
 
 @dataclass(frozen=True)
 class DetectionConfig:
-    """The detector's noise (see :func:`~mobimanip.sim.sensors.detect_from_mask`).
+    """Which detector makes ``obs_mode="detection"``'s boxes, its noise (the mask detector's, see
+    :func:`~mobimanip.sim.sensors.detect_from_mask`) and its latency.
 
     Attributes:
+        detector: ``"mask"`` (the ground-truth segmentation mask with the noise below), ``"color"`` (the classical
+            colour and contour detector, :mod:`mobimanip.classical.detection.color`) or ``"learned"`` (the
+            single-shot detector, :mod:`mobimanip.classical.detection.detector`). Only the mask detector uses
+            ``jitter_px``, ``miss_prob`` and ``contrast_scale``: the others make their own errors.
+        weights: the learned detector's weights file (``None``: the weights the package ships).
         jitter_px: std of the bounding-box jitter, px.
         miss_prob: probability that a visible target is not detected in a frame.
         contrast_scale: faint targets are missed more: the recall falls as ``1 - exp(-CNR / scale)`` with the
@@ -410,12 +420,17 @@ class DetectionConfig:
             (``obs_mode="rgbd"``) arrive as late.
     """
 
+    detector: str = "mask"
+    weights: str | None = None
     jitter_px: float = 1.5
     miss_prob: float = 0.05
     contrast_scale: float = 3.0
     latency: float = 0.0
 
     def __post_init__(self) -> None:
+        check_choice(self, "detector", DETECTORS)
+        if self.weights is not None and not isinstance(self.weights, str | Path):
+            raise ValueError(f"DetectionConfig.weights must be a path or None, got {self.weights!r}")
         check_number(self, "jitter_px", low=0.0, unit="px")
         check_number(self, "miss_prob", low=0.0, high=1.0)
         check_number(self, "contrast_scale", low=0.0)

@@ -14,6 +14,7 @@ from gymnasium import spaces
 
 from mobimanip import robot_model
 from mobimanip.camera_info import CameraInfo, write_camera_info
+from mobimanip.classical.detection.output import detection_vector
 from mobimanip.envs.base import MobimanipEnv, validate_action
 from mobimanip.envs.calibration import draw_calibration, write_believed_urdf
 from mobimanip.envs.config import (
@@ -33,6 +34,26 @@ from mobimanip.envs.realism import TRACK_GRASP_REALISM, with_realism
 from mobimanip.geometry import project
 from mobimanip.sim.robot import ARM_DESK_VIEW
 from mobimanip.sim.sensors import LIGHTING, WristCamera, detect_from_mask
+
+
+def make_detector(name: str, weights: str | Path | None, scenario: Any) -> Any:
+    """The ``"color"`` or ``"learned"`` detector for ``scenario``'s objects (see :class:`DetectionConfig`).
+
+    Raises:
+        ValueError: when the learned detector does not know every object of the scenario.
+    """
+    from mobimanip.classical.detection.color import ColorContourDetector
+    from mobimanip.classical.detection.detector import load_detector
+
+    if name == "color":
+        return ColorContourDetector.for_scenario(scenario)
+    detector = load_detector(weights)
+    unknown = sorted({o.name for o in scenario.objects} - set(detector.classes))
+    if unknown:
+        raise ValueError(f"the detector weights {weights or 'shipped with the package'} know {list(detector.classes)}, "
+                         f"not the scenario's {unknown}: train a detector on this scenario "
+                         f"(`mobimanip detector dataset` and `mobimanip detector train`) and pass detector_weights=")
+    return detector
 
 OBS_MODES = ("state", "detection", "rgbd")
 CONTROLS = ("ee_twist", "joint_velocity")
@@ -151,6 +172,8 @@ KWARGS = KwargTable("TrackGraspEnv", TrackGraspConfig, {
     "control_hz": ("arm", "control_hz"),
     "camera_size": ("camera", "size"),
     "lighting": ("camera", "lighting"),
+    "detector": ("detection", "detector"),
+    "detector_weights": ("detection", "weights"),
     "detection_jitter_px": ("detection", "jitter_px"),
     "detection_miss_prob": ("detection", "miss_prob"),
     "detection_contrast_scale": ("detection", "contrast_scale"),
@@ -289,6 +312,10 @@ class TrackGraspEnv(MobimanipEnv):
         self.jitter_px, self.miss_prob = detection.jitter_px, detection.miss_prob
         self.contrast_scale = detection.contrast_scale
         self.calibration = config.calibration
+        self.detector_name = detection.detector
+        self.detector = None
+        if task.obs_mode == "detection" and detection.detector != "mask":
+            self.detector = make_detector(detection.detector, detection.weights, self.scenario)
         # A frame reaches the policy ``latency`` after it is taken: delivered ``frame_delay_steps`` steps after the
         # one it is taken in, at ``frame_substep`` (None: at the step's end, after the physics, as without latency).
         substeps_late = round(detection.latency / self.sim.time_step)
@@ -507,7 +534,10 @@ class TrackGraspEnv(MobimanipEnv):
         episode ``time`` it is taken at (s; within a step, at the substep's end)."""
         if position is None or rotation is None:
             position, rotation = self.robot.camera_pose()
-        frame = self.camera.capture(position, rotation, self.np_random, segmentation=self.obs_mode == "detection")
+        frame = self.camera.capture(position, rotation, self.np_random, segmentation=self._needs_mask)
+        if self.detector is not None:
+            detection = detection_vector(self.detector(frame.rgb), self.target_name, frame.depth)
+            return {"detection": detection.astype(np.float32), "time": np.array([self._frame_time()])}
         if self.obs_mode == "detection":
             detection = detect_from_mask(frame, self.sim.bodies[self.target_name], self.np_random, self.jitter_px,
                                          self.miss_prob, contrast_scale=self.contrast_scale,
@@ -515,6 +545,11 @@ class TrackGraspEnv(MobimanipEnv):
             return {"detection": detection.astype(np.float32), "time": np.array([self._frame_time()])}
         depth = np.clip(frame.depth, 0.0, self._sensor_space["depth"].high.max())[..., None]
         return {"rgb": frame.rgb, "depth": depth, "time": np.array([self._frame_time()])}
+
+    @property
+    def _needs_mask(self) -> bool:
+        """Whether frames are rendered with a segmentation mask (only the mask detector reads one)."""
+        return self.obs_mode == "detection" and self.detector is None
 
     def _frame_time(self) -> float:
         """The episode time now: at a mid-step frame, the end of its physics substep; else the step's end."""
@@ -576,14 +611,17 @@ class TrackGraspEnv(MobimanipEnv):
         quaternion = (0.0, 0.0, 0.0, 1.0)
         camera_pose = self.robot.camera_pose()
         rng = np.random.default_rng(0)
-        segmentation = self.obs_mode == "detection"
+        segmentation = self._needs_mask
+        detector = self.detector
 
         def call() -> None:
             for _ in range(self.substeps):
                 self.sim.set_base_pose(self.target_name, position, quaternion)
                 self.sim.step()
             if self.obs_mode != "state":
-                self.camera.capture(*camera_pose, rng, segmentation=segmentation)
+                frame = self.camera.capture(*camera_pose, rng, segmentation=segmentation)
+                if detector is not None:
+                    detector(frame.rgb)
 
         return call
 

@@ -225,6 +225,20 @@ class SimClient:
             basePosition=list(position), baseOrientation=self.pb.getQuaternionFromEuler([0.0, 0.0, yaw]))
         return self._register(name, body)
 
+    def set_color(self, name: str, color: Sequence[float], link: int = -1) -> None:
+        """Recolour a body's visual shape (RGBA in [0, 1])."""
+        self.pb.changeVisualShape(self.bodies[name], link, rgbaColor=list(color))
+
+    def load_texture(self, path: str | Path) -> int:
+        """Load an image file as a texture; returns its id for :meth:`set_texture`."""
+        if not Path(path).is_file():
+            raise FileNotFoundError(f"texture image not found: {path}")
+        return int(self.pb.loadTexture(str(path)))
+
+    def set_texture(self, name: str, texture: int, link: int = -1) -> None:
+        """Put a texture from :meth:`load_texture` on a body's visual shape (-1: none, the plain colour)."""
+        self.pb.changeVisualShape(self.bodies[name], link, textureUniqueId=int(texture))
+
     def set_collision_group(self, name: str, group: int, mask: int) -> None:
         """Put every link of a body in a collision-filter group (see :data:`ROBOT_GROUP`)."""
         body = self.bodies[name]

@@ -1,0 +1,118 @@
+"""The learned detector at run time: a trained :class:`~mobimanip.classical.detection.model.SSD` with its
+preprocessing, loaded from a weights file, turning an RGB frame into the list of detected objects (Fig. 12).
+
+A weights file (``detector.pt``) is a ``torch.save`` dictionary: ``format`` (:data:`WEIGHTS_FORMAT`), ``spec``
+(:meth:`DetectorSpec.to_dict`), ``preprocessing`` (:meth:`Preprocessing.to_dict`), ``state_dict`` (float16 to keep
+the shipped file small; inference runs in float32) and ``training`` (how it was made). The package ships one,
+:data:`SHIPPED_WEIGHTS`, which :func:`load_detector` loads by default.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+import torch
+
+from mobimanip.classical.detection.model import SSD, DetectorSpec
+from mobimanip.classical.detection.output import Detection
+from mobimanip.classical.detection.preprocess import Preprocessing
+
+WEIGHTS_FORMAT = "mobimanip-ssd-1"
+
+#: The weights the package ships (trained on ``mobimanip detector dataset --seed 0``; see docs/detector.md).
+SHIPPED_WEIGHTS = Path(__file__).resolve().parents[2] / "policies" / "models" / "detector-ssd" / "detector.pt"
+
+
+class Detector:
+    """A trained SSD with its preprocessing: ``detector(rgb)`` is the list of :class:`Detection`, best first.
+
+    Frames of another size than the network's input are resized to it and the boxes scaled back, so that the
+    boxes are always in the frame's own pixels. Inference runs in float32 on the CPU, in the calling thread's
+    torch thread pool (``torch.set_num_threads``).
+    """
+
+    def __init__(self, model: SSD, preprocessing: Preprocessing, training: dict[str, Any] | None = None) -> None:
+        self.model = model.eval()
+        self.spec: DetectorSpec = model.spec
+        self.preprocessing = preprocessing
+        self.training = dict(training or {})
+
+    @property
+    def classes(self) -> tuple[str, ...]:
+        return self.spec.classes
+
+    def prepare(self, rgb: np.ndarray) -> np.ndarray:
+        """The network's input frame: preprocessed, at the input size (RGB uint8)."""
+        rgb = self.preprocessing(np.ascontiguousarray(rgb[..., :3]))
+        width, height = self.spec.image_size
+        if rgb.shape[1] != width or rgb.shape[0] != height:
+            rgb = cv2.resize(rgb, (width, height), interpolation=cv2.INTER_AREA)
+        return rgb
+
+    def __call__(self, rgb: np.ndarray) -> list[Detection]:
+        return self.detect_batch([rgb])[0]
+
+    def detect_batch(self, frames: list[np.ndarray]) -> list[list[Detection]]:
+        """Detections of several frames in one forward pass."""
+        if not frames:
+            return []
+        for rgb in frames:
+            if rgb.ndim != 3 or rgb.shape[2] < 3 or rgb.dtype != np.uint8:
+                raise ValueError(f"a frame must be an (h, w, 3) uint8 RGB image, got {rgb.shape} {rgb.dtype}")
+        width, height = self.spec.image_size
+        batch = np.stack([self.prepare(rgb) for rgb in frames])
+        images = torch.from_numpy(batch).permute(0, 3, 1, 2).float().div_(255.0)
+        out = []
+        for rgb, found in zip(frames, self.model.detect(images), strict=True):
+            sx, sy = rgb.shape[1] / width, rgb.shape[0] / height
+            boxes = (found["boxes"] * torch.tensor([sx, sy, sx, sy])).tolist()
+            out.append([Detection(self.classes[int(c)], float(s),
+                                  (float(np.clip(b[0], 0, rgb.shape[1])), float(np.clip(b[1], 0, rgb.shape[0])),
+                                   float(np.clip(b[2], 0, rgb.shape[1])), float(np.clip(b[3], 0, rgb.shape[0]))))
+                        for b, s, c in zip(boxes, found["scores"].tolist(), found["classes"].tolist(), strict=True)])
+        return out
+
+    def weights(self, training: dict[str, Any] | None = None) -> dict[str, Any]:
+        """The weights-file dictionary (see the module docstring)."""
+        return {"format": WEIGHTS_FORMAT, "spec": self.spec.to_dict(), "preprocessing": self.preprocessing.to_dict(),
+                "state_dict": {k: v.half() if v.is_floating_point() else v
+                               for k, v in self.model.state_dict().items()},
+                "training": dict(training if training is not None else self.training)}
+
+    def save(self, path: str | Path, training: dict[str, Any] | None = None) -> Path:
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(path.name + ".tmp")
+        torch.save(self.weights(training), tmp)
+        tmp.replace(path)  # never a half-written weights file
+        return path
+
+
+def load_detector(path: str | Path | None = None) -> Detector:
+    """A :class:`Detector` from a weights file (default: the shipped :data:`SHIPPED_WEIGHTS`).
+
+    Raises:
+        FileNotFoundError: the file does not exist (naming it).
+        ValueError: it is no detector weights file or is damaged (naming it and what is wrong).
+    """
+    path = Path(path) if path is not None else SHIPPED_WEIGHTS
+    if not path.is_file():
+        raise FileNotFoundError(f"detector weights not found: {path} (train some with `mobimanip detector train`, "
+                                f"or leave --weights out for the shipped ones)")
+    try:
+        doc = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as error:  # a truncated or foreign file: torch raises several kinds
+        raise ValueError(f"{path} is not a readable detector weights file ({type(error).__name__}: {error})") from error
+    if not isinstance(doc, dict) or doc.get("format") != WEIGHTS_FORMAT:
+        found = doc.get("format") if isinstance(doc, dict) else type(doc).__name__
+        raise ValueError(f"{path} is not a detector weights file: expected format {WEIGHTS_FORMAT!r}, got {found!r}")
+    try:
+        model = SSD(DetectorSpec.from_dict(doc["spec"]))
+        model.load_state_dict({k: v.float() if v.is_floating_point() else v for k, v in doc["state_dict"].items()})
+        preprocessing = Preprocessing.from_dict(doc["preprocessing"])
+    except (KeyError, TypeError, ValueError, RuntimeError) as error:
+        raise ValueError(f"{path}: damaged detector weights ({type(error).__name__}: {error})") from error
+    return Detector(model, preprocessing, doc.get("training"))

@@ -1,0 +1,143 @@
+"""``mobimanip detector eval``: mAP@0.5 and mAP@[.5:.95] per object and light preset on held-out renders
+(pycocotools), and CPU latency per frame at one thread.
+
+Every detector sees the raw frames and runs its own preprocessing, as it would in the env, and the latency is
+that of the whole call (preprocessing, resizing, the network and non-maximum suppression), timed frame by frame
+on ``latency_frames`` frames after a warm-up, with ``torch.set_num_threads(1)``. Results go to
+``<out>/<name>.json`` and a Markdown table ``<out>/detector_eval.md``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import statistics
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from mobimanip.classical.detection.preprocess import PRESETS, RAW
+from mobimanip.training.detector_data import light_split
+from mobimanip.training.detector_train import FrameSet, coco_map
+from mobimanip.training.progress import progress_bar
+
+#: Frames timed for the latency.
+LATENCY_FRAMES = 200
+
+
+def load_named_detector(weights: str | None, preprocess: str | None = None) -> tuple[str, Any]:
+    """``(name, detector)`` for a ``--weights`` value: a weights path, ``None`` (the shipped weights) or
+    ``"color"`` (the colour and contour baseline). ``preprocess`` overrides a learned detector's preprocessing."""
+    from mobimanip.classical.detection.detector import SHIPPED_WEIGHTS, load_detector
+
+    if weights == "color":
+        from mobimanip.classical.detection.color import ColorContourDetector
+        from mobimanip.sim.scenario import load_scenario
+
+        return "color-contour", ColorContourDetector.for_scenario(load_scenario(None))
+    detector = load_detector(weights)
+    name = Path(weights).parent.name if weights else f"shipped:{SHIPPED_WEIGHTS.stem}"
+    if preprocess is not None:
+        if preprocess not in PRESETS:
+            raise ValueError(f"--preprocess must be one of {sorted(PRESETS)}, got {preprocess!r}")
+        detector = replace_preprocessing(detector, PRESETS[preprocess])
+        name += f"+{preprocess}"
+    return name, detector
+
+
+def replace_preprocessing(detector: Any, preprocessing: Any) -> Any:
+    from mobimanip.classical.detection.detector import Detector
+
+    return Detector(detector.model, preprocessing, detector.training)
+
+
+def evaluate_detector(detector: Any, frames: FrameSet, progress: bool = True,
+                      latency_frames: int = LATENCY_FRAMES) -> dict[str, Any]:
+    """mAP overall, per light and per object x light, plus latency, of one detector on raw ``frames``."""
+    results, latencies = [], []
+    classes = frames.classes
+    for k in progress_bar(range(len(frames)), desc="detecting", unit="frame", disable=not progress):
+        found = detector(frames.frames[k])
+        for d in found:
+            x0, y0, x1, y1 = d.box
+            results.append({"image_id": frames.ids[k], "category_id": classes.index(d.name) + 1,
+                            "bbox": [x0, y0, x1 - x0, y1 - y0], "score": d.score})
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        for k in range(min(latency_frames, len(frames)) + 10):
+            frame = frames.frames[k % len(frames)]
+            started = time.perf_counter()
+            detector(frame)
+            if k >= 10:  # warm-up
+                latencies.append(time.perf_counter() - started)
+    finally:
+        torch.set_num_threads(threads)
+    by_light = light_split(frames.coco)
+    doc: dict[str, Any] = {"frames": len(frames), "objects": len(frames.coco["annotations"]), "per_light": {},
+                           "per_object": {}}
+    doc["map50"], doc["map"] = coco_map(frames.coco, results)
+    for light, ids in by_light.items():
+        map50, map_all = coco_map(frames.coco, results, image_ids=ids)
+        doc["per_light"][light] = {"map50": map50, "map": map_all, "frames": len(ids)}
+    for c, name in enumerate(classes, start=1):
+        doc["per_object"][name] = {}
+        for light, ids in by_light.items():
+            map50, map_all = coco_map(frames.coco, results, image_ids=ids, category_ids=[c])
+            doc["per_object"][name][light] = {"map50": map50, "map": map_all}
+    ms = [1000.0 * t for t in latencies]
+    doc["latency_ms"] = {"median": statistics.median(ms), "p95": float(np.percentile(ms, 95)), "frames": len(ms),
+                         "threads": 1}
+    doc["fps"] = 1000.0 / doc["latency_ms"]["median"]
+    return doc
+
+
+def _cell(value: float) -> str:
+    return "-" if value is None or (isinstance(value, float) and math.isnan(value)) else f"{value:.3f}"
+
+
+def markdown_table(docs: dict[str, dict[str, Any]]) -> str:
+    """The evaluation as Markdown: one summary row per detector, then mAP@0.5 per object and light."""
+    lights = ("normal", "high", "dark")
+    lines = ["| detector | parameters | mAP@0.5 | mAP@[.5:.95] | normal | high | dark | latency (ms, 1 thread) | fps |",
+             "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
+    for name, doc in docs.items():
+        per = doc["per_light"]
+        lines.append(f"| {name} | {doc.get('parameters', '-')} | {_cell(doc['map50'])} | {_cell(doc['map'])} | "
+                     + " | ".join(_cell(per.get(light, {}).get("map50", math.nan)) for light in lights)
+                     + f" | {doc['latency_ms']['median']:.1f} | {doc['fps']:.0f} |")
+    for name, doc in docs.items():
+        lines += ["", f"mAP@0.5 per object, {name}:", "",
+                  "| object | normal | high | dark |", "| --- | ---: | ---: | ---: |"]
+        for obj, per in doc["per_object"].items():
+            lines.append(f"| {obj} | " + " | ".join(_cell(per.get(light, {}).get("map50", math.nan))
+                                                   for light in lights) + " |")
+    return "\n".join(lines)
+
+
+def evaluate_detectors(data: str | Path, weights: list[str | None], out: str | Path, preprocess: str | None = None,
+                       progress: bool = True) -> str:
+    """Evaluate each of ``weights`` (see :func:`load_named_detector`) on the dataset ``data``; writes the results
+    into ``out`` and returns the Markdown table."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    frames = FrameSet(data, RAW, progress=progress)
+    docs = {}
+    for w in weights:
+        name, detector = load_named_detector(w, preprocess)
+        doc = evaluate_detector(detector, frames, progress=progress)
+        doc.update({"detector": name, "weights": w, "data": str(data)})
+        if hasattr(detector, "model"):
+            doc["parameters"] = sum(p.numel() for p in detector.model.parameters())
+            doc["preprocessing"] = detector.preprocessing.to_dict()
+            doc["training"] = {k: v for k, v in detector.training.items() if k != "history"}
+        dataset = Path(data) / "dataset.json"
+        doc["dataset"] = json.loads(dataset.read_text()) if dataset.is_file() else {}
+        (out / f"{name.replace(':', '_')}.json").write_text(json.dumps(doc, indent=2))
+        docs[name] = doc
+    table = markdown_table(docs)
+    (out / "detector_eval.md").write_text(table + "\n")
+    return table

@@ -1,0 +1,211 @@
+"""``mobimanip detector prune``: channel pruning in NetAdapt's spirit (Yang et al. 2018; the paper, Sec. 4.3.2).
+
+NetAdapt shrinks a trained network step by step under a resource budget: in each iteration it makes one
+proposal per layer (that layer alone loses as many channels as it takes to free the iteration's share of the
+resource, choosing the channels of smallest magnitude), fine-tunes each proposal briefly, keeps the one whose
+accuracy on held-out data is highest, and stops when the budget is met; a longer fine-tuning ends it.
+
+Here the resource is the parameter count (the issue's target: at least half removed), each backbone block is a
+layer, a channel's magnitude is the L1 norm of its filter times its batch-norm scale, the short fine-tuning is
+``short_steps`` Adam steps, and the accuracy is mAP@0.5 (pycocotools) on the training set's validation split.
+The CPU latency of each kept network is measured and logged too. The run folder gets ``detector.pt`` (the
+pruned, fine-tuned weights), ``prune.json`` (every iteration's proposals and choice) and ``finetune/`` (the final
+fine-tuning run).
+"""
+
+from __future__ import annotations
+
+import json
+import statistics
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from mobimanip.classical.detection.detector import Detector, load_detector
+from mobimanip.classical.detection.model import SSD, parameter_count
+from mobimanip.training.detector_train import (
+    DetectorTrainConfig,
+    FrameSet,
+    coco_detections,
+    coco_map,
+    gradient_step,
+    train_detector,
+)
+from mobimanip.training.progress import progress_bar
+
+
+@dataclass(frozen=True)
+class PruneConfig:
+    """How far and how to prune.
+
+    Attributes:
+        target_parameters: stop when the parameters are at most this share of the original.
+        step_share: share of the original parameters each iteration removes.
+        short_steps: fine-tuning steps of each proposal.
+        learning_rate: Adam's learning rate of the short fine-tuning.
+        final_minutes: minutes of the final fine-tuning (cosine from ``learning_rate``).
+        min_channels: fewest channels a block keeps.
+        seed: seed of the fine-tuning batches.
+    """
+
+    target_parameters: float = 0.4
+    step_share: float = 0.15
+    short_steps: int = 150
+    learning_rate: float = 1e-3
+    final_minutes: float = 15.0
+    min_channels: int = 8
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if not 0.0 < self.target_parameters < 1.0:
+            raise ValueError(f"target_parameters must be in (0, 1), got {self.target_parameters!r}")
+        if not 0.0 < self.step_share < 1.0:
+            raise ValueError(f"step_share must be in (0, 1), got {self.step_share!r}")
+        if self.short_steps < 1 or self.min_channels < 1:
+            raise ValueError(f"short_steps and min_channels must be >= 1, got {self.short_steps}, "
+                             f"{self.min_channels}")
+        if not self.final_minutes > 0:
+            raise ValueError(f"final_minutes must be positive, got {self.final_minutes!r}")
+
+
+def channel_importance(model: SSD, block: int) -> torch.Tensor:
+    """Per output channel of ``block``: the L1 norm of its filter times its batch-norm scale's magnitude."""
+    conv, norm = model.blocks[block][0], model.blocks[block][1]
+    return conv.weight.detach().abs().sum(dim=(1, 2, 3)) * norm.weight.detach().abs()
+
+
+def prune_block(model: SSD, block: int, keep: torch.Tensor) -> SSD:
+    """A new network without the output channels of ``block`` that ``keep`` (indices) leaves out: that block's
+    filters and batch-norm entries, the next block's and the detection heads' input weights of those channels."""
+    keep = keep.sort().values
+    widths = list(model.spec.widths)
+    widths[block] = len(keep)
+    pruned = SSD(model.spec.with_widths(tuple(widths)))
+    heads = [j for j, t in enumerate(model.spec.taps) if t == block]
+    state = {}
+    for name, value in model.state_dict().items():
+        parts = name.split(".")
+        if parts[0] == "blocks" and int(parts[1]) == block and value.dim() >= 1:
+            value = value[keep]  # the conv's output channels, the batch norm's entries
+        elif parts[0] == "blocks" and int(parts[1]) == block + 1 and parts[2] == "0":
+            value = value[:, keep]  # the next conv's input channels
+        elif parts[0] in ("loc_heads", "conf_heads") and int(parts[1]) in heads and parts[2] == "weight":
+            value = value[:, keep]
+        state[name] = value.clone()
+    pruned.load_state_dict(state)
+    return pruned
+
+
+def width_for_reduction(model: SSD, block: int, parameters_to_remove: int, min_channels: int) -> int | None:
+    """The largest width of ``block`` that removes at least ``parameters_to_remove`` parameters, or ``None``."""
+    spec, total = model.spec, parameter_count(model)
+    for width in range(spec.widths[block] - 1, min_channels - 1, -1):
+        widths = list(spec.widths)
+        widths[block] = width
+        if total - parameter_count(SSD(spec.with_widths(tuple(widths)))) >= parameters_to_remove:
+            return width
+    return None
+
+
+def cpu_latency_ms(model: SSD, frames: int = 50) -> float:
+    """Median forward-plus-NMS time (ms) of one frame at one thread."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    width, height = model.spec.image_size
+    image = torch.rand(1, 3, height, width, generator=torch.Generator().manual_seed(0))
+    model.eval()
+    times = []
+    try:
+        for k in range(frames + 5):
+            started = time.perf_counter()
+            model.detect(image)
+            if k >= 5:
+                times.append(1000.0 * (time.perf_counter() - started))
+    finally:
+        torch.set_num_threads(threads)
+    return statistics.median(times)
+
+
+def _val_map50(model: SSD, frames: FrameSet, val_idx: np.ndarray, preprocessing: Any) -> float:
+    model.eval()
+    results = coco_detections(Detector(model, preprocessing), frames, val_idx)
+    return coco_map(frames.coco, results, image_ids=[frames.ids[i] for i in val_idx])[0]
+
+
+def prune_detector(weights: str | Path | None, data: str | Path, out: str | Path, config: PruneConfig | None = None,
+                   progress: bool = True) -> str:
+    """Prune ``weights`` (default: the shipped ones) with fine-tuning on the dataset ``data`` into ``out``;
+    returns a summary table (before and after: parameters, latency, validation mAP@0.5)."""
+    config = config or PruneConfig()
+    out = Path(out)
+    if (out / "detector.pt").exists():
+        raise FileExistsError(f"{out} holds a pruned detector: choose another --out")
+    out.mkdir(parents=True, exist_ok=True)
+    original = load_detector(weights)
+    train_config = DetectorTrainConfig(**{k: v for k, v in original.training.get("config", {}).items()
+                                          if k in DetectorTrainConfig.__dataclass_fields__})
+    preprocessing = original.preprocessing
+    frames = FrameSet(data, preprocessing, size=original.spec.image_size, progress=progress)
+    n_val = min(train_config.val_images, len(frames) // 5)
+    train_idx, val_idx = np.arange(len(frames) - n_val), np.arange(len(frames) - n_val, len(frames))
+    rng = np.random.default_rng(config.seed)
+    torch.manual_seed(config.seed)
+    model = original.model
+    start = {"parameters": parameter_count(model), "latency_ms": cpu_latency_ms(model),
+             "val_map50": _val_map50(model, frames, val_idx, preprocessing), "widths": list(model.spec.widths)}
+    log: dict[str, Any] = {"config": asdict(config), "weights": str(weights), "data": str(data), "start": start,
+                           "iterations": []}
+    step_parameters = int(config.step_share * start["parameters"])
+    iteration = 0
+    while parameter_count(model) > config.target_parameters * start["parameters"]:
+        iteration += 1
+        proposals = []
+        remaining = parameter_count(model) - int(config.target_parameters * start["parameters"])
+        to_remove = min(step_parameters, remaining)
+        blocks = range(len(model.spec.widths))
+        for block in progress_bar(blocks, desc=f"pruning iteration {iteration}", unit="proposal",
+                                  disable=not progress):
+            width = width_for_reduction(model, block, to_remove, config.min_channels)
+            if width is None:
+                continue
+            keep = channel_importance(model, block).argsort(descending=True)[:width]
+            candidate = prune_block(model, block, keep)
+            candidate.train()
+            optimiser = torch.optim.Adam(candidate.parameters(), lr=config.learning_rate)
+            for _ in range(config.short_steps):
+                gradient_step(candidate, optimiser, frames, train_idx, train_config.batch_size, rng)
+            proposals.append({"block": block, "width": width, "parameters": parameter_count(candidate),
+                              "val_map50": _val_map50(candidate, frames, val_idx, preprocessing),
+                              "model": candidate})
+        if not proposals:
+            break  # every block is at its minimum width
+        best = max(proposals, key=lambda p: p["val_map50"])
+        model = best["model"]
+        log["iterations"].append({
+            "iteration": iteration, "chosen_block": best["block"], "widths": list(model.spec.widths),
+            "parameters": best["parameters"], "latency_ms": cpu_latency_ms(model), "val_map50": best["val_map50"],
+            "proposals": [{k: v for k, v in p.items() if k != "model"} for p in proposals]})
+        (out / "prune.json").write_text(json.dumps(log, indent=2))
+    final_config = DetectorTrainConfig(preprocess=train_config.preprocess, batch_size=train_config.batch_size,
+                                       learning_rate=config.learning_rate, max_minutes=config.final_minutes,
+                                       val_images=train_config.val_images, eval_every=500, seed=config.seed)
+    tuned = load_detector(train_detector(data, out / "finetune", final_config, spec=model.spec, progress=progress,
+                                         init=Detector(model, preprocessing)))
+    end = {"parameters": parameter_count(tuned.model), "latency_ms": cpu_latency_ms(tuned.model),
+           "val_map50": _val_map50(tuned.model, frames, val_idx, preprocessing), "widths": list(tuned.spec.widths)}
+    log["end"] = end
+    training = {**tuned.training, "pruned_from": original.training, "pruning": {k: v for k, v in log.items()
+                                                                               if k != "iterations"}}
+    tuned.save(out / "detector.pt", training)
+    (out / "prune.json").write_text(json.dumps(log, indent=2))
+    rows = [("parameters", start["parameters"], end["parameters"]),
+            ("CPU latency, ms (1 thread)", f"{start['latency_ms']:.2f}", f"{end['latency_ms']:.2f}"),
+            ("validation mAP@0.5", f"{start['val_map50']:.3f}", f"{end['val_map50']:.3f}"),
+            ("widths", start["widths"], end["widths"])]
+    return "\n".join(["| | before | after |", "| --- | ---: | ---: |"]
+                     + [f"| {name} | {a} | {b} |" for name, a, b in rows]
+                     + [f"wrote {out / 'detector.pt'} and {out / 'prune.json'}"])

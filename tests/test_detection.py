@@ -1,0 +1,338 @@
+"""The single-shot detector's parts (boxes, matching, NMS, loss, pruning), its preprocessing, its weights files,
+the colour baseline, its data set and the shipped weights on freshly rendered frames."""
+
+from __future__ import annotations
+
+import json
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+
+import mobimanip  # noqa: F401  (registers the envs)
+from mobimanip.classical.detection.boxes import batched_nms, box_iou, decode, default_boxes, encode, match, nms
+from mobimanip.classical.detection.detector import SHIPPED_WEIGHTS, Detector, load_detector
+from mobimanip.classical.detection.loss import match_batch, multibox_loss
+from mobimanip.classical.detection.model import SSD, DetectorSpec, parameter_count
+from mobimanip.classical.detection.output import Detection, depth_at_box, detection_vector
+from mobimanip.classical.detection.preprocess import RAW, Preprocessing
+from mobimanip.training.detector_prune import channel_importance, prune_block, width_for_reduction
+
+CLASSES = ("a", "b", "c")
+
+
+def small_spec(**kwargs: object) -> DetectorSpec:
+    return DetectorSpec(classes=CLASSES, **kwargs)
+
+
+def random_boxes(rng: np.random.Generator, n: int, width: float = 160, height: float = 120) -> torch.Tensor:
+    x0, y0 = rng.uniform(0, width - 6, n), rng.uniform(0, height - 6, n)
+    w, h = rng.uniform(4, width - x0), rng.uniform(4, height - y0)
+    return torch.tensor(np.c_[x0, y0, x0 + w, y0 + h], dtype=torch.float32)
+
+
+# -- boxes -----------------------------------------------------------------------------------------------------
+def test_encode_decode_round_trip() -> None:
+    rng = np.random.default_rng(0)
+    boxes = random_boxes(rng, 200)
+    defaults = torch.tensor(np.c_[rng.uniform(0, 160, 200), rng.uniform(0, 120, 200), rng.uniform(5, 100, (200, 2))],
+                            dtype=torch.float32)
+    assert torch.allclose(decode(encode(boxes, defaults), defaults), boxes, atol=1e-3)
+
+
+def test_default_boxes_tile_the_image() -> None:
+    spec = small_spec()
+    boxes = default_boxes(spec.image_size, spec.boxes, spec.grid_sizes())
+    per_map = [rows * cols * b.boxes_per_cell for (rows, cols), b in zip(spec.grid_sizes(), spec.boxes, strict=True)]
+    assert len(boxes) == sum(per_map)
+    first = boxes[: per_map[0]]
+    assert first[:, 0].min() > 0 and first[:, 0].max() < 160 and first[:, 1].max() < 120
+    assert torch.allclose(first[0, 2] * first[0, 3], torch.tensor(12.0 ** 2))  # size 12, aspect 1
+    assert SSD(spec).defaults.shape == boxes.shape
+
+
+def test_every_ground_truth_box_gets_a_default_box() -> None:
+    rng = np.random.default_rng(1)
+    spec = small_spec()
+    defaults = default_boxes(spec.image_size, spec.boxes, spec.grid_sizes())
+    for _ in range(20):
+        k = int(rng.integers(1, 8))
+        truth = random_boxes(rng, k)
+        truth[0] = torch.tensor([10.0, 10.0, 13.0, 14.0])  # a tiny one: no default box reaches IoU 0.5
+        labels = torch.tensor(rng.integers(1, 4, k))
+        matched, offsets = match(truth, labels, defaults)
+        decoded = decode(offsets, defaults)
+        for g in range(k):
+            mine = (matched == labels[g]) & (box_iou(decoded, truth[g : g + 1])[:, 0] > 0.999)
+            assert mine.any(), f"ground-truth box {truth[g].tolist()} has no default box"
+    empty_labels, _ = match(torch.zeros(0, 4), torch.zeros(0, dtype=torch.long), defaults)
+    assert not empty_labels.any()
+
+
+def test_nms_hand_cases() -> None:
+    boxes = torch.tensor([[0.0, 0.0, 10.0, 10.0], [1.0, 0.0, 11.0, 10.0], [20.0, 20.0, 30.0, 30.0],
+                          [0.0, 0.0, 10.0, 20.0]])
+    scores = torch.tensor([0.6, 0.9, 0.5, 0.4])
+    # box 1 (best) overlaps box 0 by 9/11 > 0.45 and box 3 by 9/21 < 0.45; box 2 overlaps none
+    assert nms(boxes, scores, 0.45).tolist() == [1, 2, 3]
+    assert nms(boxes, scores, 0.95).tolist() == [1, 0, 2, 3]
+    assert nms(boxes, scores, 0.3).tolist() == [1, 2]
+    # boxes of different classes never suppress each other: box 0 survives beside box 1 of another class, and
+    # suppresses box 3 (IoU 0.5) of its own
+    classes = torch.tensor([0, 1, 0, 0])
+    assert batched_nms(boxes, scores, classes, 0.45).tolist() == [1, 0, 2]
+    assert nms(torch.zeros(0, 4), torch.zeros(0), 0.5).numel() == 0
+    assert batched_nms(torch.zeros(0, 4), torch.zeros(0), torch.zeros(0, dtype=torch.long), 0.5).numel() == 0
+
+
+def test_hard_negative_mining_keeps_three_negatives_per_positive() -> None:
+    labels = torch.zeros(1, 20, dtype=torch.long)
+    labels[0, 0] = 1
+    offsets = torch.zeros(1, 20, 4)
+    locs = torch.zeros(1, 20, 4)
+    confs = torch.zeros(1, 20, 4)
+    confs[0, 1:, 2] = torch.arange(19, dtype=torch.float32)  # negatives ever more confidently wrong
+    loss, parts = multibox_loss(locs, confs, labels, offsets)
+    per_box = torch.nn.functional.cross_entropy(confs[0], labels[0], reduction="none")
+    expected = per_box[0] + per_box[1:].sort(descending=True).values[:3].sum()
+    assert parts["box"] == 0.0
+    assert parts["class"] == pytest.approx(float(expected), rel=1e-5)
+    assert float(loss) == pytest.approx(float(expected), rel=1e-5)
+
+
+def test_detector_learns_one_frame() -> None:
+    """Behaviour, not wiring: a few dozen steps on one frame put a box of the right class on its object."""
+    torch.manual_seed(0)
+    spec = small_spec(score_threshold=0.5)
+    model = SSD(spec)
+    image = torch.full((1, 3, 120, 160), 0.2)
+    image[:, 0, 40:80, 60:90] = 0.9  # a red block
+    truth = [(torch.tensor([[60.0, 40.0, 90.0, 80.0]]), torch.tensor([2]))]
+    labels, offsets = match_batch(truth, model.defaults)
+    optimiser = torch.optim.Adam(model.parameters(), lr=3e-3)
+    first = None
+    for _ in range(80):
+        locs, confs = model(image)
+        loss, _ = multibox_loss(locs, confs, labels, offsets)
+        first = float(loss.detach()) if first is None else first
+        optimiser.zero_grad()
+        loss.backward()
+        optimiser.step()
+    assert float(loss.detach()) < 0.2 * first
+    model.eval()
+    found = model.detect(image)[0]
+    assert len(found["boxes"]) >= 1 and int(found["classes"][0]) == 1  # class 2 is "b", index 1
+    assert float(box_iou(found["boxes"][:1], truth[0][0])[0, 0]) >= 0.5
+
+
+def test_spec_rejects_inconsistent_architectures() -> None:
+    with pytest.raises(ValueError, match="stride"):
+        DetectorSpec(classes=CLASSES, strides=(2, 2, 1, 2, 1, 2, 3))
+    with pytest.raises(ValueError, match="boxes say"):
+        DetectorSpec(classes=CLASSES, taps=(2, 5, 6))
+    with pytest.raises(ValueError, match="distinct"):
+        DetectorSpec(classes=("a", "a"))
+    spec = small_spec()
+    assert DetectorSpec.from_dict(json.loads(json.dumps(spec.to_dict()))) == spec
+
+
+# -- pruning ---------------------------------------------------------------------------------------------------
+def test_pruning_a_dead_channel_changes_nothing() -> None:
+    torch.manual_seed(0)
+    model = SSD(small_spec()).eval()
+    image = torch.rand(2, 3, 120, 160)
+    for block in (2, 4, 6):  # inside the backbone, and tapped blocks with heads reading them
+        with torch.no_grad():  # channel 3 of the block outputs ReLU(0) = 0 whatever the input
+            model.blocks[block][0].weight[3] = 0.0
+            model.blocks[block][1].weight[3] = 0.0
+            model.blocks[block][1].bias[3] = 0.0
+        assert channel_importance(model, block)[3] == 0.0
+        keep = torch.tensor([c for c in range(model.spec.widths[block]) if c != 3])
+        pruned = prune_block(model, block, keep).eval()
+        assert pruned.spec.widths[block] == model.spec.widths[block] - 1
+        assert parameter_count(pruned) < parameter_count(model)
+        with torch.no_grad():
+            for a, b in zip(model(image), pruned(image), strict=True):
+                assert torch.allclose(a, b, atol=1e-5)
+        model = pruned
+
+
+def test_width_for_reduction_frees_what_is_asked() -> None:
+    model = SSD(small_spec())
+    width = width_for_reduction(model, 6, 20_000, min_channels=8)
+    assert width is not None and width < model.spec.widths[6]
+    widths = list(model.spec.widths)
+    widths[6] = width
+    assert parameter_count(model) - parameter_count(SSD(model.spec.with_widths(tuple(widths)))) >= 20_000
+    widths[6] = width + 1
+    assert parameter_count(model) - parameter_count(SSD(model.spec.with_widths(tuple(widths)))) < 20_000
+    assert width_for_reduction(model, 0, 10 ** 7, min_channels=8) is None
+
+
+# -- preprocessing ---------------------------------------------------------------------------------------------
+def test_preprocessing_brightens_dark_frames_only() -> None:
+    rng = np.random.default_rng(0)
+    dark = np.clip(rng.normal(30, 6, (120, 160, 3)), 0, 255).astype(np.uint8)
+    dark[40:80, 60:100] = (45, 35, 20)
+    bright = np.clip(rng.normal(120, 6, (120, 160, 3)), 0, 255).astype(np.uint8)
+    paper = Preprocessing()
+    out = paper(dark)
+    assert out.shape == dark.shape and out.dtype == np.uint8
+    luma = lambda im: im.astype(float).mean(-1)  # noqa: E731
+    contrast = lambda im: luma(im)[40:80, 60:100].mean() - luma(im)[:30].mean()  # noqa: E731
+    assert contrast(out) > 1.5 * contrast(dark)
+    assert paper(bright) is bright  # not dark: untouched
+    assert RAW(dark) is dark
+    with pytest.raises(ValueError, match="equalise"):
+        Preprocessing(equalise="gamma")
+    with pytest.raises(ValueError, match="mean_kernel"):
+        Preprocessing(mean_kernel=-1)
+
+
+# -- outputs ---------------------------------------------------------------------------------------------------
+def test_grasp_edge_is_the_longest_side_and_depth_comes_from_the_box() -> None:
+    wide, tall = Detection("a", 0.9, (10.0, 20.0, 50.0, 30.0)), Detection("b", 0.8, (10.0, 20.0, 20.0, 60.0))
+    (p0, p1) = wide.grasp_edge()
+    assert abs(p1[0] - p0[0]) == 40.0 and p0[1] == p1[1]
+    assert tall.grasp_angle() == pytest.approx(np.pi / 2)
+    depth = np.full((120, 160), 0.8)
+    depth[20:30, 25:35] = 0.5  # the object, nearer than the desk
+    assert depth_at_box(depth, wide.box) == pytest.approx(0.5)
+    vector = detection_vector([tall, wide], "a", depth)
+    assert vector.tolist() == pytest.approx([30.0, 25.0, 40.0, 10.0, 0.5, 1.0])
+    assert not detection_vector([tall], "a", depth).any()
+
+
+# -- weights files ---------------------------------------------------------------------------------------------
+def test_weights_round_trip_and_clear_errors(tmp_path) -> None:
+    torch.manual_seed(0)
+    detector = Detector(SSD(small_spec()), Preprocessing(), {"note": "test"})
+    path = detector.save(tmp_path / "detector.pt")
+    loaded = load_detector(path)
+    assert loaded.spec == detector.spec and loaded.preprocessing == detector.preprocessing
+    frame = np.random.default_rng(0).integers(0, 255, (96, 128, 3), dtype=np.uint8)
+    with torch.no_grad():
+        image = torch.from_numpy(loaded.prepare(frame)).permute(2, 0, 1)[None].float() / 255
+        a, b = detector.model(image), loaded.model(image)
+    assert torch.allclose(a[1], b[1], atol=0.05)  # float16 storage
+    missing = tmp_path / "nowhere.pt"
+    with pytest.raises(FileNotFoundError, match=r"nowhere\.pt"):
+        load_detector(missing)
+    corrupt = tmp_path / "corrupt.pt"
+    corrupt.write_bytes(path.read_bytes()[:500])
+    with pytest.raises(ValueError, match=r"corrupt\.pt"):
+        load_detector(corrupt)
+    foreign = tmp_path / "foreign.pt"
+    torch.save({"weights": 1}, foreign)
+    with pytest.raises(ValueError, match=r"foreign\.pt.*format"):
+        load_detector(foreign)
+
+
+# -- data ------------------------------------------------------------------------------------------------------
+def test_dataset_is_coco_and_reproducible(tmp_path) -> None:
+    from pycocotools.coco import COCO
+
+    from mobimanip.training.detector_data import write_dataset
+
+    a = write_dataset(tmp_path / "a", 9, seed=3, pose_episodes=1, progress=False)
+    b = write_dataset(tmp_path / "b", 9, seed=3, pose_episodes=1, progress=False)
+    coco = COCO(str(a))
+    assert len(coco.getImgIds()) == 9 and len(coco.getCatIds()) == 7
+    assert {c["name"] for c in coco.loadCats(coco.getCatIds())} >= {"tennis_ball", "stick", "paper_cup"}
+    assert {im["light"] for im in coco.loadImgs(coco.getImgIds())} == {"normal", "high", "dark"}
+    for ann in coco.loadAnns(coco.getAnnIds()):
+        x, y, w, h = ann["bbox"]
+        assert x >= 0 and y >= 0 and x + w <= 160 and y + h <= 120 and ann["area"] >= 12
+    assert json.loads(a.read_text()) == json.loads(b.read_text())
+    assert (tmp_path / "a" / "images" / "000009.png").read_bytes() == (tmp_path / "b" / "images" /
+                                                                      "000009.png").read_bytes()
+    with pytest.raises(FileExistsError, match=r"annotations\.json"):
+        write_dataset(tmp_path / "a", 2, progress=False)
+
+
+# -- the detectors on rendered frames --------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def desk_scenes():
+    from mobimanip.envs.detection_scenes import DeskScenes
+    from mobimanip.sim.robot import ARM_DESK_VIEW
+
+    env = gym.make("mobimanip/TrackGrasp-v0", camera_size=(160, 120)).unwrapped
+    env.reset(seed=0)
+    scenes = DeskScenes(env, seed=7)
+    yield scenes, ARM_DESK_VIEW
+    scenes.close()
+    env.close()
+
+
+def one_object_frames(desk_scenes, light: str, seed: int = 2024):
+    """Per object: a fresh frame (seeds never used for training data) with it alone, standing, well in view."""
+    scenes, arm_q = desk_scenes
+    rng = np.random.default_rng(seed)
+    frames = {}
+    for name in scenes.objects:
+        for _ in range(20):
+            sample = scenes.sample(rng, arm_q, light=light, fallen_prob=0.0, max_distractors=1, objects=[name],
+                                   view_window=(0.12, 0.12))
+            if sample.annotations and sample.annotations[0].area >= 60:
+                frames[name] = sample
+                break
+    assert set(frames) == set(scenes.objects)
+    return frames
+
+
+@pytest.mark.skipif(not SHIPPED_WEIGHTS.is_file(), reason="the shipped detector weights are not trained yet")
+@pytest.mark.parametrize("light", ["normal", "high"])
+def test_shipped_weights_find_each_object(desk_scenes, light: str) -> None:
+    detector = load_detector()
+    assert detector.classes == tuple(desk_scenes[0].objects)
+    for name, sample in one_object_frames(desk_scenes, light).items():
+        truth = torch.tensor([sample.annotations[0].box])
+        boxes = [d.box for d in detector(sample.rgb) if d.name == name]
+        assert boxes, f"{name} not detected ({light} light)"
+        assert float(box_iou(torch.tensor(boxes), truth).max()) >= 0.5, f"{name}: box off ({light} light)"
+
+
+def test_colour_baseline_finds_objects_in_good_light(desk_scenes) -> None:
+    from mobimanip.classical.detection.color import ColorContourDetector
+
+    detector = ColorContourDetector.for_scenario(desk_scenes[0].env.scenario)
+    hits = 0
+    frames = one_object_frames(desk_scenes, "high")
+    for name, sample in frames.items():
+        boxes = [d.box for d in detector(sample.rgb) if d.name == name]
+        truth = torch.tensor([sample.annotations[0].box])
+        hits += bool(boxes) and float(box_iou(torch.tensor(boxes), truth).max()) >= 0.5
+    assert hits >= 4  # a baseline: most objects, not all (the white cup and pale bottle look alike)
+
+
+# -- in the env ------------------------------------------------------------------------------------------------
+@pytest.mark.parametrize("detector", ["color", "learned"])
+def test_env_detection_from_a_detector(detector: str, tmp_path) -> None:
+    weights = None
+    if detector == "learned" and not SHIPPED_WEIGHTS.is_file():
+        torch.manual_seed(0)
+        spec = DetectorSpec(classes=("yida_bottle", "yellow_glue", "tennis_ball", "cube", "water_bottle", "stick",
+                                     "paper_cup"))
+        weights = str(Detector(SSD(spec), Preprocessing()).save(tmp_path / "untrained.pt"))
+    env = gym.make("mobimanip/TrackGrasp-v0", obs_mode="detection", detector=detector, detector_weights=weights)
+    obs, _ = env.reset(seed=3)
+    assert env.observation_space.contains(obs)
+    for _ in range(3):
+        obs, *_ = env.step(np.zeros(7, np.float32))
+        assert env.observation_space.contains(obs)
+    if detector == "color" or weights is None:  # a trained detector sees the target at the start view
+        assert obs["detection"][5] == 1.0
+    env.close()
+
+
+def test_env_rejects_unknown_detectors_and_missing_weights(tmp_path) -> None:
+    with pytest.raises(ValueError, match=r"detector.*yolo"):
+        gym.make("mobimanip/TrackGrasp-v0", obs_mode="detection", detector="yolo")
+    with pytest.raises(FileNotFoundError, match=r"missing\.pt"):
+        gym.make("mobimanip/TrackGrasp-v0", obs_mode="detection", detector="learned",
+                 detector_weights=str(tmp_path / "missing.pt"))
+    spec = DetectorSpec(classes=("tennis_ball",))
+    other = str(Detector(SSD(spec), Preprocessing()).save(tmp_path / "other.pt"))
+    with pytest.raises(ValueError, match="train a detector on this scenario"):
+        gym.make("mobimanip/TrackGrasp-v0", obs_mode="detection", detector="learned", detector_weights=other)
