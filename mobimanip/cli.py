@@ -239,8 +239,10 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
         if env_id not in ("mobimanip/TrackGrasp-v0", "mobimanip/TrackGrasp-v1"):
             raise ValueError(f"--env must be mobimanip/TrackGrasp-v0 or -v1 for tracking, got {env_id!r}")
         default_out = "reproduce/tracking" + ("" if env_id.endswith("-v0") else "-v1")
+        if args.detector is not None:
+            default_out += f"-{args.detector}"
         reproduce_tracking(args.trials, seed, args.out or default_out, tuple(args.part or ("sweep", "table3")),
-                           env_id=env_id)
+                           env_id=env_id, detector=args.detector)
     elif args.what == "approach":
         from mobimanip.training.reproduce_approach import reproduce_approach
 
@@ -500,6 +502,8 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--env", default=None,
                      help="localization: mobimanip/Localization-v0 (default) or -v1 (the paper's world); "
                           "tracking: mobimanip/TrackGrasp-v0 (default) or -v1")
+    rep.add_argument("--detector", default=None, choices=["mask", "color", "learned"],
+                     help="tracking: the detector of every trial (default: the env's; v0 mask, v1 learned)")
     rep.add_argument("--out", default=None, help="output directory (default: reproduce/<what>)")
     rep.set_defaults(func=_cmd_reproduce)
 

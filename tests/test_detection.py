@@ -336,3 +336,71 @@ def test_env_rejects_unknown_detectors_and_missing_weights(tmp_path) -> None:
     other = str(Detector(SSD(spec), Preprocessing()).save(tmp_path / "other.pt"))
     with pytest.raises(ValueError, match="train a detector on this scenario"):
         gym.make("mobimanip/TrackGrasp-v0", obs_mode="detection", detector="learned", detector_weights=other)
+
+
+def test_frames_of_another_aspect_are_letterboxed_and_boxes_mapped_back() -> None:
+    detector = Detector(SSD(small_spec()), RAW)
+    square = np.full((128, 128, 3), 200, np.uint8)
+    prepared = detector.prepare(square)
+    assert prepared.shape == (120, 160, 3)
+    assert (prepared[:, :120] == 200).all() and (prepared[:, 120:] == 0).all()  # scaled 120/128, padded right
+    assert detector.input_scale(square.shape) == pytest.approx(120 / 128)
+    assert detector.input_scale((240, 320, 3)) == pytest.approx(0.5)
+
+
+def test_detector_commands(tmp_path) -> None:
+    from mobimanip.cli import main
+
+    data = tmp_path / "data"
+    assert main(["detector", "dataset", "--out", str(data), "--images", "6", "--seed", "5", "--quiet"]) == 0
+    run = tmp_path / "run"
+    assert main(["detector", "train", "--data", str(data), "--out", str(run), "--max-steps", "4",
+                 "--batch-size", "2", "--quiet"]) == 0
+    doc = json.loads((run / "train.json").read_text())
+    assert doc["steps"] == 4 and (run / "detector.pt").is_file() and (run / "checkpoint.pt").is_file()
+    # resuming a finished run adds nothing; more steps continue from the checkpoint
+    assert main(["detector", "train", "--resume", str(run), "--quiet"]) == 0
+    assert json.loads((run / "train.json").read_text())["steps"] == 4
+    assert main(["detector", "train", "--resume", str(run), "--max-steps", "6", "--quiet"]) == 0
+    doc = json.loads((run / "train.json").read_text())
+    assert doc["steps"] == 6 and doc["config"]["max_steps"] == 6
+    assert main(["detector", "train", "--data", str(data), "--out", str(run), "--quiet"]) == 2  # a run is there
+    out = tmp_path / "eval"
+    assert main(["detector", "eval", "--data", str(data), "--weights", str(run / "detector.pt"), "--weights", "color",
+                 "--out", str(out), "--quiet"]) == 0
+    table = (out / "detector_eval.md").read_text()
+    assert "color-contour" in table and "| run |" in table
+    result = json.loads((out / "run.json").read_text())
+    assert set(result["per_light"]) == {"normal", "high", "dark"} and result["latency_ms"]["threads"] == 1
+    assert main(["detector", "eval", "--data", str(data), "--weights", str(tmp_path / "none.pt"), "--quiet",
+                 "--out", str(out)]) == 2
+
+
+def test_interrupted_training_resumes_to_the_same_weights(tmp_path, monkeypatch) -> None:
+    """Ctrl-C keeps a checkpoint; --resume from it ends where an uninterrupted run of the same budget ends."""
+    from mobimanip.training import detector_train
+    from mobimanip.training.detector_data import write_dataset
+
+    data = tmp_path / "data"
+    write_dataset(data, 6, seed=6, pose_episodes=1, progress=False)
+    config = detector_train.DetectorTrainConfig(max_steps=6, max_minutes=None, batch_size=2, eval_every=100,
+                                                checkpoint_every=100)
+    detector_train.train_detector(data, tmp_path / "straight", config, progress=False)
+
+    real_step, calls = detector_train.gradient_step, [0]
+
+    def interrupted_step(*args, **kwargs):
+        calls[0] += 1
+        if calls[0] == 4:
+            raise KeyboardInterrupt
+        return real_step(*args, **kwargs)
+
+    monkeypatch.setattr(detector_train, "gradient_step", interrupted_step)
+    with pytest.raises(KeyboardInterrupt):
+        detector_train.train_detector(data, tmp_path / "parts", config, progress=False)
+    assert json.loads((tmp_path / "parts" / "train.json").read_text())["steps"] == 3
+    monkeypatch.setattr(detector_train, "gradient_step", real_step)
+    detector_train.train_detector(None, tmp_path / "parts", resume=True, progress=False)
+    straight = torch.load(tmp_path / "straight" / "checkpoint.pt", weights_only=False)["model"]
+    parts = torch.load(tmp_path / "parts" / "checkpoint.pt", weights_only=False)["model"]
+    assert all(torch.equal(straight[k], parts[k]) for k in straight)

@@ -25,10 +25,14 @@ def test_one_trial_of_the_sweep_writes_tables_and_plot(tmp_path) -> None:
 
 
 def test_table3_markdown_puts_the_paper_beside_ours() -> None:
-    rows = [{"env_kwargs": {"target": "cube", "lighting": light}, "success_rate": rate}
+    rows = [{"policy": policy, "env_kwargs": {"target": "cube", "lighting": light, "detector": "learned"},
+             "success_rate": rate, "trials": 20}
+            for policy in ("ibvs", "ibvs-predictive")
             for light, rate in (("high", 1.0), ("normal", 0.5), ("dark", 0.25))]
     text = table3_markdown(rows)
-    assert "| cube | 1.00 | 0.50 | 0.25 | 0.85 / 0.90 / 0.75 |" in text
+    # 20/20, 10/20, 5/20 with their Wilson intervals, one table per policy
+    assert "| cube | 1.00 [0.84, 1.00] | 0.50 [0.30, 0.70] | 0.25 [0.11, 0.47] | 0.85 / 0.90 / 0.75 |" in text
+    assert "ibvs (detector: learned):" in text and "ibvs-predictive (detector: learned):" in text
     assert set(PAPER_TABLE3) == {"yida_bottle", "yellow_glue", "tennis_ball", "cube", "water_bottle", "stick",
                                  "paper_cup"}
 

@@ -31,8 +31,10 @@ def add_arguments(parser: argparse.ArgumentParser, parents: list[argparse.Argume
     tr.add_argument("--resume", default=None, metavar="DIR", help="continue the run in DIR from its checkpoint")
     tr.add_argument("--preprocess", default=None, help="dark-light preprocessing preset: paper (default), raw, "
                     "equalise-only")
-    tr.add_argument("--max-minutes", type=float, default=None, help="wall-clock budget, minutes (default 45)")
-    tr.add_argument("--max-steps", type=int, default=None, help="gradient steps (default 20000)")
+    tr.add_argument("--max-minutes", type=float, default=None,
+                    help="wall-clock budget, minutes, in all (default 45; with --resume: a new total)")
+    tr.add_argument("--max-steps", type=int, default=None,
+                    help="gradient steps in all (default 20000; with --resume: a new total)")
     tr.add_argument("--batch-size", type=int, default=None, help="frames per step (default 32)")
     tr.add_argument("--learning-rate", type=float, default=None, help="initial learning rate (default 3e-3)")
     tr.add_argument("--seed", type=int, default=None, help="seed of initialisation and batches (default 0)")
@@ -81,7 +83,8 @@ def _train(args: argparse.Namespace) -> int:
     from mobimanip.training.detector_train import DetectorTrainConfig, config_with, train_detector
 
     if args.resume:
-        path = train_detector(None, args.resume, resume=True, progress=not args.quiet)
+        path = train_detector(None, args.resume, resume=True, progress=not args.quiet,
+                              budget={"max_steps": args.max_steps, "max_minutes": args.max_minutes})
     else:
         if not args.data or not args.out:
             raise ValueError("detector train needs --data and --out (or --resume DIR)")

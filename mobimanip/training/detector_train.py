@@ -224,7 +224,7 @@ def _lr(config: DetectorTrainConfig, step: int, elapsed_s: float) -> float:
 
 def train_detector(data: str | Path, out: str | Path, config: DetectorTrainConfig | None = None,
                    spec: DetectorSpec | None = None, resume: bool = False, progress: bool = True,
-                   init: Detector | None = None) -> Path:
+                   init: Detector | None = None, budget: dict[str, Any] | None = None) -> Path:
     """Train (or, with ``resume``, continue training) a detector into the run folder ``out``; returns the path of
     its best weights.
 
@@ -235,6 +235,7 @@ def train_detector(data: str | Path, out: str | Path, config: DetectorTrainConfi
         spec: the architecture (default: :class:`DetectorSpec` with the dataset's classes).
         resume: continue the run in ``out`` from its checkpoint.
         init: start from this detector's weights (fine-tuning, as pruning does) instead of at random.
+        budget: on resume, a new ``max_steps`` and/or ``max_minutes`` (totals across the parts of the run).
     """
     from torch.utils.tensorboard import SummaryWriter
 
@@ -244,7 +245,7 @@ def train_detector(data: str | Path, out: str | Path, config: DetectorTrainConfi
         if not checkpoint_path.is_file():
             raise FileNotFoundError(f"nothing to resume: no {checkpoint_path}")
         checkpoint = torch.load(checkpoint_path, map_location="cpu", weights_only=False)
-        config = DetectorTrainConfig(**checkpoint["config"])
+        config = config_with(DetectorTrainConfig(**checkpoint["config"]), **(budget or {}))
         spec = DetectorSpec.from_dict(checkpoint["spec"])
         data = checkpoint["data"]
     else:

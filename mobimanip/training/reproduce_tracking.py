@@ -3,9 +3,11 @@
 * Velocity sweep (Sec. 4.3.3): success rate and mean tracking error of ``ibvs`` (the paper) and
   ``ibvs-predictive`` (ours) for target speeds 0-0.3 m/s; the paper tracks reliably below 0.1 m/s and
   fails when the object moves faster. Markdown, JSON and a PNG.
-* Table 3 analogue (Sec. 4.3.2): grasp success of ``ibvs`` for the seven objects of Fig. 11 under the three
-  light presets, with the noisy-mask detection (its recall falls with the target's contrast, so light
-  matters; the learned detector replaces it in a later issue). The objects stand still, as in Table 3.
+* Table 3 analogue (Sec. 4.3.2): grasp success of ``ibvs`` and ``ibvs-predictive`` for the seven objects of
+  Fig. 11 under the three light presets, with Wilson intervals, beside the paper's. The objects stand still, as
+  in Table 3. The detections come from the env's detector (``detector``: TrackGrasp-v0's default is the noisy
+  mask, whose recall falls with the target's contrast; TrackGrasp-v1's is the learned single-shot detector with
+  its dark-light preprocessing, as in the paper).
 
 Every trial is one seeded TrackGrasp-v0 episode, or TrackGrasp-v1's in the paper's world (``env_id``: late
 detections and a calibration with errors, ``docs/realism.md``), with ``control="joint_velocity"`` and the
@@ -107,17 +109,25 @@ def _rows(cells: list[tuple[str, dict[str, Any]]], trials: int, seed: int, desc:
 
 
 def velocity_sweep(trials: int, seed: int, speeds=SPEEDS, names=SWEEP_POLICIES, progress: bool = True,
-                   on_row: RowsCallback | None = None, env_id: str = ENV_ID) -> list[dict[str, Any]]:
+                   on_row: RowsCallback | None = None, env_id: str = ENV_ID,
+                   env_kwargs: dict[str, Any] | None = None) -> list[dict[str, Any]]:
     """One row per (policy, speed): the target moves ``linear`` at that speed, a random object each trial."""
-    cells = [(name, {"object_speed": speed, "motion": "linear"}) for name in names for speed in speeds]
+    cells = [(name, {**(env_kwargs or {}), "object_speed": speed, "motion": "linear"})
+             for name in names for speed in speeds]
     return _rows(cells, trials, seed, "velocity sweep", progress, on_row, env_id)
 
 
-def table3(trials: int, seed: int, objects=OBJECTS, lights=LIGHTS, policy_name: str = "ibvs",
-           progress: bool = True, on_row: RowsCallback | None = None, env_id: str = ENV_ID) -> list[dict[str, Any]]:
-    """One row per (object, light): that object, standing still, grasped by ``policy_name``."""
-    cells = [(policy_name, {"target": name, "object_speed": 0.0, "lighting": light})
-             for name in objects for light in lights]
+#: The policies of the Table 3 analogue: the paper's and ours.
+TABLE3_POLICIES = ("ibvs", "ibvs-predictive")
+
+
+def table3(trials: int, seed: int, objects=OBJECTS, lights=LIGHTS, names=TABLE3_POLICIES,
+           progress: bool = True, on_row: RowsCallback | None = None, env_id: str = ENV_ID,
+           env_kwargs: dict[str, Any] | None = None) -> list[dict[str, Any]]:
+    """One row per (policy, object, light): that object, standing still, grasped by the policy; ``env_kwargs``
+    (e.g. ``{"detector": "learned"}``) go into every row."""
+    cells = [(name, {**(env_kwargs or {}), "target": obj, "object_speed": 0.0, "lighting": light})
+             for name in names for obj in objects for light in lights]
     return _rows(cells, trials, seed, "table 3", progress, on_row, env_id)
 
 
@@ -131,15 +141,32 @@ def sweep_markdown(rows: list[dict[str, Any]]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _rate_cell(row: dict[str, Any]) -> str:
+    """``0.85 [0.64, 0.95]``: the success rate and its 95 % Wilson interval (the rate alone without trials)."""
+    rate = row["success_rate"]
+    if "trials" not in row:
+        return f"{rate:.2f}"
+    low, high = wilson_interval(round(rate * row["trials"]), int(row["trials"]))
+    return f"{rate:.2f} [{low:.2f}, {high:.2f}]"
+
+
 def table3_markdown(rows: list[dict[str, Any]]) -> str:
-    by = {(r["env_kwargs"]["target"], r["env_kwargs"]["lighting"]): r["success_rate"] for r in rows}
-    objects = list(dict.fromkeys(r["env_kwargs"]["target"] for r in rows))
-    lines = ["| Object | high light | normal | dark | paper (high / normal / dark) |", "|---|---|---|---|---|"]
-    for name in objects:
-        cells = " | ".join(f"{by[(name, light)]:.2f}" if (name, light) in by else "-" for light in LIGHTS)
-        paper = " / ".join(f"{v:.2f}" for v in PAPER_TABLE3.get(name, ()))
-        lines.append(f"| {name} | {cells} | {paper} |")
-    return "\n".join(lines) + "\n"
+    """One table per policy: success per object and light with Wilson intervals, the paper's beside it."""
+    policies_in = list(dict.fromkeys(r.get("policy", "ibvs") for r in rows))
+    blocks = []
+    for policy_name in policies_in:
+        mine = [r for r in rows if r.get("policy", "ibvs") == policy_name]
+        by = {(r["env_kwargs"]["target"], r["env_kwargs"]["lighting"]): r for r in mine}
+        objects = list(dict.fromkeys(r["env_kwargs"]["target"] for r in mine))
+        detector = mine[0]["env_kwargs"].get("detector", "the env's default")
+        lines = [f"{policy_name} (detector: {detector}):", "",
+                 "| Object | high light | normal | dark | paper (high / normal / dark) |", "|---|---|---|---|---|"]
+        for name in objects:
+            cells = " | ".join(_rate_cell(by[(name, light)]) if (name, light) in by else "-" for light in LIGHTS)
+            paper = " / ".join(f"{v:.2f}" for v in PAPER_TABLE3.get(name, ()))
+            lines.append(f"| {name} | {cells} | {paper} |")
+        blocks.append("\n".join(lines))
+    return "\n\n".join(blocks) + "\n"
 
 
 def _trials_label(rows: list[dict[str, Any]]) -> str:
@@ -197,8 +224,11 @@ def _write_table3(out: Path, rows: list[dict[str, Any]]) -> str:
 
 def reproduce_tracking(trials: int = 10, seed: int = 0, out: str | Path = "reproduce/tracking",
                        parts: tuple[str, ...] = ("sweep", "table3"), progress: bool = True,
-                       env_id: str = ENV_ID) -> dict[str, Any]:
+                       env_id: str = ENV_ID, detector: str | None = None) -> dict[str, Any]:
     """Run the chosen parts, write their Markdown/JSON/PNG into ``out``, print the tables; returns the summary.
+
+    ``detector`` (``"mask"``, ``"color"`` or ``"learned"``; ``None``: the env's default) makes every trial's
+    detections.
 
     Each part's files are rewritten after every row. Ctrl-C writes ``summary.json`` with ``"complete": false``
     and the rows finished so far, and raises :class:`~mobimanip.training.results.Interrupted`.
@@ -212,12 +242,13 @@ def reproduce_tracking(trials: int = 10, seed: int = 0, out: str | Path = "repro
         raise ValueError(f"parts must be 'sweep' and/or 'table3', got {sorted(unknown)}")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    used = [*(SWEEP_POLICIES if "sweep" in parts else ()), *(("ibvs",) if "table3" in parts else ())]
+    used = [*(SWEEP_POLICIES if "sweep" in parts else ()), *(TABLE3_POLICIES if "table3" in parts else ())]
+    extra = {} if detector is None else {"detector": detector}
     for name in dict.fromkeys(used):
         _, note = resolve_env_kwargs(env_id, name, BASE_KWARGS)
         if note:
             print(note)
-    summary: dict[str, Any] = {"env_id": env_id, "trials": trials, "seed": seed, "complete": False,
+    summary: dict[str, Any] = {"env_id": env_id, "trials": trials, "seed": seed, "complete": False, **extra,
                                "version": mobimanip.__version__}
     rows_so_far: dict[str, list[dict[str, Any]]] = {}
 
@@ -229,10 +260,12 @@ def reproduce_tracking(trials: int = 10, seed: int = 0, out: str | Path = "repro
 
     try:
         if "sweep" in parts:
-            rows = velocity_sweep(trials, seed, progress=progress, on_row=keep("sweep", _write_sweep), env_id=env_id)
+            rows = velocity_sweep(trials, seed, progress=progress, on_row=keep("sweep", _write_sweep), env_id=env_id,
+                                  env_kwargs=extra)
             print(_write_sweep(out, rows))
         if "table3" in parts:
-            rows = table3(trials, seed, progress=progress, on_row=keep("table3", _write_table3), env_id=env_id)
+            rows = table3(trials, seed, progress=progress, on_row=keep("table3", _write_table3), env_id=env_id,
+                          env_kwargs=extra)
             print(_write_table3(out, rows))
     except KeyboardInterrupt:
         done = {part: len(rows) for part, rows in rows_so_far.items()}

@@ -29,9 +29,10 @@ SHIPPED_WEIGHTS = Path(__file__).resolve().parents[2] / "policies" / "models" / 
 class Detector:
     """A trained SSD with its preprocessing: ``detector(rgb)`` is the list of :class:`Detection`, best first.
 
-    Frames of another size than the network's input are resized to it and the boxes scaled back, so that the
-    boxes are always in the frame's own pixels. Inference runs in float32 on the CPU, in the calling thread's
-    torch thread pool (``torch.set_num_threads``).
+    Frames of another size than the network's input are scaled to fit it, keeping their aspect ratio (the rest is
+    padded, black, at the right or the bottom: a 128x128 frame becomes 120x120 in a 160x120 input), and the boxes
+    are mapped back, so that they are always in the frame's own pixels. Inference runs in float32 on the CPU, in
+    the calling thread's torch thread pool (``torch.set_num_threads``).
     """
 
     def __init__(self, model: SSD, preprocessing: Preprocessing, training: dict[str, Any] | None = None) -> None:
@@ -44,13 +45,24 @@ class Detector:
     def classes(self) -> tuple[str, ...]:
         return self.spec.classes
 
+    def input_scale(self, frame_shape: tuple[int, ...]) -> float:
+        """Input pixels per frame pixel for a frame of ``frame_shape`` ``(h, w, ...)`` (see the class docstring)."""
+        width, height = self.spec.image_size
+        return min(width / frame_shape[1], height / frame_shape[0])
+
     def prepare(self, rgb: np.ndarray) -> np.ndarray:
-        """The network's input frame: preprocessed, at the input size (RGB uint8)."""
+        """The network's input frame: preprocessed, scaled and padded to the input size (RGB uint8)."""
         rgb = self.preprocessing(np.ascontiguousarray(rgb[..., :3]))
         width, height = self.spec.image_size
-        if rgb.shape[1] != width or rgb.shape[0] != height:
-            rgb = cv2.resize(rgb, (width, height), interpolation=cv2.INTER_AREA)
-        return rgb
+        if rgb.shape[1] == width and rgb.shape[0] == height:
+            return rgb
+        scale = self.input_scale(rgb.shape)
+        size = (min(width, round(rgb.shape[1] * scale)), min(height, round(rgb.shape[0] * scale)))
+        interpolation = cv2.INTER_AREA if scale < 1 else cv2.INTER_LINEAR
+        scaled = cv2.resize(rgb, size, interpolation=interpolation)
+        out = np.zeros((height, width, 3), np.uint8)
+        out[: size[1], : size[0]] = scaled
+        return out
 
     def __call__(self, rgb: np.ndarray) -> list[Detection]:
         return self.detect_batch([rgb])[0]
@@ -62,13 +74,11 @@ class Detector:
         for rgb in frames:
             if rgb.ndim != 3 or rgb.shape[2] < 3 or rgb.dtype != np.uint8:
                 raise ValueError(f"a frame must be an (h, w, 3) uint8 RGB image, got {rgb.shape} {rgb.dtype}")
-        width, height = self.spec.image_size
         batch = np.stack([self.prepare(rgb) for rgb in frames])
         images = torch.from_numpy(batch).permute(0, 3, 1, 2).float().div_(255.0)
         out = []
         for rgb, found in zip(frames, self.model.detect(images), strict=True):
-            sx, sy = rgb.shape[1] / width, rgb.shape[0] / height
-            boxes = (found["boxes"] * torch.tensor([sx, sy, sx, sy])).tolist()
+            boxes = (found["boxes"] / self.input_scale(rgb.shape)).tolist()
             out.append([Detection(self.classes[int(c)], float(s),
                                   (float(np.clip(b[0], 0, rgb.shape[1])), float(np.clip(b[1], 0, rgb.shape[0])),
                                    float(np.clip(b[2], 0, rgb.shape[1])), float(np.clip(b[3], 0, rgb.shape[0]))))
