@@ -140,3 +140,20 @@ def test_results_of_a_saved_model_are_reused_only_for_the_same_file(tmp_path) ->
     assert not _same_model(doc, str(model))
     assert not _same_model({k: v for k, v in doc.items() if k != "model_sha256"}, str(model))  # unknown: run it
     assert _same_model(_doc("ibvs", [True]), "ibvs")  # a registered policy is its code's, named by the commit
+
+
+def test_learned_rows_are_rebuilt_from_their_results_files_alone(tmp_path) -> None:
+    """A clone has the results files but none of the training runs: --no-run still shows the learned rows, with
+    the training each results file keeps."""
+    _fixture(tmp_path / "results")
+    row = tmp_path / "results" / "TrackGrasp-v0" / "sac-state"
+    row.mkdir()
+    for k, wins in enumerate(([True, False, False], [True, True, False], [True, True, True])):
+        doc = {**_doc("runs/sac/model.zip", wins), "training": {"timesteps": 2000 + 1000 * k, "wall_seconds": 600.0}}
+        (row / f"seed{k}.json").write_text(json.dumps(doc))
+    text = build_leaderboard(tmp_path / "a", tmp_path / "results", episodes=3, env_ids=[ENV_ID], run=False)
+    line = next(line for line in text.splitlines() if line.startswith("| `sac-state`"))
+    assert "0.67 [" in line and "(IQM)" in line and "3 seeds, 2-4k steps and 10 min each" in line
+    (row / "seed1.json").write_text(json.dumps(_doc("runs/sac/model.zip", [True], seeds=[5])))
+    with pytest.raises(ValueError, match="seed1"):
+        build_leaderboard(tmp_path / "b", tmp_path / "results", episodes=3, env_ids=[ENV_ID], run=False)

@@ -118,6 +118,24 @@ def markdown_table(docs: dict[str, dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
+def detection_figure(detector: Any, frames: FrameSet, path: Path, per_light: int = 4) -> Path:
+    """A grid of held-out frames, ``per_light`` per light preset (rows: normal, high, dark), with the detector's
+    boxes, classes, scores and grasp edges drawn in (the paper's Fig. 12)."""
+    import cv2
+
+    from mobimanip.classical.detection.output import draw_detections
+
+    rows = []
+    for light in ("normal", "high", "dark"):
+        picks = [k for k, frame_light in enumerate(frames.lights) if frame_light == light][:per_light]
+        if picks:
+            rows.append(np.hstack([draw_detections(frames.frames[k], detector(frames.frames[k])) for k in picks]))
+    width = max(r.shape[1] for r in rows)
+    grid = np.vstack([np.pad(r, ((0, 0), (0, width - r.shape[1]), (0, 0))) for r in rows])
+    cv2.imwrite(str(path), cv2.cvtColor(grid, cv2.COLOR_RGB2BGR))
+    return path
+
+
 def evaluate_detectors(data: str | Path, weights: list[str | None], out: str | Path, preprocess: str | None = None,
                        progress: bool = True) -> str:
     """Evaluate each of ``weights`` (see :func:`load_named_detector`) on the dataset ``data``; writes the results
@@ -136,7 +154,9 @@ def evaluate_detectors(data: str | Path, weights: list[str | None], out: str | P
             doc["training"] = {k: v for k, v in detector.training.items() if k != "history"}
         dataset = Path(data) / "dataset.json"
         doc["dataset"] = json.loads(dataset.read_text()) if dataset.is_file() else {}
-        (out / f"{name.replace(':', '_')}.json").write_text(json.dumps(doc, indent=2))
+        stem = name.replace(":", "_").replace("+", "_")
+        (out / f"{stem}.json").write_text(json.dumps(doc, indent=2))
+        detection_figure(detector, frames, out / f"{stem}_detections.png")
         docs[name] = doc
     table = markdown_table(docs)
     (out / "detector_eval.md").write_text(table + "\n")

@@ -9,7 +9,9 @@ Learned rows (``learned={"name": [run_dir, ...]}``, one training run per trainin
 ``train.json``) are evaluated per training seed; across the seeds the success rate is reported as the
 interquartile mean with a stratified-bootstrap interval (``rliable``, Agarwal et al., *Deep RL at the Edge of the
 Statistical Precipice*, NeurIPS 2021), and a performance profile is drawn. Their training steps and wall time come
-from the runs' ``train.json``.
+from the runs' ``train.json``, which each seed's results file keeps a copy of (``training``), so that
+``run=False`` (``--no-run``) rebuilds every learned row filed under the results folder from the files alone, on a
+clone that has none of the training runs.
 
 Outside results files (another lab's policy) come in with ``add``: the file is checked (:func:`check_results`:
 env id and version, test seeds, episode count, a commit) and refused with a message otherwise.
@@ -401,11 +403,20 @@ def build_leaderboard(out: str | Path = ".", results: str | Path = "leaderboard_
                 if env_id != stage.env_id and env_id not in stage.variants:
                     break  # a row of another stage
                 path = folder / row_name / f"seed{training.get('seed', k)}.json"  # as the sweep names it
-                docs.append(reuse_or_run(path, env_id, str(zip_path), episodes, progress, log) if run
-                            else _read(path))
+                doc = reuse_or_run(path, env_id, str(zip_path), episodes, progress, log) if run else _read(path)
+                if run and doc.get("training") != training:  # the row can be rebuilt from its results alone
+                    doc = {**doc, "training": training}
+                    write_results(doc, path)
+                docs.append(doc)
                 trainings.append(training)
             if docs:
                 rows.append(learned_row(stage, row_name, docs, trainings))
+        if not run:  # learned rows not named: rebuilt from their results files and the training they embed
+            for row_name, paths in saved_learned_rows(folder, set(learned or {})).items():
+                docs = [_read(path) for path in paths]
+                for path, doc in zip(paths, docs, strict=True):
+                    check_results(doc, stage.env_id, episodes, str(path))
+                rows.append(learned_row(stage, row_name, docs, [d.get("training", {}) for d in docs]))
         for path in sorted((folder / "added").glob("*.json")):
             doc = _read(path)
             check_results(doc, stage.env_id, episodes, str(path))
@@ -438,6 +449,19 @@ def build_leaderboard(out: str | Path = ".", results: str | Path = "leaderboard_
     out.mkdir(parents=True, exist_ok=True)
     (out / name).write_text(text)
     return text
+
+
+def saved_learned_rows(folder: Path, skip: set[str]) -> dict[str, list[Path]]:
+    """``{row: [seed results file, ...]}`` of the learned rows filed under ``folder`` (``<row>/seed<k>.json``),
+    except those in ``skip``."""
+    if not folder.is_dir():
+        return {}
+    rows = {}
+    for sub in sorted(p for p in folder.iterdir() if p.is_dir() and p.name != "added" and p.name not in skip):
+        files = sorted(sub.glob("seed*.json"))
+        if files:
+            rows[sub.name] = files
+    return rows
 
 
 def _read(path: Path) -> dict[str, Any]:

@@ -77,3 +77,20 @@ def detection_vector(detections: list[Detection], target: str, depth: np.ndarray
                 out[:] = ((x0 + x1) / 2, (y0 + y1) / 2, x1 - x0, y1 - y0, distance, 1.0)
             break
     return out
+
+
+def draw_detections(rgb: np.ndarray, detections: list[Detection], scale: int = 3) -> np.ndarray:
+    """The frame enlarged ``scale`` times with each detection's box, class and score and its grasp edge (thick)
+    drawn in, as in the paper's Fig. 12 (RGB uint8)."""
+    import cv2
+
+    image = cv2.resize(np.ascontiguousarray(rgb[..., :3]), None, fx=scale, fy=scale,
+                       interpolation=cv2.INTER_NEAREST)
+    for d in detections:
+        x0, y0, x1, y1 = (round(v * scale) for v in d.box)
+        cv2.rectangle(image, (x0, y0), (x1, y1), (0, 255, 0), 1)
+        (u0, v0), (u1, v1) = d.grasp_edge()
+        cv2.line(image, (int(u0 * scale), int(v0 * scale)), (int(u1 * scale), int(v1 * scale)), (255, 64, 0), 2)
+        cv2.putText(image, f"{d.name} {d.score:.2f}", (x0, max(10, y0 - 3)), cv2.FONT_HERSHEY_SIMPLEX, 0.35,
+                    (255, 255, 0), 1, cv2.LINE_AA)
+    return image
