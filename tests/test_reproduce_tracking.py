@@ -7,6 +7,7 @@ import pytest
 from mobimanip.training.reproduce_tracking import (
     PAPER_TABLE3,
     plot_sweep,
+    plot_table3,
     reproduce_tracking,
     sweep_markdown,
     table3_markdown,
@@ -24,7 +25,7 @@ def test_one_trial_of_the_sweep_writes_tables_and_plot(tmp_path) -> None:
     assert plot_sweep(rows, tmp_path / "s.png").is_file()
 
 
-def test_table3_markdown_puts_the_paper_beside_ours() -> None:
+def test_table3_markdown_puts_the_paper_beside_ours(tmp_path) -> None:
     rows = [{"policy": policy, "env_kwargs": {"target": "cube", "lighting": light, "detector": "learned"},
              "success_rate": rate, "trials": 20}
             for policy in ("ibvs", "ibvs-predictive")
@@ -33,6 +34,7 @@ def test_table3_markdown_puts_the_paper_beside_ours() -> None:
     # 20/20, 10/20, 5/20 with their Wilson intervals, one table per policy
     assert "| cube | 1.00 [0.84, 1.00] | 0.50 [0.30, 0.70] | 0.25 [0.11, 0.47] | 0.85 / 0.90 / 0.75 |" in text
     assert "ibvs (detector: learned):" in text and "ibvs-predictive (detector: learned):" in text
+    assert plot_table3(rows, tmp_path / "t.png").stat().st_size > 1000
     assert set(PAPER_TABLE3) == {"yida_bottle", "yellow_glue", "tennis_ball", "cube", "water_bottle", "stick",
                                  "paper_cup"}
 

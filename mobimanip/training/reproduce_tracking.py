@@ -169,6 +169,39 @@ def table3_markdown(rows: list[dict[str, Any]]) -> str:
     return "\n\n".join(blocks) + "\n"
 
 
+def plot_table3(rows: list[dict[str, Any]], path: Path) -> Path:
+    """One panel per light preset: each object's success per policy (bars, 95 % Wilson intervals) and the
+    paper's (black ticks)."""
+    policy_names = list(dict.fromkeys(r.get("policy", "ibvs") for r in rows))
+    objects = list(dict.fromkeys(r["env_kwargs"]["target"] for r in rows))
+    fig, axes = plt.subplots(1, len(LIGHTS), figsize=(13, 3.8), sharey=True)
+    x = np.arange(len(objects))
+    width = 0.8 / max(1, len(policy_names))
+    for ax, light in zip(axes, LIGHTS, strict=True):
+        for k, name in enumerate(policy_names):
+            by = {r["env_kwargs"]["target"]: r for r in rows
+                  if r.get("policy", "ibvs") == name and r["env_kwargs"]["lighting"] == light}
+            rates = np.array([by[o]["success_rate"] if o in by else np.nan for o in objects])
+            bounds = np.array([wilson_interval(round(by[o]["success_rate"] * by[o]["trials"]), by[o]["trials"])
+                               if o in by else (np.nan, np.nan) for o in objects])
+            ax.bar(x + (k - (len(policy_names) - 1) / 2) * width, rates, width,
+                   yerr=[rates - bounds[:, 0], bounds[:, 1] - rates], capsize=2, label=name)
+        paper = [PAPER_TABLE3[o][LIGHTS.index(light)] if o in PAPER_TABLE3 else np.nan for o in objects]
+        ax.scatter(x, paper, marker="_", s=300, color="black", zorder=3, label="paper (Table 3)")
+        ax.set_xticks(x, [o.replace("_", " ") for o in objects], rotation=35, ha="right", fontsize=8)
+        ax.set(title=f"{light} light", ylim=(0, 1.05))
+    axes[0].set_ylabel("grasp success (95 % Wilson interval)")
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=len(labels), frameon=False)
+    env_name = str(rows[0].get("env_id", ENV_ID)).split("/")[-1] if rows else ENV_ID.split("/")[-1]
+    fig.suptitle(f"{env_name} Table 3 analogue ({_trials_label(rows)})")
+    fig.tight_layout(rect=(0.0, 0.08, 1.0, 1.0))
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
 def _trials_label(rows: list[dict[str, Any]]) -> str:
     counts = sorted({int(r["trials"]) for r in rows})
     text = " or ".join(map(str, counts))
@@ -219,6 +252,7 @@ def _write_table3(out: Path, rows: list[dict[str, Any]]) -> str:
     text = table3_markdown(rows)
     (out / "table3.md").write_text(text)
     write_json_atomic(rows, out / "table3.json", indent=1)
+    plot_table3(rows, out / "table3.png")
     return text
 
 
