@@ -177,6 +177,7 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
+    _torch_one_thread()  # as training runs it (the learned detector's inference is in the step)
     if args.peers:
         import json
         from pathlib import Path

@@ -56,12 +56,12 @@ def add_arguments(parser: argparse.ArgumentParser, parents: list[argparse.Argume
     pr.add_argument("--weights", default=None, help="weights to prune (default the shipped ones)")
     pr.add_argument("--data", required=True, help="training dataset folder (fine-tuning and the choice of channels)")
     pr.add_argument("--out", required=True, help="run folder for the pruned weights and the pruning log")
-    pr.add_argument("--target-parameters", type=float, default=0.4,
-                    help="stop when the parameters are at most this share of the original (default 0.4)")
-    pr.add_argument("--step-share", type=float, default=0.15,
-                    help="share of the parameters each iteration removes (default 0.15)")
+    pr.add_argument("--target-parameters", type=float, default=0.45,
+                    help="stop when the parameters are at most this share of the original (default 0.45)")
+    pr.add_argument("--step-share", type=float, default=0.2,
+                    help="share of the parameters each iteration removes (default 0.2)")
     pr.add_argument("--short-steps", type=int, default=150, help="fine-tuning steps per proposal (default 150)")
-    pr.add_argument("--final-minutes", type=float, default=15.0, help="fine-tuning of the result, minutes")
+    pr.add_argument("--final-minutes", type=float, default=12.0, help="fine-tuning of the result, minutes (default 12)")
     pr.add_argument("--seed", type=int, default=0, help="seed of the fine-tuning batches")
     pr.add_argument("--quiet", action="store_true", help="no progress bar")
 

@@ -52,11 +52,11 @@ class PruneConfig:
         seed: seed of the fine-tuning batches.
     """
 
-    target_parameters: float = 0.4
-    step_share: float = 0.15
+    target_parameters: float = 0.45
+    step_share: float = 0.2
     short_steps: int = 150
     learning_rate: float = 1e-3
-    final_minutes: float = 15.0
+    final_minutes: float = 12.0
     min_channels: int = 8
     seed: int = 0
 
