@@ -404,3 +404,21 @@ def test_interrupted_training_resumes_to_the_same_weights(tmp_path, monkeypatch)
     straight = torch.load(tmp_path / "straight" / "checkpoint.pt", weights_only=False)["model"]
     parts = torch.load(tmp_path / "parts" / "checkpoint.pt", weights_only=False)["model"]
     assert all(torch.equal(straight[k], parts[k]) for k in straight)
+
+
+def test_flip_augmentation_moves_the_boxes_with_the_pixels(tmp_path) -> None:
+    from mobimanip.training.detector_data import write_dataset
+    from mobimanip.training.detector_train import FrameSet
+
+    write_dataset(tmp_path / "d", 6, seed=8, pose_episodes=1, progress=False)
+    frames = FrameSet(tmp_path / "d", RAW, progress=False)
+    k = next(i for i in range(len(frames)) if len(frames.boxes[i]))
+    frames.frames[k] = 0
+    x0, y0, x1, y1 = (round(v) for v in frames.boxes[k][0].tolist())
+    frames.frames[k, y0:y1, x0:x1] = 255  # the first box painted white, the rest black
+    for seed in range(8):  # some draws flip, some do not: the box always covers the white pixels
+        images, truth = frames.batch(np.array([k]), np.random.default_rng(seed))
+        bx0, by0, bx1, by1 = (round(v) for v in truth[0][0][0].tolist())
+        white = images[0, 0] > 0.5
+        rows, cols = np.nonzero(white.numpy())
+        assert (cols.min(), rows.min(), cols.max() + 1, rows.max() + 1) == (bx0, by0, bx1, by1)

@@ -19,9 +19,21 @@ PAPER_BASE_SENSING: dict[str, Any] = {
     "base_model": "wheels",
 }
 
-#: The wrist camera, its detector and its calibration in the paper's world (TrackGrasp).
+#: The RealSense D435i's colour frame period at 30 frames per second (data sheet): a frame is exposed and read out
+#: within one period before it is sent, s.
+CAMERA_FRAME_S = 0.033
+
+#: The shipped detector's inference per 160x120 frame (preprocessing, network, non-maximum suppression): the median
+#: of `mobimanip detector eval` at one CPU thread on the development machine (docs/detector.md), s.
+DETECTOR_INFERENCE_S = 0.0056
+
+#: The wrist camera, its detector and its calibration in the paper's world (TrackGrasp): the learned detector on
+#: the D435i's 4:3 colour stream (640x480 at a quarter of each side, the detector's input), its detections as late
+#: as a frame period plus the detector's measured inference.
 PAPER_ARM_PERCEPTION: dict[str, Any] = {
-    "detection_latency": 0.055,
+    "detector": "learned",
+    "camera_size": (160, 120),
+    "detection_latency": CAMERA_FRAME_S + DETECTOR_INFERENCE_S,
     "calibration_focal_std": 0.005,
     "calibration_principal_point_std": 2.0,
     "calibration_hand_eye_position_std": 0.002,
@@ -50,5 +62,6 @@ def with_realism(presets: Mapping[str, Mapping[str, Any]], realism: str, kwargs:
     return {**presets[realism], **kwargs}
 
 
-__all__ = ["APPROACH_REALISM", "LOCALIZATION_REALISM", "MAPPING_SENSING", "PAPER_ARM_PERCEPTION",
+__all__ = ["APPROACH_REALISM", "CAMERA_FRAME_S", "DETECTOR_INFERENCE_S", "LOCALIZATION_REALISM", "MAPPING_SENSING",
+           "PAPER_ARM_PERCEPTION",
            "PAPER_BASE_SENSING", "TRACK_GRASP_REALISM", "with_realism"]

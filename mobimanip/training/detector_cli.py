@@ -38,6 +38,8 @@ def add_arguments(parser: argparse.ArgumentParser, parents: list[argparse.Argume
     tr.add_argument("--batch-size", type=int, default=None, help="frames per step (default 32)")
     tr.add_argument("--learning-rate", type=float, default=None, help="initial learning rate (default 3e-3)")
     tr.add_argument("--seed", type=int, default=None, help="seed of initialisation and batches (default 0)")
+    tr.add_argument("--lights", nargs="+", default=None, choices=["normal", "high", "dark"],
+                    help="train on the frames of these light presets only (default all; the dark ablation)")
     tr.add_argument("--quiet", action="store_true", help="no progress bar")
 
     ev = command("eval", "mAP per object and light preset (pycocotools) on held-out renders, and CPU latency")
@@ -46,8 +48,8 @@ def add_arguments(parser: argparse.ArgumentParser, parents: list[argparse.Argume
     ev.add_argument("--seed", type=int, default=EVAL_DATA_SEED, help="seed of the held-out renders")
     ev.add_argument("--images", type=int, default=1200, help="frames to render when --data is not given")
     ev.add_argument("--weights", action="append", default=None,
-                    help="detector weights (repeatable; default the shipped ones); 'color' is the colour and "
-                         "contour baseline")
+                    help="detector weights (repeatable; default the shipped ones, also named 'shipped'); 'color' "
+                         "is the colour and contour baseline")
     ev.add_argument("--preprocess", default=None, help="override the weights' preprocessing preset (the ablation)")
     ev.add_argument("--out", default="detector_eval", help="output folder: results JSON and a table")
     ev.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -90,7 +92,7 @@ def _train(args: argparse.Namespace) -> int:
             raise ValueError("detector train needs --data and --out (or --resume DIR)")
         config = config_with(DetectorTrainConfig(), preprocess=args.preprocess, max_minutes=args.max_minutes,
                              max_steps=args.max_steps, batch_size=args.batch_size, learning_rate=args.learning_rate,
-                             seed=args.seed)
+                             seed=args.seed, lights=tuple(args.lights) if args.lights else None)
         path = train_detector(args.data, args.out, config, progress=not args.quiet)
     doc: dict[str, Any] = json.loads((path.parent / "train.json").read_text())
     print(f"wrote {path}: {doc['steps']} steps in {doc['minutes']:.1f} min, best validation mAP@0.5 "

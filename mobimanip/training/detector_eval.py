@@ -1,7 +1,9 @@
 """``mobimanip detector eval``: mAP@0.5 and mAP@[.5:.95] per object and light preset on held-out renders
 (pycocotools), and CPU latency per frame at one thread.
 
-Every detector sees the raw frames and runs its own preprocessing, as it would in the env, and the latency is
+Every detector sees the raw frames and runs its own preprocessing, as it would in the env. mAP is scored on every
+box down to a score of 0.01 (``Detector.for_evaluation``: mAP integrates the precision-recall curve, as SSD's and
+COCO's evaluations do); the latency is
 that of the whole call (preprocessing, resizing, the network and non-maximum suppression), timed frame by frame
 on ``latency_frames`` frames after a warm-up, with ``torch.set_num_threads(1)``. Results go to
 ``<out>/<name>.json`` and a Markdown table ``<out>/detector_eval.md``.
@@ -29,8 +31,9 @@ LATENCY_FRAMES = 200
 
 
 def load_named_detector(weights: str | None, preprocess: str | None = None) -> tuple[str, Any]:
-    """``(name, detector)`` for a ``--weights`` value: a weights path, ``None`` (the shipped weights) or
-    ``"color"`` (the colour and contour baseline). ``preprocess`` overrides a learned detector's preprocessing."""
+    """``(name, detector)`` for a ``--weights`` value: a weights path, ``None`` or ``"shipped"`` (the shipped
+    weights) or ``"color"`` (the colour and contour baseline). ``preprocess`` overrides a learned detector's
+    preprocessing."""
     from mobimanip.classical.detection.detector import SHIPPED_WEIGHTS, load_detector
 
     if weights == "color":
@@ -38,8 +41,10 @@ def load_named_detector(weights: str | None, preprocess: str | None = None) -> t
         from mobimanip.sim.scenario import load_scenario
 
         return "color-contour", ColorContourDetector.for_scenario(load_scenario(None))
+    if weights == "shipped":
+        weights = None
     detector = load_detector(weights)
-    name = Path(weights).parent.name if weights else f"shipped:{SHIPPED_WEIGHTS.stem}"
+    name = Path(weights).parent.name if weights else f"shipped:{SHIPPED_WEIGHTS.parent.name}"
     if preprocess is not None:
         if preprocess not in PRESETS:
             raise ValueError(f"--preprocess must be one of {sorted(PRESETS)}, got {preprocess!r}")
@@ -51,7 +56,8 @@ def load_named_detector(weights: str | None, preprocess: str | None = None) -> t
 def replace_preprocessing(detector: Any, preprocessing: Any) -> Any:
     from mobimanip.classical.detection.detector import Detector
 
-    return Detector(detector.model, preprocessing, detector.training)
+    return Detector(detector.model, preprocessing, detector.training, detector.score_threshold,
+                    detector.max_detections)
 
 
 def evaluate_detector(detector: Any, frames: FrameSet, progress: bool = True,
@@ -59,8 +65,9 @@ def evaluate_detector(detector: Any, frames: FrameSet, progress: bool = True,
     """mAP overall, per light and per object x light, plus latency, of one detector on raw ``frames``."""
     results, latencies = [], []
     classes = frames.classes
+    scoring = detector.for_evaluation() if hasattr(detector, "for_evaluation") else detector
     for k in progress_bar(range(len(frames)), desc="detecting", unit="frame", disable=not progress):
-        found = detector(frames.frames[k])
+        found = scoring(frames.frames[k])
         for d in found:
             x0, y0, x1, y1 = d.box
             results.append({"image_id": frames.ids[k], "category_id": classes.index(d.name) + 1,

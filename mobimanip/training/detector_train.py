@@ -28,7 +28,7 @@ import numpy as np
 import torch
 
 import mobimanip
-from mobimanip.classical.detection.detector import Detector
+from mobimanip.classical.detection.detector import EVAL_MAX_DETECTIONS, EVAL_SCORE_THRESHOLD, Detector
 from mobimanip.classical.detection.loss import match_batch, multibox_loss
 from mobimanip.classical.detection.model import SSD, DetectorSpec, parameter_count
 from mobimanip.classical.detection.preprocess import PRESETS, Preprocessing
@@ -43,6 +43,8 @@ class DetectorTrainConfig:
 
     Attributes:
         preprocess: a :data:`~mobimanip.classical.detection.preprocess.PRESETS` name.
+        lights: train (and validate) on the frames of these light presets only (``None``: all); the ablation of
+            a detector that never saw the dark.
         batch_size: frames per gradient step.
         learning_rate: Adam's initial learning rate (cosine to zero over the budget).
         weight_decay: AdamW's decoupled weight decay.
@@ -56,6 +58,7 @@ class DetectorTrainConfig:
     """
 
     preprocess: str = "paper"
+    lights: tuple[str, ...] | None = None
     batch_size: int = 32
     learning_rate: float = 3e-3
     weight_decay: float = 1e-4
@@ -148,12 +151,12 @@ def coco_detections(detector: Detector, frames: FrameSet, indices: list[int] | n
         chunk = indices[start:start + batch_size]
         if preprocessed:
             images = torch.from_numpy(frames.frames[chunk]).permute(0, 3, 1, 2).float().div_(255.0)
-            found = model.detect(images)
+            found = model.detect(images, EVAL_SCORE_THRESHOLD, EVAL_MAX_DETECTIONS)
         else:
             found = [None] * len(chunk)
         for i, result in zip(chunk, found, strict=True):
             if result is None:
-                dets = detector(frames.frames[i])
+                dets = detector.for_evaluation()(frames.frames[i])
                 boxes = [d.box for d in dets]
                 scores = [d.score for d in dets]
                 classes = [detector.classes.index(d.name) for d in dets]
@@ -245,7 +248,10 @@ def train_detector(data: str | Path, out: str | Path, config: DetectorTrainConfi
         if not checkpoint_path.is_file():
             raise FileNotFoundError(f"nothing to resume: no {checkpoint_path}")
         checkpoint = torch.load(checkpoint_path, map_location="cpu", weights_only=False)
-        config = config_with(DetectorTrainConfig(**checkpoint["config"]), **(budget or {}))
+        saved = dict(checkpoint["config"])
+        if saved.get("lights") is not None:
+            saved["lights"] = tuple(saved["lights"])
+        config = config_with(DetectorTrainConfig(**saved), **(budget or {}))
         spec = DetectorSpec.from_dict(checkpoint["spec"])
         data = checkpoint["data"]
     else:
@@ -263,6 +269,13 @@ def train_detector(data: str | Path, out: str | Path, config: DetectorTrainConfi
         raise ValueError(f"the dataset's classes {frames.classes} differ from the detector's {spec.classes}")
     n_val = min(config.val_images, len(frames) // 5)
     train_idx, val_idx = np.arange(len(frames) - n_val), np.arange(len(frames) - n_val, len(frames))
+    if config.lights is not None:
+        unknown = sorted(set(config.lights) - set(frames.lights))
+        if unknown:
+            raise ValueError(f"lights {unknown} have no frames in {data} (it has {sorted(set(frames.lights))})")
+        chosen = np.array([light in config.lights for light in frames.lights])
+        train_idx, val_idx = train_idx[chosen[train_idx]], val_idx[chosen[val_idx]]
+        n_val = len(val_idx)
     model = SSD(spec)
     if init is not None:
         model.load_state_dict(init.model.state_dict())

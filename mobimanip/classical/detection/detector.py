@@ -22,6 +22,10 @@ from mobimanip.classical.detection.preprocess import Preprocessing
 
 WEIGHTS_FORMAT = "mobimanip-ssd-1"
 
+#: The score threshold and the detections per frame that mAP is measured with (SSD's evaluation: 0.01 and 200;
+#: COCO counts at most 100 per image).
+EVAL_SCORE_THRESHOLD, EVAL_MAX_DETECTIONS = 0.01, 100
+
 #: The weights the package ships (trained on ``mobimanip detector dataset --seed 0``; see docs/detector.md).
 SHIPPED_WEIGHTS = Path(__file__).resolve().parents[2] / "policies" / "models" / "detector-ssd" / "detector.pt"
 
@@ -35,11 +39,20 @@ class Detector:
     the calling thread's torch thread pool (``torch.set_num_threads``).
     """
 
-    def __init__(self, model: SSD, preprocessing: Preprocessing, training: dict[str, Any] | None = None) -> None:
+    def __init__(self, model: SSD, preprocessing: Preprocessing, training: dict[str, Any] | None = None,
+                 score_threshold: float | None = None, max_detections: int | None = None) -> None:
         self.model = model.eval()
         self.spec: DetectorSpec = model.spec
         self.preprocessing = preprocessing
         self.training = dict(training or {})
+        #: Overrides of the spec's operating point (``None``: the spec's).
+        self.score_threshold, self.max_detections = score_threshold, max_detections
+
+    def for_evaluation(self) -> Detector:
+        """The same detector reporting every box down to :data:`EVAL_SCORE_THRESHOLD`, up to
+        :data:`EVAL_MAX_DETECTIONS` per frame: mAP integrates the whole precision-recall curve, so a detector is
+        scored below its operating threshold, as SSD's and COCO's evaluations do."""
+        return Detector(self.model, self.preprocessing, self.training, EVAL_SCORE_THRESHOLD, EVAL_MAX_DETECTIONS)
 
     @property
     def classes(self) -> tuple[str, ...]:
@@ -77,7 +90,8 @@ class Detector:
         batch = np.stack([self.prepare(rgb) for rgb in frames])
         images = torch.from_numpy(batch).permute(0, 3, 1, 2).float().div_(255.0)
         out = []
-        for rgb, found in zip(frames, self.model.detect(images), strict=True):
+        found_all = self.model.detect(images, self.score_threshold, self.max_detections)
+        for rgb, found in zip(frames, found_all, strict=True):
             boxes = (found["boxes"] / self.input_scale(rgb.shape)).tolist()
             out.append([Detection(self.classes[int(c)], float(s),
                                   (float(np.clip(b[0], 0, rgb.shape[1])), float(np.clip(b[1], 0, rgb.shape[0])),

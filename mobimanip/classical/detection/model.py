@@ -133,18 +133,22 @@ class SSD(nn.Module):
         return torch.cat(locs, 1), torch.cat(confs, 1)
 
     @torch.no_grad()
-    def detect(self, images: torch.Tensor) -> list[dict[str, torch.Tensor]]:
+    def detect(self, images: torch.Tensor, score_threshold: float | None = None,
+               max_detections: int | None = None) -> list[dict[str, torch.Tensor]]:
         """Boxes (corners, input px), scores and class indices (0-based into ``spec.classes``) per image,
-        after per-class non-maximum suppression, best first."""
+        after per-class non-maximum suppression, best first. ``score_threshold`` and ``max_detections``
+        override the spec's (mAP is measured with a low threshold, see ``mobimanip.training.detector_eval``)."""
+        threshold = self.spec.score_threshold if score_threshold is None else score_threshold
+        limit = self.spec.max_detections if max_detections is None else max_detections
         locs, confs = self(images)
         probabilities = confs.softmax(-1)[..., 1:]
         boxes = decode(locs, self.defaults)
         out = []
         for image_boxes, image_probs in zip(boxes, probabilities, strict=True):
             scores, classes = image_probs.max(-1)
-            keep = scores >= self.spec.score_threshold
+            keep = scores >= threshold
             image_boxes, scores, classes = image_boxes[keep], scores[keep], classes[keep]
-            kept = batched_nms(image_boxes, scores, classes, self.spec.nms_iou)[: self.spec.max_detections]
+            kept = batched_nms(image_boxes, scores, classes, self.spec.nms_iou)[:limit]
             out.append({"boxes": image_boxes[kept], "scores": scores[kept], "classes": classes[kept]})
         return out
 
