@@ -218,6 +218,41 @@ def gradient_step(model: SSD, optimiser: torch.optim.Optimizer, frames: FrameSet
     return float(loss.detach()), parts
 
 
+def f1_optimal_threshold(detector: Detector, frames: FrameSet, indices: np.ndarray,
+                         thresholds: np.ndarray | None = None, iou: float = 0.5) -> tuple[float, float]:
+    """The operating score threshold: the one of ``thresholds`` (default 0.05-0.6 in steps of 0.05) at which the
+    detections on ``frames[indices]`` have the best F1 (a detection is right when it overlaps an unclaimed
+    ground-truth box of its class by ``iou``, best scores claiming first). Returns ``(threshold, f1)``."""
+    from mobimanip.classical.detection.boxes import box_iou
+
+    thresholds = np.arange(0.05, 0.61, 0.05) if thresholds is None else thresholds
+    found = coco_detections(detector, frames, indices)
+    by_image: dict[int, list[dict[str, Any]]] = {}
+    for r in found:
+        by_image.setdefault(r["image_id"], []).append(r)
+    best = (float(thresholds[0]), -1.0)
+    for t in thresholds:
+        hits = false = missed = 0
+        for i in indices:
+            truth_boxes, truth_labels = frames.boxes[i], frames.labels[i]
+            claimed = torch.zeros(len(truth_boxes), dtype=torch.bool)
+            for r in sorted((r for r in by_image.get(frames.ids[i], []) if r["score"] >= t), key=lambda r: -r["score"]):
+                x, y, w, h = r["bbox"]
+                overlaps = box_iou(torch.tensor([[x, y, x + w, y + h]]), truth_boxes)[0] if len(truth_boxes) else None
+                if overlaps is not None:
+                    overlaps[(truth_labels != r["category_id"]) | claimed] = 0.0
+                if overlaps is not None and float(overlaps.max()) >= iou:
+                    claimed[int(overlaps.argmax())] = True
+                    hits += 1
+                else:
+                    false += 1
+            missed += int((~claimed).sum())
+        f1 = 2 * hits / max(1, 2 * hits + false + missed)
+        if f1 > best[1]:
+            best = (float(round(t, 2)), f1)
+    return best
+
+
 def _lr(config: DetectorTrainConfig, step: int, elapsed_s: float) -> float:
     fraction = step / config.max_steps
     if config.max_minutes is not None:
@@ -370,5 +405,5 @@ def config_with(config: DetectorTrainConfig, **overrides: Any) -> DetectorTrainC
     return replace(config, **{k: v for k, v in overrides.items() if v is not None})
 
 
-__all__ = ["DetectorTrainConfig", "FrameSet", "coco_detections", "coco_map", "config_with", "gradient_step",
-           "train_detector"]
+__all__ = ["DetectorTrainConfig", "FrameSet", "coco_detections", "coco_map", "config_with", "f1_optimal_threshold",
+           "gradient_step", "train_detector"]
