@@ -17,8 +17,9 @@ from mobimanip.training.progress import progress_bar
 #: Further settings of an env benched under their own name (``ENV_ID obs_mode=...``): the image modes.
 ENV_VARIANTS: dict[str, list[dict[str, Any]]] = {
     "mobimanip/TrackGrasp-v0": [{"obs_mode": "detection"}, {"obs_mode": "detection", "detector": "color"},
-                                {"obs_mode": "detection", "detector": "learned"},
+                                {"obs_mode": "detection", "detector": "learned", "camera_size": (160, 120)},
                                 {"obs_mode": "rgbd", "camera_size": (128, 128)}],
+    "mobimanip/TrackGrasp-v1": [{"obs_mode": "detection"}],  # the learned detector on 160x120 frames
 }
 
 
