@@ -291,11 +291,12 @@ def _found(detector, sample, name: str) -> bool:
 
 @pytest.mark.skipif(not SHIPPED_WEIGHTS.is_file(), reason="the shipped detector weights are not trained yet")
 @pytest.mark.parametrize("light", ["normal", "high"])
-def test_shipped_weights_find_each_object(desk_scenes, light: str) -> None:
+@pytest.mark.parametrize("weights", ["detector-ssd", "detector-ssd-pruned"])
+def test_shipped_weights_find_each_object(desk_scenes, light: str, weights: str) -> None:
     """Each object, alone in 5 fresh frames, is found (right class, IoU >= 0.5) at the operating threshold in at
     least 3 of them, and 85 % of all. On development draws (seeds 1 and 2) every object was found in 3 to 5 of
     5 and 93 % overall: the validation-chosen threshold misses some small, faint ones (the glue seen end-on)."""
-    detector = load_detector()
+    detector = load_detector(weights)
     assert detector.classes == tuple(desk_scenes[0].objects)
     hits = {name: sum(_found(detector, s, name) for s in samples)
             for name, samples in one_object_frames(desk_scenes, light, per_object=5).items()}

@@ -409,7 +409,8 @@ class DetectionConfig:
             colour and contour detector, :mod:`mobimanip.classical.detection.color`) or ``"learned"`` (the
             single-shot detector, :mod:`mobimanip.classical.detection.detector`). Only the mask detector uses
             ``jitter_px``, ``miss_prob`` and ``contrast_scale``: the others make their own errors.
-        weights: the learned detector's weights file (``None``: the weights the package ships).
+        weights: the learned detector's weights file or the name of shipped weights (``"detector-ssd"``, the
+            default for ``None``, or ``"detector-ssd-pruned"``).
         jitter_px: std of the bounding-box jitter, px.
         miss_prob: probability that a visible target is not detected in a frame.
         contrast_scale: faint targets are missed more: the recall falls as ``1 - exp(-CNR / scale)`` with the

@@ -34,7 +34,7 @@ def load_named_detector(weights: str | None, preprocess: str | None = None) -> t
     """``(name, detector)`` for a ``--weights`` value: a weights path, ``None`` or ``"shipped"`` (the shipped
     weights) or ``"color"`` (the colour and contour baseline). ``preprocess`` overrides a learned detector's
     preprocessing."""
-    from mobimanip.classical.detection.detector import SHIPPED_WEIGHTS, load_detector
+    from mobimanip.classical.detection.detector import SHIPPED, SHIPPED_WEIGHTS, load_detector
 
     if weights == "color":
         from mobimanip.classical.detection.color import ColorContourDetector
@@ -44,7 +44,10 @@ def load_named_detector(weights: str | None, preprocess: str | None = None) -> t
     if weights == "shipped":
         weights = None
     detector = load_detector(weights)
-    name = Path(weights).parent.name if weights else f"shipped:{SHIPPED_WEIGHTS.parent.name}"
+    if weights in SHIPPED:
+        name = f"shipped:{weights}"
+    else:
+        name = Path(weights).parent.name if weights else f"shipped:{SHIPPED_WEIGHTS.parent.name}"
     if preprocess is not None:
         if preprocess not in PRESETS:
             raise ValueError(f"--preprocess must be one of {sorted(PRESETS)}, got {preprocess!r}")

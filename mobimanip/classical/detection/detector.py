@@ -26,8 +26,15 @@ WEIGHTS_FORMAT = "mobimanip-ssd-1"
 #: COCO counts at most 100 per image).
 EVAL_SCORE_THRESHOLD, EVAL_MAX_DETECTIONS = 0.01, 100
 
-#: The weights the package ships (trained on ``mobimanip detector dataset --seed 0``; see docs/detector.md).
-SHIPPED_WEIGHTS = Path(__file__).resolve().parents[2] / "policies" / "models" / "detector-ssd" / "detector.pt"
+_MODELS = Path(__file__).resolve().parents[2] / "policies" / "models"
+
+#: The weights the package ships, by name (trained on ``mobimanip detector dataset --seed 0``, docs/detector.md):
+#: the full network and its NetAdapt-pruned version (45 % of the parameters).
+SHIPPED = {"detector-ssd": _MODELS / "detector-ssd" / "detector.pt",
+           "detector-ssd-pruned": _MODELS / "detector-ssd-pruned" / "detector.pt"}
+
+#: The weights loaded by default.
+SHIPPED_WEIGHTS = SHIPPED["detector-ssd"]
 
 
 class Detector:
@@ -116,13 +123,14 @@ class Detector:
 
 
 def load_detector(path: str | Path | None = None) -> Detector:
-    """A :class:`Detector` from a weights file (default: the shipped :data:`SHIPPED_WEIGHTS`).
+    """A :class:`Detector` from a weights file or the name of shipped weights (:data:`SHIPPED`; default:
+    :data:`SHIPPED_WEIGHTS`).
 
     Raises:
         FileNotFoundError: the file does not exist (naming it).
         ValueError: it is no detector weights file or is damaged (naming it and what is wrong).
     """
-    path = Path(path) if path is not None else SHIPPED_WEIGHTS
+    path = SHIPPED_WEIGHTS if path is None else SHIPPED.get(str(path), Path(path))
     if not path.is_file():
         raise FileNotFoundError(f"detector weights not found: {path} (train some with `mobimanip detector train`, "
                                 f"or leave --weights out for the shipped ones)")
