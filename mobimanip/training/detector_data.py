@@ -1,8 +1,9 @@
 """``mobimanip detector dataset``: labelled wrist-camera renders of the desk scene, as COCO JSON plus PNGs.
 
-The camera poses are those the grasp stage really sees: the arm configurations of ``state-servo`` episodes on
-TrackGrasp-v0 (from the approach height at the start down to the grasp), one every few steps, each jittered
-per image (:class:`~mobimanip.envs.detection_scenes.DeskScenes`). Everything is drawn from ``seed``: the episodes
+The camera poses are those the grasp stage really sees: the arm configurations of ``state-servo``, ``ibvs`` and
+``ibvs-predictive`` episodes on TrackGrasp-v0 (from the approach height at the start down to the grasp; the
+image-based servos swing the camera further than the state servo does), with the target standing still and
+moving, one every few steps, each jittered per image (:class:`~mobimanip.envs.detection_scenes.DeskScenes`). Everything is drawn from ``seed``: the episodes
 run on seeds ``DATA_EPISODE_SEED + 100 * seed + j`` (outside the test and development lists of
 ``docs/protocol.md``), the scenes from ``numpy.random.default_rng(seed)``.
 
@@ -34,20 +35,32 @@ DATA_EPISODE_SEED = 50000
 POSE_EVERY_STEPS = 5
 
 
-def grasp_stage_arm_poses(episodes: int, seed: int, env_id: str = "mobimanip/TrackGrasp-v0") -> np.ndarray:
-    """Arm joint configurations ``(m, 6)`` (rad) that ``state-servo`` passes through on the grasp stage.
+#: The policies whose grasp-stage arm configurations the camera takes, with the observation mode each needs.
+POSE_POLICIES = (("state-servo", "state"), ("ibvs", "detection"), ("ibvs-predictive", "detection"))
 
-    The policy runs ``episodes`` episodes at the env's default speed, seeded ``DATA_EPISODE_SEED + 100 * seed + j``;
-    a configuration is kept every :data:`POSE_EVERY_STEPS` steps until the target is grasped (the lift after it
-    looks at the gripper's inside, not at the desk).
+
+def grasp_stage_arm_poses(episodes: int, seed: int, env_id: str = "mobimanip/TrackGrasp-v0") -> np.ndarray:
+    """Arm joint configurations ``(m, 6)`` (rad) that the grasp stage's policies pass through.
+
+    Episode ``j`` runs policy ``POSE_POLICIES[j % 3]`` (the image-based ones on the env's ground-truth-mask
+    detections) seeded ``DATA_EPISODE_SEED + 100 * seed + j``; every other round of three has the target standing
+    still (as in Table 3), the rest at the env's default motion. A configuration is kept every
+    :data:`POSE_EVERY_STEPS` steps until the target is grasped (the lift after it looks at the gripper's inside,
+    not at the desk).
     """
     from mobimanip import policies
 
-    env = gym.make(env_id, obs_mode="state")
+    envs: dict[tuple[str, bool], gym.Env] = {}
     try:
-        policy = policies.make("state-servo", env)
         poses = []
         for j in range(episodes):
+            name, obs_mode = POSE_POLICIES[j % len(POSE_POLICIES)]
+            still = (j // len(POSE_POLICIES)) % 2 == 0
+            key = (obs_mode, still)
+            if key not in envs:
+                envs[key] = gym.make(env_id, obs_mode=obs_mode, **({"object_speed": 0.0} if still else {}))
+            env = envs[key]
+            policy = policies.make(name, env)
             obs, info = env.reset(seed=DATA_EPISODE_SEED + 100 * seed + j)
             state, start = None, True
             for step in range(10_000):
@@ -60,7 +73,8 @@ def grasp_stage_arm_poses(episodes: int, seed: int, env_id: str = "mobimanip/Tra
                     break
         return np.array(poses)
     finally:
-        env.close()
+        for env in envs.values():
+            env.close()
 
 
 def coco_categories(names: tuple[str, ...]) -> list[dict[str, Any]]:
@@ -68,7 +82,7 @@ def coco_categories(names: tuple[str, ...]) -> list[dict[str, Any]]:
 
 
 def write_dataset(out: str | Path, images: int, seed: int = 0, size: tuple[int, int] = (160, 120),
-                  pose_episodes: int = 20, lights: tuple[str, ...] | None = None, progress: bool = True,
+                  pose_episodes: int = 30, lights: tuple[str, ...] | None = None, progress: bool = True,
                   log: Callable[[str], None] | None = None) -> Path:
     """Render ``images`` labelled frames into ``out`` (see the module docstring); returns the annotations path.
 
@@ -92,7 +106,7 @@ def write_dataset(out: str | Path, images: int, seed: int = 0, size: tuple[int, 
     lights = tuple(lights or LIGHT_PRESETS)
     (out / "images").mkdir(parents=True, exist_ok=True)
     if log:
-        log(f"collecting grasp-stage arm poses from {pose_episodes} state-servo episodes")
+        log(f"collecting grasp-stage arm poses from {pose_episodes} episodes of {[p for p, _ in POSE_POLICIES]}")
     arm_poses = grasp_stage_arm_poses(pose_episodes, seed)
     env = gym.make("mobimanip/TrackGrasp-v0", camera_size=tuple(size)).unwrapped
     env.reset(seed=seed)
@@ -156,5 +170,5 @@ def light_split(coco: dict[str, Any]) -> dict[str, list[int]]:
     return out
 
 
-__all__ = ["DATA_EPISODE_SEED", "boxes_per_image", "coco_categories", "grasp_stage_arm_poses", "light_split",
+__all__ = ["DATA_EPISODE_SEED", "POSE_POLICIES", "boxes_per_image", "coco_categories", "grasp_stage_arm_poses", "light_split",
            "load_coco", "write_dataset"]

@@ -354,6 +354,7 @@ def train_detector(data: str | Path, out: str | Path, config: DetectorTrainConfi
             state["best_map50"] = map50
             detector.save(out / "detector.pt", {**training_doc, **_progress(state)})
 
+    torch.set_num_threads(1)  # two trainings share this 2-core machine; one thread each is the faster split
     writer = SummaryWriter(str(out / "tb"))
     budget_s = None if config.max_minutes is None else 60.0 * config.max_minutes
     bar = progress_bar(total=config.max_steps, initial=state["step"], desc="training detector", unit="step",
