@@ -388,6 +388,20 @@ def test_detector_commands(tmp_path) -> None:
     assert set(result["per_light"]) == {"normal", "high", "dark"} and result["latency_ms"]["threads"] == 1
     assert main(["detector", "eval", "--data", str(data), "--weights", str(tmp_path / "none.pt"), "--quiet",
                  "--out", str(out)]) == 2
+    # shipping writes the card from the evaluation, and refuses an evaluation of other weights
+    from mobimanip.classical.detection.detector import load_detector
+    from mobimanip.training.detector_ship import ship_detector
+
+    folder = ship_detector(run / "detector.pt", out / "run.json", "test-ssd", "a test machine", target=tmp_path / "m")
+    card = (folder / "MODEL_CARD.md").read_text()
+    assert f"mAP@0.5 {result['map50']:.3f}" in card and "6 renders of seed 5" in card and "a test machine" in card
+    assert load_detector(folder / "detector.pt").classes == load_detector(run / "detector.pt").classes
+    other = tmp_path / "other.pt"
+    other.write_bytes((run / "detector.pt").read_bytes())
+    with pytest.raises(ValueError, match="evaluates"):
+        ship_detector(other, out / "run.json", "test-ssd", "a test machine", target=tmp_path / "m")
+    assert main(["detector", "ship", "--weights", str(tmp_path / "none.pt"), "--eval", str(out / "run.json"),
+                 "--name", "x"]) == 2
 
 
 def test_interrupted_training_resumes_to_the_same_weights(tmp_path, monkeypatch) -> None:

@@ -68,8 +68,18 @@ def add_arguments(parser: argparse.ArgumentParser, parents: list[argparse.Argume
     pr.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
+    sh = command("ship", "copy evaluated weights into the package with a model card written from their evaluation")
+    sh.add_argument("--weights", required=True, help="the weights file (a prune.json beside it ships too)")
+    sh.add_argument("--eval", required=True, dest="evaluation",
+                    help="their results file from `mobimanip detector eval` (<out>/<name>.json)")
+    sh.add_argument("--name", required=True, help="the name they will load by (e.g. detector-ssd)")
+    sh.add_argument("--machine", default=None, help="what they were trained on (default: this machine)")
+    sh.add_argument("--notes", default="", help="a paragraph for the card: what they are good and bad at")
+
+
 def run(args: argparse.Namespace) -> int:
-    return {"dataset": _dataset, "train": _train, "eval": _eval, "prune": _prune}[args.detector_command](args)
+    return {"dataset": _dataset, "train": _train, "eval": _eval, "prune": _prune,
+            "ship": _ship}[args.detector_command](args)
 
 
 def _dataset(args: argparse.Namespace) -> int:
@@ -121,4 +131,16 @@ def _prune(args: argparse.Namespace) -> int:
     config = PruneConfig(target_parameters=args.target_parameters, step_share=args.step_share,
                          short_steps=args.short_steps, final_minutes=args.final_minutes, seed=args.seed)
     print(prune_detector(args.weights, args.data, args.out, config, progress=not args.quiet))
+    return 0
+
+
+def _ship(args: argparse.Namespace) -> int:
+    import os
+    import platform
+
+    from mobimanip.training.detector_ship import ship_detector
+
+    machine = args.machine or f"{platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}"
+    folder = ship_detector(args.weights, args.evaluation, args.name, machine, args.notes)
+    print(f"shipped {args.weights} as {args.name} in {folder} (MODEL_CARD.md, eval.json)")
     return 0

@@ -3,9 +3,9 @@
 The camera poses are those the grasp stage really sees: the arm configurations of ``state-servo``, ``ibvs`` and
 ``ibvs-predictive`` episodes on TrackGrasp-v0 (from the approach height at the start down to the grasp; the
 image-based servos swing the camera further than the state servo does), with the target standing still and
-moving, one every few steps, each jittered per image (:class:`~mobimanip.envs.detection_scenes.DeskScenes`). Everything is drawn from ``seed``: the episodes
-run on seeds ``DATA_EPISODE_SEED + 100 * seed + j`` (outside the test and development lists of
-``docs/protocol.md``), the scenes from ``numpy.random.default_rng(seed)``.
+moving, one every few steps, each jittered per image (:class:`~mobimanip.envs.detection_scenes.DeskScenes`).
+Everything is drawn from ``seed``: the episodes run on seeds ``DATA_EPISODE_SEED + 100 * seed + j`` (outside the
+test and development lists of ``docs/protocol.md``), the scenes from ``numpy.random.default_rng(seed)``.
 
 A dataset folder holds ``images/<id>.png`` (RGB, the detector's input size), ``annotations.json`` (COCO: images
 with their ``light`` preset, annotations with ``bbox`` ``[x, y, w, h]`` px, the visible mask ``area`` and
@@ -170,5 +170,5 @@ def light_split(coco: dict[str, Any]) -> dict[str, list[int]]:
     return out
 
 
-__all__ = ["DATA_EPISODE_SEED", "POSE_POLICIES", "boxes_per_image", "coco_categories", "grasp_stage_arm_poses", "light_split",
-           "load_coco", "write_dataset"]
+__all__ = ["DATA_EPISODE_SEED", "POSE_POLICIES", "boxes_per_image", "coco_categories", "grasp_stage_arm_poses",
+           "light_split", "load_coco", "write_dataset"]
