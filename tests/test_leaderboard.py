@@ -157,3 +157,15 @@ def test_learned_rows_are_rebuilt_from_their_results_files_alone(tmp_path) -> No
     (row / "seed1.json").write_text(json.dumps(_doc("runs/sac/model.zip", [True], seeds=[5])))
     with pytest.raises(ValueError, match="seed1"):
         build_leaderboard(tmp_path / "b", tmp_path / "results", episodes=3, env_ids=[ENV_ID], run=False)
+
+
+def test_a_board_of_one_stage_keeps_the_other_stages_sections(tmp_path) -> None:
+    board = tmp_path / "LEADERBOARD.md"
+    board.write_text("# mobimanip leaderboard\n\nold header\n\n## mobimanip/Localization-v0\n\n| `amcl` | kept |\n\n"
+                     "## mobimanip/TrackGrasp-v0\n\n| `ibvs` | stale |\n\n## mobimanip/Other-v9\n\nits own\n")
+    _fixture(tmp_path / "results")
+    text = build_leaderboard(tmp_path, tmp_path / "results", episodes=3, env_ids=[ENV_ID], run=False)
+    assert "old header" not in text and "| `amcl` | kept |" in text and "its own" in text
+    assert "stale" not in text and "| `ibvs` | classical | detection | 0.67" in text
+    headings = [line for line in text.splitlines() if line.startswith("## ")]
+    assert headings == ["## mobimanip/Localization-v0", "## mobimanip/TrackGrasp-v0", "## mobimanip/Other-v9"]

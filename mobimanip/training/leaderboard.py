@@ -445,10 +445,24 @@ def build_leaderboard(out: str | Path = ".", results: str | Path = "leaderboard_
         "position, `detection` the detected box the paper's grasp servos on. Built by `mobimanip leaderboard` from "
         "the results files only.", "",
         f"mobimanip {mobimanip.__version__}, commit {git_commit()[:7]}; machine: {machine()}.", ""]
+    if env_ids:  # a board of some stages: the other stages' sections of the board there stay as they are
+        sections = merged_sections(out / name, sections, [STAGES[e].env_id for e in STAGES])
     text = "\n".join(header) + "\n" + "\n\n".join(sections) + "\n"
     out.mkdir(parents=True, exist_ok=True)
     (out / name).write_text(text)
     return text
+
+
+def merged_sections(board: Path, sections: Sequence[str], order: Sequence[str]) -> list[str]:
+    """``sections`` (each starting ``## <env id>``) with those of the existing ``board`` whose stage they do not
+    rebuild, in the order of ``order``'s env ids (sections of unknown headings last, as they were)."""
+    if not board.is_file():
+        return list(sections)
+    old = board.read_text().split("\n## ")[1:]
+    kept = {("## " + part).split("\n", 1)[0][3:]: ("## " + part).rstrip("\n") for part in old}
+    kept.update({section.split("\n", 1)[0][3:]: section for section in sections})
+    rank = {env_id: k for k, env_id in enumerate(order)}
+    return [kept[env_id] for env_id in sorted(kept, key=lambda e: rank.get(e, len(rank)))]
 
 
 def saved_learned_rows(folder: Path, skip: set[str]) -> dict[str, list[Path]]:
