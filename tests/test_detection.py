@@ -450,3 +450,24 @@ def test_flip_augmentation_moves_the_boxes_with_the_pixels(tmp_path) -> None:
         white = images[0, 0] > 0.5
         rows, cols = np.nonzero(white.numpy())
         assert (cols.min(), rows.min(), cols.max() + 1, rows.max() + 1) == (bx0, by0, bx1, by1)
+
+
+def test_zoom_in_keeps_the_boxes_on_their_pixels() -> None:
+    """A cropped and rescaled frame's boxes still cover the white block painted in the frame (to a pixel of
+    interpolation); a box whose centre leaves the patch is dropped with its label."""
+    from mobimanip.training.detector_train import zoom_in
+
+    image = torch.zeros(3, 120, 160)
+    image[:, 40:80, 50:110] = 1.0
+    boxes = torch.tensor([[50.0, 40.0, 110.0, 80.0], [0.0, 0.0, 4.0, 4.0]])
+    labels = torch.tensor([1, 2])
+    kept_corner = 0
+    for seed in range(20):
+        patch, (out, out_labels) = zoom_in(image, boxes, labels, np.random.default_rng(seed))
+        assert patch.shape == image.shape
+        first = out[out_labels == 1]
+        if len(first):
+            rows, cols = np.nonzero((patch[0] > 0.5).numpy())
+            assert np.allclose(first[0].numpy(), [cols.min(), rows.min(), cols.max() + 1, rows.max() + 1], atol=1.5)
+        kept_corner += int((out_labels == 2).any())
+    assert kept_corner < 20  # the corner box leaves most patches

@@ -177,7 +177,8 @@ def prune_detector(weights: str | Path | None, data: str | Path, out: str | Path
             candidate.train()
             optimiser = torch.optim.Adam(candidate.parameters(), lr=config.learning_rate)
             for _ in range(config.short_steps):
-                gradient_step(candidate, optimiser, frames, train_idx, train_config.batch_size, rng)
+                gradient_step(candidate, optimiser, frames, train_idx, train_config.batch_size, rng,
+                              train_config.augment, train_config.crop_prob)
             proposals.append({"block": block, "width": width, "parameters": parameter_count(candidate),
                               "val_map50": _val_map50(candidate, frames, val_idx, preprocessing),
                               "model": candidate})
@@ -192,7 +193,8 @@ def prune_detector(weights: str | Path | None, data: str | Path, out: str | Path
         (out / "prune.json").write_text(json.dumps(log, indent=2))
     final_config = DetectorTrainConfig(preprocess=train_config.preprocess, batch_size=train_config.batch_size,
                                        learning_rate=config.learning_rate, max_minutes=config.final_minutes,
-                                       val_images=train_config.val_images, eval_every=500, seed=config.seed)
+                                       val_images=train_config.val_images, eval_every=500, seed=config.seed,
+                                       crop_prob=train_config.crop_prob)
     tuned = load_detector(train_detector(data, out / "finetune", final_config, spec=model.spec, progress=progress,
                                          init=Detector(model, preprocessing)))
     end = {"parameters": parameter_count(tuned.model), "latency_ms": cpu_latency_ms(tuned.model),

@@ -8,10 +8,13 @@ weights), ``train.json`` (configuration, progress and the validation history) an
 its parts, learning rate, validation mAP). ``--resume DIR`` continues a stopped run where its checkpoint left it.
 
 The frames are preprocessed once when loaded (:class:`~mobimanip.classical.detection.preprocess.Preprocessing`
-touches dark frames only), then augmented per batch: a horizontal flip and a brightness and contrast change
-within +-15 % (the camera's exposure is not exact). The learning rate follows a cosine from ``learning_rate`` to
-zero over the budget (steps or minutes, whichever ends first). A validation split of the training set
-(``val_images``, the last ids) scores mAP@0.5 with pycocotools every ``eval_every`` steps.
+touches dark frames only), then augmented per batch: SSD's "zoom in" (Liu et al., ECCV 2016, Sec. 3: a random
+patch, here of 60-100 % of each side, scaled back to the input; a box is kept, clipped, when its centre lies in
+the patch), which makes larger objects cut by the border as the grasp's last views have them, a horizontal flip,
+and a brightness and contrast change within +-15 % (the camera's exposure is not exact). The learning rate follows
+a cosine from ``learning_rate`` to zero over the budget (steps or minutes, whichever ends first). A validation
+split of the training set (``val_images``, the last ids) scores mAP@0.5 with pycocotools every ``eval_every``
+steps.
 """
 
 from __future__ import annotations
@@ -53,7 +56,8 @@ class DetectorTrainConfig:
         val_images: frames at the end of the data set kept out of training for validation.
         eval_every: steps between validations.
         checkpoint_every: steps between checkpoints.
-        augment: flip and brightness/contrast augmentation.
+        augment: crop, flip and brightness/contrast augmentation.
+        crop_prob: share of the frames of a batch that are cropped (SSD's "zoom in"; 0 switches it off).
         seed: seed of the initialisation, the batches and the augmentation.
     """
 
@@ -68,6 +72,7 @@ class DetectorTrainConfig:
     eval_every: int = 1000
     checkpoint_every: int = 250
     augment: bool = True
+    crop_prob: float = 0.5
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -78,6 +83,8 @@ class DetectorTrainConfig:
                 raise ValueError(f"{name} must be at least 1, got {getattr(self, name)!r}")
         if self.val_images < 0:
             raise ValueError(f"val_images must be >= 0, got {self.val_images!r}")
+        if not 0.0 <= self.crop_prob <= 1.0:
+            raise ValueError(f"crop_prob must be within [0, 1], got {self.crop_prob!r}")
         if not self.learning_rate > 0:
             raise ValueError(f"learning_rate must be positive, got {self.learning_rate!r}")
         if self.max_minutes is not None and not self.max_minutes > 0:
@@ -120,13 +127,17 @@ class FrameSet:
     def __len__(self) -> int:
         return len(self.ids)
 
-    def batch(self, indices: np.ndarray, rng: np.random.Generator | None = None
+    def batch(self, indices: np.ndarray, rng: np.random.Generator | None = None, crop_prob: float = 0.0
               ) -> tuple[torch.Tensor, list[tuple[torch.Tensor, torch.Tensor]]]:
-        """Images ``(b, 3, h, w)`` in [0, 1] and their ``(boxes, labels)``, augmented when ``rng`` is given."""
+        """Images ``(b, 3, h, w)`` in [0, 1] and their ``(boxes, labels)``, augmented when ``rng`` is given (a
+        ``crop_prob`` share of them cropped first; see the module docstring)."""
         images = torch.from_numpy(self.frames[indices]).permute(0, 3, 1, 2).float().div_(255.0)
         truth = [(self.boxes[i].clone(), self.labels[i]) for i in indices]
         if rng is not None:
             width = images.shape[-1]
+            crop = rng.random(len(indices)) < crop_prob
+            for k in np.nonzero(crop)[0]:
+                images[k], truth[k] = zoom_in(images[k], *truth[k], rng)
             flip = rng.random(len(indices)) < 0.5
             for k in np.nonzero(flip)[0]:
                 images[k] = images[k].flip(-1)
@@ -137,6 +148,29 @@ class FrameSet:
             mean = images.mean(dim=(1, 2, 3), keepdim=True)
             images = ((images - mean) * contrast + mean * gain).clamp_(0.0, 1.0)
         return images, truth
+
+
+#: The smallest side of a "zoom in" patch, as a share of the frame's.
+CROP_MIN_SCALE = 0.6
+
+
+def zoom_in(image: torch.Tensor, boxes: torch.Tensor, labels: torch.Tensor, rng: np.random.Generator
+            ) -> tuple[torch.Tensor, tuple[torch.Tensor, torch.Tensor]]:
+    """SSD's "zoom in": a random patch of ``image`` ``(3, h, w)`` (each side ``CROP_MIN_SCALE``-1 of the frame's,
+    the frame's aspect) scaled back to ``(h, w)``; the corner ``boxes`` (px) whose centre lies in the patch, clipped
+    to it and scaled with it, and their labels."""
+    height, width = image.shape[-2:]
+    scale = rng.uniform(CROP_MIN_SCALE, 1.0)
+    cw, ch = max(1, round(width * scale)), max(1, round(height * scale))
+    x, y = int(rng.integers(0, width - cw + 1)), int(rng.integers(0, height - ch + 1))
+    patch = torch.nn.functional.interpolate(image[None, :, y:y + ch, x:x + cw], size=(height, width),
+                                            mode="bilinear", align_corners=False)[0]
+    centre_x, centre_y = (boxes[:, 0] + boxes[:, 2]) / 2, (boxes[:, 1] + boxes[:, 3]) / 2
+    keep = (centre_x > x) & (centre_x < x + cw) & (centre_y > y) & (centre_y < y + ch)
+    kept = boxes[keep].clone()
+    kept[:, [0, 2]] = (kept[:, [0, 2]] - x).clamp(0, cw) * (width / cw)
+    kept[:, [1, 3]] = (kept[:, [1, 3]] - y).clamp(0, ch) * (height / ch)
+    return patch, (kept, labels[keep])
 
 
 def coco_detections(detector: Detector, frames: FrameSet, indices: list[int] | np.ndarray,
@@ -202,11 +236,13 @@ def coco_map(coco: dict[str, Any], results: list[dict[str, Any]], image_ids: lis
 
 
 def gradient_step(model: SSD, optimiser: torch.optim.Optimizer, frames: FrameSet, train_idx: np.ndarray,
-                  batch_size: int, rng: np.random.Generator, augment: bool = True) -> tuple[float, dict[str, float]]:
-    """One step of the multibox loss on a random batch of ``frames[train_idx]``; returns the loss and its parts
-    (a non-finite loss is returned before the step, which is then not taken)."""
+                  batch_size: int, rng: np.random.Generator, augment: bool = True, crop_prob: float = 0.0
+                  ) -> tuple[float, dict[str, float]]:
+    """One step of the multibox loss on a random batch of ``frames[train_idx]`` (augmented, ``crop_prob`` of it
+    cropped, when ``augment``); returns the loss and its parts (a non-finite loss is returned before the step,
+    which is then not taken)."""
     batch_idx = rng.choice(train_idx, size=min(batch_size, len(train_idx)), replace=False)
-    images, truth = frames.batch(batch_idx, rng if augment else None)
+    images, truth = frames.batch(batch_idx, rng if augment else None, crop_prob)
     labels, offsets = match_batch(truth, model.defaults)
     locs, confs = model(images)
     loss, parts = multibox_loss(locs, confs, labels, offsets)
@@ -365,7 +401,8 @@ def train_detector(data: str | Path, out: str | Path, config: DetectorTrainConfi
         while state["step"] < config.max_steps and (budget_s is None or state["elapsed_s"] < budget_s):
             for group in optimiser.param_groups:
                 group["lr"] = _lr(config, state["step"], state["elapsed_s"])
-            loss, parts = gradient_step(model, optimiser, frames, train_idx, config.batch_size, rng, config.augment)
+            loss, parts = gradient_step(model, optimiser, frames, train_idx, config.batch_size, rng, config.augment,
+                                        config.crop_prob)
             if not math.isfinite(loss):
                 raise FloatingPointError(f"the detector's loss became {loss} at step {state['step']}; "
                                          f"the last checkpoint in {out} is intact: resume with a lower learning rate")
