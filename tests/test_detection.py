@@ -4,6 +4,7 @@ the colour baseline, its data set and the shipped weights on freshly rendered fr
 from __future__ import annotations
 
 import json
+import math
 
 import gymnasium as gym
 import numpy as np
@@ -304,6 +305,28 @@ def test_shipped_weights_find_each_object(desk_scenes, light: str, weights: str)
     assert sum(hits.values()) >= 0.85 * 5 * len(hits), f"{light} light: {hits}"
 
 
+def test_a_centred_target_lies_where_the_camera_looks(desk_scenes) -> None:
+    """With ``centred_prob=1`` the first object is always in view and near the image centre; placed uniformly
+    it is often out of view or off centre."""
+    scenes, arm_q = desk_scenes
+
+    def offsets(centred_prob: float) -> list[float]:
+        rng = np.random.default_rng(3)
+        out = []
+        for _ in range(12):
+            sample = scenes.sample(rng, arm_q, light="normal", max_distractors=0, objects=["cube"],
+                                   centred_prob=centred_prob, joint_noise=0.0)
+            if not sample.annotations:
+                out.append(math.inf)
+                continue
+            x0, y0, x1, y1 = sample.annotations[0].box
+            out.append(math.hypot((x0 + x1) / 2 - 80, (y0 + y1) / 2 - 60))
+        return out
+
+    centred, uniform = offsets(1.0), offsets(0.0)
+    assert max(centred) < 70 and np.median(centred) < np.median(uniform)
+
+
 def test_colour_baseline_finds_objects_in_good_light(desk_scenes) -> None:
     from mobimanip.classical.detection.color import ColorContourDetector
 
@@ -379,6 +402,11 @@ def test_detector_commands(tmp_path) -> None:
     doc = json.loads((run / "train.json").read_text())
     assert doc["steps"] == 6 and doc["config"]["max_steps"] == 6
     assert main(["detector", "train", "--data", str(data), "--out", str(run), "--quiet"]) == 2  # a run is there
+    tuned = tmp_path / "tuned"  # fine-tuning from weights records what they were trained on
+    assert main(["detector", "train", "--data", str(data), "--out", str(tuned), "--init", str(run / "detector.pt"),
+                 "--max-steps", "2", "--batch-size", "2", "--quiet"]) == 0
+    assert json.loads((tuned / "train.json").read_text())["init"]["steps"] == \
+        load_detector(run / "detector.pt").training["steps"] > 0
     out = tmp_path / "eval"
     assert main(["detector", "eval", "--data", str(data), "--weights", str(run / "detector.pt"), "--weights", "color",
                  "--out", str(out), "--quiet"]) == 0
@@ -389,7 +417,6 @@ def test_detector_commands(tmp_path) -> None:
     assert main(["detector", "eval", "--data", str(data), "--weights", str(tmp_path / "none.pt"), "--quiet",
                  "--out", str(out)]) == 2
     # shipping writes the card from the evaluation, and refuses an evaluation of other weights
-    from mobimanip.classical.detection.detector import load_detector
     from mobimanip.training.detector_ship import ship_detector
 
     folder = ship_detector(run / "detector.pt", out / "run.json", "test-ssd", "a test machine", target=tmp_path / "m")

@@ -156,7 +156,8 @@ class DeskScenes:
 
     def sample(self, rng: np.random.Generator, arm_q: Sequence[float], light: str | None = None,
                fallen_prob: float = 0.3, max_distractors: int = 3, view_window: tuple[float, float] = (0.22, 0.3),
-               joint_noise: float = 0.04, objects: Sequence[str] | None = None) -> DeskSample:
+               joint_noise: float = 0.04, objects: Sequence[str] | None = None, centred_prob: float = 0.5,
+               centred_window: float = 0.08) -> DeskSample:
         """Draw a scene and render it from the wrist camera.
 
         Args:
@@ -168,6 +169,10 @@ class DeskScenes:
             view_window: half sizes (m, x and y) of the desk window around the view centre the things are put in.
             joint_noise: standard deviation of the arm joints' jitter, rad.
             objects: the objects to put on the desk (default: a random subset of one or more).
+            centred_prob: chance that the first object is put within ``centred_window`` (m, each axis) of where
+                the camera looks, as the grasp stage's target is once the servo has centred it (seen from
+                straight above, a standing bottle is a disc: views that a uniform placement seldom makes).
+            centred_window: half size (m) of that window.
         """
         light = light if light is not None else LIGHT_PRESETS[int(rng.integers(len(LIGHT_PRESETS)))]
         if light not in LIGHTING:
@@ -199,11 +204,15 @@ class DeskScenes:
         things = [(n, self.objects[n].shape, self._dims(n)) for n in chosen] + distractors
         placed: list[tuple[np.ndarray, float]] = []
         fallen_of: dict[str, bool] = {}
-        for body, shape, dims in things:
+        centred = rng.random() < centred_prob
+        for k, (body, shape, dims) in enumerate(things):
             fallen = shape != "sphere" and rng.random() < fallen_prob
             radius = self._footprint_radius(shape, dims, fallen)
             for _ in range(30):
-                xy = rng.uniform(lo, hi)
+                if k == 0 and centred:
+                    xy = np.clip(centre + rng.uniform(-centred_window, centred_window, 2), lo, hi)
+                else:
+                    xy = rng.uniform(lo, hi)
                 if all(np.hypot(*(xy - other)) > radius + r + 0.01 for other, r in placed):
                     break
             else:  # no room: it waits out of view

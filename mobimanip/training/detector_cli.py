@@ -40,6 +40,8 @@ def add_arguments(parser: argparse.ArgumentParser, parents: list[argparse.Argume
     tr.add_argument("--seed", type=int, default=None, help="seed of initialisation and batches (default 0)")
     tr.add_argument("--lights", nargs="+", default=None, choices=["normal", "high", "dark"],
                     help="train on the frames of these light presets only (default all; the dark ablation)")
+    tr.add_argument("--init", default=None, metavar="WEIGHTS",
+                    help="fine-tune: start from these weights (a file or shipped name) instead of at random")
     tr.add_argument("--quiet", action="store_true", help="no progress bar")
 
     ev = command("eval", "mAP per object and light preset (pycocotools) on held-out renders, and CPU latency")
@@ -103,7 +105,12 @@ def _train(args: argparse.Namespace) -> int:
         config = config_with(DetectorTrainConfig(), preprocess=args.preprocess, max_minutes=args.max_minutes,
                              max_steps=args.max_steps, batch_size=args.batch_size, learning_rate=args.learning_rate,
                              seed=args.seed, lights=tuple(args.lights) if args.lights else None)
-        path = train_detector(args.data, args.out, config, progress=not args.quiet)
+        init = None
+        if args.init:
+            from mobimanip.classical.detection.detector import load_detector
+
+            init = load_detector(args.init)
+        path = train_detector(args.data, args.out, config, progress=not args.quiet, init=init)
     doc: dict[str, Any] = json.loads((path.parent / "train.json").read_text())
     print(f"wrote {path}: {doc['steps']} steps in {doc['minutes']:.1f} min, best validation mAP@0.5 "
           f"{doc['best_val_map50']:.3f}")

@@ -353,6 +353,8 @@ def train_detector(data: str | Path, out: str | Path, config: DetectorTrainConfi
     optimiser = torch.optim.AdamW(model.parameters(), lr=config.learning_rate, weight_decay=config.weight_decay)
     rng = np.random.default_rng(config.seed)
     state: dict[str, Any] = {"step": 0, "elapsed_s": 0.0, "history": [], "best_map50": -1.0}
+    if init is not None:  # what the fine-tuned weights were trained on before (kept in the checkpoint's state)
+        state["init"] = {k: v for k, v in init.training.items() if k != "history"}
     if checkpoint is not None:
         model.load_state_dict(checkpoint["model"])
         optimiser.load_state_dict(checkpoint["optimiser"])
@@ -435,7 +437,8 @@ def train_detector(data: str | Path, out: str | Path, config: DetectorTrainConfi
 
 def _progress(state: dict[str, Any]) -> dict[str, Any]:
     return {"steps": state["step"], "minutes": round(state["elapsed_s"] / 60.0, 2),
-            "best_val_map50": state["best_map50"], "history": state["history"]}
+            "best_val_map50": state["best_map50"], "history": state["history"],
+            **({"init": state["init"]} if "init" in state else {})}
 
 
 def config_with(config: DetectorTrainConfig, **overrides: Any) -> DetectorTrainConfig:
