@@ -22,6 +22,16 @@ def _f(value: Any) -> str:
     return "-" if value is None else f"{value:.3f}"
 
 
+def _init_row(init: dict[str, Any]) -> str:
+    """The card's row for weights fine-tuned from others: what those were trained on."""
+    dataset = init.get("dataset", {})
+    config = init.get("config", {})
+    return (f"| fine-tuned from | weights trained {init.get('steps')} steps in {init.get('minutes', 0):.0f} min "
+            f"(learning rate {config.get('learning_rate')}) on {dataset.get('images')} renders of seed "
+            f"{dataset.get('seed')} made by commit `{str(dataset.get('commit'))[:7]}`, best validation mAP@0.5 "
+            f"{_f(init.get('best_val_map50'))}, commit `{str(init.get('commit'))[:7]}` |")
+
+
 def detector_card(name: str, evaluation: dict[str, Any], machine: str, notes: str = "",
                   prune: dict[str, Any] | None = None) -> str:
     """The model card's Markdown: what the weights were trained on and how, and their held-out evaluation."""
@@ -40,6 +50,7 @@ def detector_card(name: str, evaluation: dict[str, Any], machine: str, notes: st
              f"| training | {training.get('steps')} steps in {training.get('minutes', 0):.0f} min, batch "
              f"{config.get('batch_size')}, seed {config.get('seed')}, best validation mAP@0.5 "
              f"{_f(training.get('best_val_map50'))}, commit `{str(training.get('commit'))[:7]}` |",
+             *([_init_row(training["init"])] if training.get("init") else []),
              f"| machine | {machine} |",
              f"| evaluation | {evaluation['frames']} held-out renders of seed {held_out.get('seed')} "
              f"({evaluation['objects']} objects), pycocotools: mAP@0.5 {_f(evaluation['map50'])}, mAP@[.5:.95] "
