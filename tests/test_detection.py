@@ -498,3 +498,11 @@ def test_zoom_in_keeps_the_boxes_on_their_pixels() -> None:
             assert np.allclose(first[0].numpy(), [cols.min(), rows.min(), cols.max() + 1, rows.max() + 1], atol=1.5)
         kept_corner += int((out_labels == 2).any())
     assert kept_corner < 20  # the corner box leaves most patches
+
+
+def test_pruning_refuses_a_folder_of_an_earlier_run_before_working(tmp_path) -> None:
+    from mobimanip.training.detector_prune import prune_detector
+
+    (tmp_path / "run" / "finetune").mkdir(parents=True)  # an interrupted run's final fine-tuning
+    with pytest.raises(FileExistsError, match="holds a pruning run"):
+        prune_detector(None, tmp_path / "no-data", tmp_path / "run")

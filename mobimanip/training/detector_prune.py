@@ -142,8 +142,8 @@ def prune_detector(weights: str | Path | None, data: str | Path, out: str | Path
     returns a summary table (before and after: parameters, latency, validation mAP@0.5)."""
     config = config or PruneConfig()
     out = Path(out)
-    if (out / "detector.pt").exists():
-        raise FileExistsError(f"{out} holds a pruned detector: choose another --out")
+    if any((out / name).exists() for name in ("detector.pt", "prune.json", "finetune")):
+        raise FileExistsError(f"{out} holds a pruning run: choose another --out")  # before, not after, the work
     out.mkdir(parents=True, exist_ok=True)
     original = load_detector(weights)
     train_config = DetectorTrainConfig(**{k: v for k, v in original.training.get("config", {}).items()
