@@ -327,13 +327,17 @@ def test_a_centred_target_lies_where_the_camera_looks(desk_scenes) -> None:
     assert max(centred) < 70 and np.median(centred) < np.median(uniform)
 
 
-def test_colour_baseline_finds_objects_in_good_light(desk_scenes) -> None:
+@pytest.mark.parametrize("light", ["normal", "high"])
+def test_colour_baseline_finds_objects_in_good_light(desk_scenes, light: str) -> None:
+    """A baseline: each object alone in 3 fresh frames, found (right class, IoU >= 0.5) in at least half of the
+    21. Its held-out mAP@0.5 is 0.89 in normal light and 0.71 in high light, where the cube, the stick and the
+    pale bottle wash out (docs/detector.md); one frame per object, as this test once had, was too few to tell."""
     from mobimanip.classical.detection.color import ColorContourDetector
 
     detector = ColorContourDetector.for_scenario(desk_scenes[0].env.scenario)
-    frames = one_object_frames(desk_scenes, "high")
-    hits = sum(_found(detector, samples[0], name) for name, samples in frames.items())
-    assert hits >= 4  # a baseline: most objects, not all (the white cup and pale bottle look alike)
+    frames = one_object_frames(desk_scenes, light, per_object=3)
+    hits = sum(_found(detector, s, name) for name, samples in frames.items() for s in samples)
+    assert hits >= 0.5 * 3 * len(frames), f"{light} light: {hits} of {3 * len(frames)}"
 
 
 # -- in the env ------------------------------------------------------------------------------------------------
