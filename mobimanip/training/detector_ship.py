@@ -26,10 +26,11 @@ def _init_row(init: dict[str, Any]) -> str:
     """The card's row for weights fine-tuned from others: what those were trained on."""
     dataset = init.get("dataset", {})
     config = init.get("config", {})
-    return (f"| fine-tuned from | weights trained {init.get('steps')} steps in {init.get('minutes', 0):.0f} min "
-            f"(learning rate {config.get('learning_rate')}) on {dataset.get('images')} renders of seed "
-            f"{dataset.get('seed')} made by commit `{str(dataset.get('commit'))[:7]}`, best validation mAP@0.5 "
-            f"{_f(init.get('best_val_map50'))}, commit `{str(init.get('commit'))[:7]}` |")
+    return (f"| fine-tuned from | weights best on validation at step {init.get('steps')} "
+            f"({init.get('minutes', 0):.0f} min; learning rate {config.get('learning_rate')}) on "
+            f"{dataset.get('images')} renders of seed {dataset.get('seed')} made by commit "
+            f"`{str(dataset.get('commit'))[:7]}`, validation mAP@0.5 {_f(init.get('best_val_map50'))}, commit "
+            f"`{str(init.get('commit'))[:7]}` |")
 
 
 def detector_card(name: str, evaluation: dict[str, Any], machine: str, notes: str = "",
@@ -47,9 +48,11 @@ def detector_card(name: str, evaluation: dict[str, Any], machine: str, notes: st
              f"| training data | {dataset.get('images')} renders of seed {dataset.get('seed')} "
              f"(lights {config.get('lights') or dataset.get('lights')}, {dataset.get('arm_poses')} arm poses), "
              f"commit `{str(dataset.get('commit'))[:7]}` |",
-             f"| training | {training.get('steps')} steps in {training.get('minutes', 0):.0f} min, batch "
-             f"{config.get('batch_size')}, seed {config.get('seed')}, best validation mAP@0.5 "
-             f"{_f(training.get('best_val_map50'))}, commit `{str(training.get('commit'))[:7]}` |",
+             f"| training | budget {config.get('max_minutes')} min or {config.get('max_steps')} steps, batch "
+             f"{config.get('batch_size')}, learning rate {config.get('learning_rate')}, seed {config.get('seed')}; "
+             f"these weights are the best on validation (mAP@0.5 {_f(training.get('best_val_map50'))}), at step "
+             f"{training.get('steps')} ({training.get('minutes', 0):.0f} min); commit "
+             f"`{str(training.get('commit'))[:7]}` |",
              *([_init_row(training["init"])] if training.get("init") else []),
              f"| machine | {machine} |",
              f"| evaluation | {evaluation['frames']} held-out renders of seed {held_out.get('seed')} "
