@@ -399,6 +399,7 @@ def test_detector_commands(tmp_path) -> None:
                  "--batch-size", "2", "--quiet"]) == 0
     doc = json.loads((run / "train.json").read_text())
     assert doc["steps"] == 4 and (run / "detector.pt").is_file() and (run / "checkpoint.pt").is_file()
+    assert 0.05 <= doc["val_f1_threshold"]["threshold"] <= 0.6 and doc["val_f1_threshold"]["operating"] == 0.3
     # resuming a finished run adds nothing; more steps continue from the checkpoint
     assert main(["detector", "train", "--resume", str(run), "--quiet"]) == 0
     assert json.loads((run / "train.json").read_text())["steps"] == 4

@@ -31,7 +31,7 @@ import numpy as np
 import torch
 
 import mobimanip
-from mobimanip.classical.detection.detector import EVAL_MAX_DETECTIONS, EVAL_SCORE_THRESHOLD, Detector
+from mobimanip.classical.detection.detector import EVAL_MAX_DETECTIONS, EVAL_SCORE_THRESHOLD, Detector, load_detector
 from mobimanip.classical.detection.loss import match_batch, multibox_loss
 from mobimanip.classical.detection.model import SSD, DetectorSpec, parameter_count
 from mobimanip.classical.detection.preprocess import PRESETS, Preprocessing
@@ -428,6 +428,11 @@ def train_detector(data: str | Path, out: str | Path, config: DetectorTrainConfi
             validate()
         if not n_val or not (out / "detector.pt").exists():
             detector.save(out / "detector.pt", {**training_doc, **_progress(state)})
+        if n_val:  # the score threshold the validation split would choose for the best weights, for the record
+            best = load_detector(out / "detector.pt")
+            threshold, f1 = f1_optimal_threshold(best, frames, val_idx)
+            state["val_f1_threshold"] = {"threshold": threshold, "f1": round(f1, 4),
+                                         "operating": best.spec.score_threshold}
     finally:  # Ctrl-C or an error: the progress so far is kept for --resume
         save_checkpoint()
         bar.close()
@@ -438,7 +443,7 @@ def train_detector(data: str | Path, out: str | Path, config: DetectorTrainConfi
 def _progress(state: dict[str, Any]) -> dict[str, Any]:
     return {"steps": state["step"], "minutes": round(state["elapsed_s"] / 60.0, 2),
             "best_val_map50": state["best_map50"], "history": state["history"],
-            **({"init": state["init"]} if "init" in state else {})}
+            **{key: state[key] for key in ("init", "val_f1_threshold") if key in state}}
 
 
 def config_with(config: DetectorTrainConfig, **overrides: Any) -> DetectorTrainConfig:
