@@ -142,12 +142,9 @@ def _prune(args: argparse.Namespace) -> int:
 
 
 def _ship(args: argparse.Namespace) -> int:
-    import os
-    import platform
-
     from mobimanip.training.detector_ship import ship_detector
+    from mobimanip.training.leaderboard import machine
 
-    machine = args.machine or f"{platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}"
-    folder = ship_detector(args.weights, args.evaluation, args.name, machine, args.notes)
+    folder = ship_detector(args.weights, args.evaluation, args.name, args.machine or machine(), args.notes)
     print(f"shipped {args.weights} as {args.name} in {folder} (MODEL_CARD.md, eval.json)")
     return 0

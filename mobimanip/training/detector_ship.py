@@ -13,9 +13,8 @@ import shutil
 from pathlib import Path
 from typing import Any
 
+from mobimanip.envs.detection_scenes import LIGHT_PRESETS as LIGHTS
 from mobimanip.policies.shipped import MAX_MODEL_BYTES, MODELS_DIR
-
-LIGHTS = ("normal", "high", "dark")
 
 
 def _f(value: Any) -> str:
@@ -96,8 +95,7 @@ def ship_detector(weights: str | Path, evaluation: str | Path, name: str, machin
         raise ValueError(f"{weights} is {weights.stat().st_size / 2**20:.1f} MB; shipped weights are at most "
                          f"{MAX_MODEL_BYTES / 2**20:.0f} MB")
     doc = json.loads(evaluation.read_text())
-    if doc.get("weights") not in (str(weights), weights.name) and Path(str(doc.get("weights"))).resolve() != \
-            weights.resolve():
+    if Path(str(doc.get("weights"))).resolve() != weights.resolve():  # a file of the same name is not enough
         raise ValueError(f"{evaluation} evaluates {doc.get('weights')!r}, not {weights}: evaluate these weights "
                          f"with `mobimanip detector eval --weights {weights}`")
     folder = target / name

@@ -446,7 +446,7 @@ def build_leaderboard(out: str | Path = ".", results: str | Path = "leaderboard_
         "the results files only.", "",
         f"mobimanip {mobimanip.__version__}, commit {git_commit()[:7]}; machine: {machine()}.", ""]
     if env_ids:  # a board of some stages: the other stages' sections of the board there stay as they are
-        sections = merged_sections(out / name, sections, [STAGES[e].env_id for e in STAGES])
+        sections = merged_sections(out / name, sections, list(STAGES))
     text = "\n".join(header) + "\n" + "\n\n".join(sections) + "\n"
     out.mkdir(parents=True, exist_ok=True)
     (out / name).write_text(text)
