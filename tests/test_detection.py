@@ -18,7 +18,7 @@ from mobimanip.classical.detection.loss import match_batch, multibox_loss
 from mobimanip.classical.detection.model import SSD, DetectorSpec, parameter_count
 from mobimanip.classical.detection.output import Detection, depth_at_box, detection_vector
 from mobimanip.classical.detection.preprocess import RAW, Preprocessing
-from mobimanip.training.detector_prune import channel_importance, prune_block, width_for_reduction
+from mobimanip.training.detector_prune import channel_importance, prune_block, spec_parameters, width_for_reduction
 
 CLASSES = ("a", "b", "c")
 
@@ -160,15 +160,82 @@ def test_pruning_a_dead_channel_changes_nothing() -> None:
 
 
 def test_width_for_reduction_frees_what_is_asked() -> None:
-    model = SSD(small_spec())
-    width = width_for_reduction(model, 6, 20_000, min_channels=8)
-    assert width is not None and width < model.spec.widths[6]
-    widths = list(model.spec.widths)
+    spec = small_spec()
+    width = width_for_reduction(spec, 6, 20_000, spec_parameters, min_channels=8)
+    assert width is not None and width < spec.widths[6]
+    widths = list(spec.widths)
     widths[6] = width
-    assert parameter_count(model) - parameter_count(SSD(model.spec.with_widths(tuple(widths)))) >= 20_000
+    assert spec_parameters(spec) - spec_parameters(spec.with_widths(tuple(widths))) >= 20_000
     widths[6] = width + 1
-    assert parameter_count(model) - parameter_count(SSD(model.spec.with_widths(tuple(widths)))) < 20_000
-    assert width_for_reduction(model, 0, 10 ** 7, min_channels=8) is None
+    assert spec_parameters(spec) - spec_parameters(spec.with_widths(tuple(widths))) < 20_000
+    assert width_for_reduction(spec, 0, 10 ** 7, spec_parameters, min_channels=8) is None
+
+
+def test_latency_table_layers_are_the_networks_layers() -> None:
+    """The look-up table's layers have the channels and input sizes the network's own modules see, and the estimate
+    is the sum of its entries, each measured once."""
+    from mobimanip.training.detector_latency import LatencyTable, layer_shapes
+
+    spec = small_spec(widths=(8, 16, 16, 24, 24, 32, 40))
+    model = SSD(spec).eval()
+    seen = []
+    for module in [*model.blocks, *model.loc_heads]:
+        module.register_forward_hook(lambda m, args, out: seen.append(tuple(args[0].shape[1:])))
+    with torch.no_grad():
+        model(torch.rand(1, 3, 120, 160))
+    layers = list(layer_shapes(spec))
+    assert [(key[1], h, w) for key, h, w in layers] == seen
+    blocks = [key for key, _, _ in layers if key[0] == "block"]
+    assert [key[2] for key in blocks] == list(spec.widths) and [key[3] for key in blocks] == list(spec.strides)
+    n_classes = len(spec.classes) + 1
+    for (key, _, _), head in zip(layers[len(blocks):], model.conf_heads, strict=True):
+        assert key[3] == head.out_channels and head.out_channels % n_classes == 0
+    table = LatencyTable(repeats=3, warmup=1)
+    estimate = table.estimate_ms(spec)
+    assert len(table.entries) == len(layers) and estimate == pytest.approx(sum(table.entries.values()))
+    frozen = dict(table.entries)
+    assert table.estimate_ms(spec) == estimate and table.entries == frozen  # not measured again
+    # Three orders of magnitude of arithmetic apart, the table orders two layers as a clock does.
+    assert table.layer_ms(("block", 64, 128, 1), 60, 80) > table.layer_ms(("block", 3, 4, 1), 8, 8)
+
+
+def test_pruning_meets_both_budgets_and_logs_each_iteration(tmp_path) -> None:
+    """A short pruning run ends within its latency and parameter budgets (as its look-up table and the count say),
+    each iteration freeing the share of the resource furthest above its budget, and the saved weights load with
+    the pruned widths."""
+    from mobimanip.training.detector_data import write_dataset
+    from mobimanip.training.detector_prune import PruneConfig, prune_detector
+    from mobimanip.training.detector_train import DetectorTrainConfig, train_detector
+
+    data = tmp_path / "data"
+    write_dataset(data, 6, seed=9, pose_episodes=1, progress=False)
+    weights = train_detector(data, tmp_path / "trained", DetectorTrainConfig(max_steps=2, max_minutes=None,
+                                                                             batch_size=2, eval_every=100),
+                             progress=False)
+    config = PruneConfig(target_parameters=0.7, target_latency=0.8, step_share=0.2, latency_step_share=0.15,
+                         short_steps=1, final_minutes=0.01)
+    prune_detector(weights, data, tmp_path / "pruned", config, progress=False)
+    log = json.loads((tmp_path / "pruned" / "prune.json").read_text())
+    start, end = log["start"], log["end"]
+    assert log["stopped"] == "every budget met"
+    assert end["parameters"] <= 0.7 * start["parameters"] and end["latency_ms"] <= 0.8 * start["latency_ms"]
+    budgets = {"parameters": 0.7, "latency_ms": 0.8}
+    before = start
+    assert log["iterations"]
+    for it in log["iterations"]:  # each works on the resource furthest above its budget, and frees its share
+        excess = {name: before[name] / (share * start[name]) for name, share in budgets.items()}
+        assert it["resource"] == max(excess, key=excess.__getitem__) and excess[it["resource"]] > 1.0
+        assert before[it["resource"]] - it[it["resource"]] >= it["amount"] - 1e-9
+        assert all(p[it["resource"]] <= before[it["resource"]] - it["amount"] + 1e-9 for p in it["proposals"])
+        before = it
+    assert log["latency_table_ms"] and all(row["ms"] > 0 for row in log["latency_table_ms"])
+    pruned = load_detector(tmp_path / "pruned" / "detector.pt")
+    assert list(pruned.spec.widths) == end["widths"] == log["iterations"][-1]["widths"]
+    assert PruneConfig(target_parameters=None, target_latency=0.5).target_parameters is None
+    with pytest.raises(ValueError, match="needs a budget"):
+        PruneConfig(target_parameters=None, target_latency=None)
+    with pytest.raises(ValueError, match="target_latency must be in"):
+        PruneConfig(target_latency=1.5)
 
 
 # -- preprocessing ---------------------------------------------------------------------------------------------

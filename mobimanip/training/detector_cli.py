@@ -60,10 +60,15 @@ def add_arguments(parser: argparse.ArgumentParser, parents: list[argparse.Argume
     pr.add_argument("--weights", default=None, help="weights to prune (default the shipped ones)")
     pr.add_argument("--data", required=True, help="training dataset folder (fine-tuning and the choice of channels)")
     pr.add_argument("--out", required=True, help="run folder for the pruned weights and the pruning log")
-    pr.add_argument("--target-parameters", type=float, default=0.45,
-                    help="stop when the parameters are at most this share of the original (default 0.45)")
+    pr.add_argument("--target-parameters", type=_share_or_none, default=0.45,
+                    help="parameter budget, a share of the original's, or 'none' (default 0.45)")
+    pr.add_argument("--target-latency", type=_share_or_none, default=0.5,
+                    help="budget of the network layers' CPU latency (NetAdapt's look-up table), a share of the "
+                         "original's, or 'none' (default 0.5)")
     pr.add_argument("--step-share", type=float, default=0.2,
-                    help="share of the parameters each iteration removes (default 0.2)")
+                    help="share of the parameters an iteration on the parameters removes (default 0.2)")
+    pr.add_argument("--latency-step-share", type=float, default=0.1,
+                    help="share of the latency an iteration on the latency removes (default 0.1)")
     pr.add_argument("--short-steps", type=int, default=150, help="fine-tuning steps per proposal (default 150)")
     pr.add_argument("--final-minutes", type=float, default=12.0, help="fine-tuning of the result, minutes (default 12)")
     pr.add_argument("--seed", type=int, default=0, help="seed of the fine-tuning batches")
@@ -132,10 +137,21 @@ def _eval(args: argparse.Namespace) -> int:
     return 0
 
 
+def _share_or_none(text: str) -> float | None:
+    """A budget argument: a share in (0, 1) (checked by PruneConfig) or ``none``."""
+    if text.strip().lower() == "none":
+        return None
+    try:
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a share in (0, 1) or 'none', got {text!r}") from None
+
+
 def _prune(args: argparse.Namespace) -> int:
     from mobimanip.training.detector_prune import PruneConfig, prune_detector
 
-    config = PruneConfig(target_parameters=args.target_parameters, step_share=args.step_share,
+    config = PruneConfig(target_parameters=args.target_parameters, target_latency=args.target_latency,
+                         step_share=args.step_share, latency_step_share=args.latency_step_share,
                          short_steps=args.short_steps, final_minutes=args.final_minutes, seed=args.seed)
     print(prune_detector(args.weights, args.data, args.out, config, progress=not args.quiet))
     return 0

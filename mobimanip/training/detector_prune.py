@@ -5,12 +5,16 @@ proposal per layer (that layer alone loses as many channels as it takes to free 
 resource, choosing the channels of smallest magnitude), fine-tunes each proposal briefly, keeps the one whose
 accuracy on held-out data is highest, and stops when the budget is met; a longer fine-tuning ends it.
 
-Here the resource is the parameter count (the issue's target: at least half removed), each backbone block is a
-layer, a channel's magnitude is the L1 norm of its filter times its batch-norm scale, the short fine-tuning is
-``short_steps`` Adam steps, and the accuracy is mAP@0.5 (pycocotools) on the training set's validation split.
-The CPU latency of each kept network is measured and logged too. The run folder gets ``detector.pt`` (the
-pruned, fine-tuned weights), ``prune.json`` (every iteration's proposals and choice) and ``finetune/`` (the final
-fine-tuning run).
+Here there are two resources, each with its budget as a share of the original network's: the CPU latency of
+the network's layers at one thread, estimated from NetAdapt's layer-wise look-up table
+(:class:`~mobimanip.training.detector_latency.LatencyTable`), and the parameter count (memory, which the paper
+prunes for). Each iteration frees the step share of the resource that is furthest above its budget (relative to
+the budget). Each backbone block is a layer, a channel's magnitude is the L1 norm of its filter times its
+batch-norm scale, the short fine-tuning is ``short_steps`` Adam steps, and the accuracy is mAP@0.5
+(pycocotools) on the training set's validation split. The whole detector's measured CPU latency (with decoding
+and non-maximum suppression) is logged beside the table's estimate. The run folder gets ``detector.pt`` (the
+pruned, fine-tuned weights), ``prune.json`` (every iteration's proposals and choice, and the look-up table) and
+``finetune/`` (the final fine-tuning run).
 """
 
 from __future__ import annotations
@@ -18,6 +22,7 @@ from __future__ import annotations
 import json
 import statistics
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -26,7 +31,8 @@ import numpy as np
 import torch
 
 from mobimanip.classical.detection.detector import Detector, load_detector
-from mobimanip.classical.detection.model import SSD, parameter_count
+from mobimanip.classical.detection.model import SSD, DetectorSpec, parameter_count
+from mobimanip.training.detector_latency import LatencyTable
 from mobimanip.training.detector_train import (
     DetectorTrainConfig,
     FrameSet,
@@ -43,8 +49,11 @@ class PruneConfig:
     """How far and how to prune.
 
     Attributes:
-        target_parameters: stop when the parameters are at most this share of the original.
-        step_share: share of the original parameters each iteration removes.
+        target_parameters: the parameter budget, a share of the original's (None: no budget).
+        target_latency: the latency budget, a share of the original network's layers' latency as the look-up
+            table estimates it (None: no budget).
+        step_share: share of the original parameters an iteration on the parameters removes.
+        latency_step_share: share of the original latency an iteration on the latency removes.
         short_steps: fine-tuning steps of each proposal.
         learning_rate: Adam's learning rate of the short fine-tuning.
         final_minutes: minutes of the final fine-tuning (cosine from ``learning_rate``).
@@ -52,8 +61,10 @@ class PruneConfig:
         seed: seed of the fine-tuning batches.
     """
 
-    target_parameters: float = 0.45
+    target_parameters: float | None = 0.45
+    target_latency: float | None = 0.5
     step_share: float = 0.2
+    latency_step_share: float = 0.1
     short_steps: int = 150
     learning_rate: float = 1e-3
     final_minutes: float = 12.0
@@ -61,10 +72,12 @@ class PruneConfig:
     seed: int = 0
 
     def __post_init__(self) -> None:
-        if not 0.0 < self.target_parameters < 1.0:
-            raise ValueError(f"target_parameters must be in (0, 1), got {self.target_parameters!r}")
-        if not 0.0 < self.step_share < 1.0:
-            raise ValueError(f"step_share must be in (0, 1), got {self.step_share!r}")
+        if self.target_parameters is None and self.target_latency is None:
+            raise ValueError("PruneConfig needs a budget: target_parameters, target_latency or both")
+        for name in ("target_parameters", "target_latency", "step_share", "latency_step_share"):
+            value = getattr(self, name)
+            if value is not None and not 0.0 < value < 1.0:
+                raise ValueError(f"{name} must be in (0, 1), got {value!r}")
         if self.short_steps < 1 or self.min_channels < 1:
             raise ValueError(f"short_steps and min_channels must be >= 1, got {self.short_steps}, "
                              f"{self.min_channels}")
@@ -100,13 +113,20 @@ def prune_block(model: SSD, block: int, keep: torch.Tensor) -> SSD:
     return pruned
 
 
-def width_for_reduction(model: SSD, block: int, parameters_to_remove: int, min_channels: int) -> int | None:
-    """The largest width of ``block`` that removes at least ``parameters_to_remove`` parameters, or ``None``."""
-    spec, total = model.spec, parameter_count(model)
+def spec_parameters(spec: DetectorSpec) -> float:
+    """The parameter count of ``spec``'s network."""
+    return float(parameter_count(SSD(spec)))
+
+
+def width_for_reduction(spec: DetectorSpec, block: int, amount: float, resource: Callable[[DetectorSpec], float],
+                        min_channels: int) -> int | None:
+    """The largest width of ``block`` whose network uses at least ``amount`` less of ``resource`` (a function
+    of the architecture: :func:`spec_parameters`, :meth:`LatencyTable.estimate_ms`) than ``spec``'s, or None."""
+    total = resource(spec)
     for width in range(spec.widths[block] - 1, min_channels - 1, -1):
         widths = list(spec.widths)
         widths[block] = width
-        if total - parameter_count(SSD(spec.with_widths(tuple(widths)))) >= parameters_to_remove:
+        if total - resource(spec.with_widths(tuple(widths))) >= amount:
             return width
     return None
 
@@ -136,6 +156,15 @@ def _val_map50(model: SSD, frames: FrameSet, val_idx: np.ndarray, preprocessing:
     return coco_map(frames.coco, results, image_ids=[frames.ids[i] for i in val_idx])[0]
 
 
+def _resources(model: SSD, resources: dict[str, Callable[[DetectorSpec], float]]) -> dict[str, float]:
+    return {name: resource(model.spec) for name, resource in resources.items()}
+
+
+def _table_rows(table: LatencyTable) -> list[dict[str, Any]]:
+    """The look-up table as JSON rows: the layer's key fields, its input size and its milliseconds."""
+    return [{"layer": list(key[:-2]), "input": list(key[-2:]), "ms": round(ms, 4)} for key, ms in table.entries.items()]
+
+
 def prune_detector(weights: str | Path | None, data: str | Path, out: str | Path, config: PruneConfig | None = None,
                    progress: bool = True) -> str:
     """Prune ``weights`` (default: the shipped ones) with fine-tuning on the dataset ``data`` into ``out``;
@@ -154,22 +183,33 @@ def prune_detector(weights: str | Path | None, data: str | Path, out: str | Path
     train_idx, val_idx = np.arange(len(frames) - n_val), np.arange(len(frames) - n_val, len(frames))
     rng = np.random.default_rng(config.seed)
     torch.manual_seed(config.seed)
+    torch.set_num_threads(1)  # as the training does: the proposals' fine-tuning shares the machine
     model = original.model
-    start = {"parameters": parameter_count(model), "latency_ms": cpu_latency_ms(model),
+    table = LatencyTable()
+    resources: dict[str, Callable[[DetectorSpec], float]] = {"parameters": spec_parameters,
+                                                             "latency_ms": table.estimate_ms}
+    budgets = {name: share for name, share in (("parameters", config.target_parameters),
+                                               ("latency_ms", config.target_latency)) if share is not None}
+    steps = {"parameters": config.step_share, "latency_ms": config.latency_step_share}
+    start = {**_resources(model, resources), "measured_latency_ms": cpu_latency_ms(model),
              "val_map50": _val_map50(model, frames, val_idx, preprocessing), "widths": list(model.spec.widths)}
     log: dict[str, Any] = {"config": asdict(config), "weights": str(weights), "data": str(data), "start": start,
                            "iterations": []}
-    step_parameters = int(config.step_share * start["parameters"])
     iteration = 0
-    while parameter_count(model) > config.target_parameters * start["parameters"]:
+    while True:
+        used = _resources(model, resources)
+        excess = {name: used[name] / (share * start[name]) for name, share in budgets.items()}
+        resource = max(excess, key=excess.__getitem__)
+        if excess[resource] <= 1.0:
+            log["stopped"] = "every budget met"
+            break
         iteration += 1
+        amount = min(steps[resource] * start[resource], used[resource] - budgets[resource] * start[resource])
         proposals = []
-        remaining = parameter_count(model) - int(config.target_parameters * start["parameters"])
-        to_remove = min(step_parameters, remaining)
         blocks = range(len(model.spec.widths))
-        for block in progress_bar(blocks, desc=f"pruning iteration {iteration}", unit="proposal",
+        for block in progress_bar(blocks, desc=f"pruning iteration {iteration} ({resource})", unit="proposal",
                                   disable=not progress):
-            width = width_for_reduction(model, block, to_remove, config.min_channels)
+            width = width_for_reduction(model.spec, block, amount, resources[resource], config.min_channels)
             if width is None:
                 continue
             keep = channel_importance(model, block).argsort(descending=True)[:width]
@@ -179,17 +219,20 @@ def prune_detector(weights: str | Path | None, data: str | Path, out: str | Path
             for _ in range(config.short_steps):
                 gradient_step(candidate, optimiser, frames, train_idx, train_config.batch_size, rng,
                               train_config.augment, train_config.crop_prob)
-            proposals.append({"block": block, "width": width, "parameters": parameter_count(candidate),
+            proposals.append({"block": block, "width": width, **_resources(candidate, resources),
                               "val_map50": _val_map50(candidate, frames, val_idx, preprocessing),
                               "model": candidate})
         if not proposals:
-            break  # every block is at its minimum width
+            log["stopped"] = f"no block can free {amount:.4g} of {resource} above {config.min_channels} channels"
+            break
         best = max(proposals, key=lambda p: p["val_map50"])
         model = best["model"]
         log["iterations"].append({
-            "iteration": iteration, "chosen_block": best["block"], "widths": list(model.spec.widths),
-            "parameters": best["parameters"], "latency_ms": cpu_latency_ms(model), "val_map50": best["val_map50"],
+            "iteration": iteration, "resource": resource, "amount": amount, "chosen_block": best["block"],
+            "widths": list(model.spec.widths), **_resources(model, resources),
+            "measured_latency_ms": cpu_latency_ms(model), "val_map50": best["val_map50"],
             "proposals": [{k: v for k, v in p.items() if k != "model"} for p in proposals]})
+        log["latency_table_ms"] = _table_rows(table)
         (out / "prune.json").write_text(json.dumps(log, indent=2))
     final_config = DetectorTrainConfig(preprocess=train_config.preprocess, batch_size=train_config.batch_size,
                                        learning_rate=config.learning_rate, max_minutes=config.final_minutes,
@@ -197,15 +240,19 @@ def prune_detector(weights: str | Path | None, data: str | Path, out: str | Path
                                        crop_prob=train_config.crop_prob)
     tuned = load_detector(train_detector(data, out / "finetune", final_config, spec=model.spec, progress=progress,
                                          init=Detector(model, preprocessing)))
-    end = {"parameters": parameter_count(tuned.model), "latency_ms": cpu_latency_ms(tuned.model),
+    end = {**_resources(tuned.model, resources), "measured_latency_ms": cpu_latency_ms(tuned.model),
            "val_map50": _val_map50(tuned.model, frames, val_idx, preprocessing), "widths": list(tuned.spec.widths)}
     log["end"] = end
+    log["latency_table_ms"] = _table_rows(table)
     training = {**tuned.training, "pruned_from": original.training, "pruning": {k: v for k, v in log.items()
                                                                                if k != "iterations"}}
     tuned.save(out / "detector.pt", training)
     (out / "prune.json").write_text(json.dumps(log, indent=2))
-    rows = [("parameters", start["parameters"], end["parameters"]),
-            ("CPU latency, ms (1 thread)", f"{start['latency_ms']:.2f}", f"{end['latency_ms']:.2f}"),
+    rows = [("parameters", int(start["parameters"]), int(end["parameters"])),
+            ("network layers' latency, ms (1 thread, look-up table)", f"{start['latency_ms']:.2f}",
+             f"{end['latency_ms']:.2f}"),
+            ("detector latency, ms (1 thread, measured, with decoding and NMS)",
+             f"{start['measured_latency_ms']:.2f}", f"{end['measured_latency_ms']:.2f}"),
             ("validation mAP@0.5", f"{start['val_map50']:.3f}", f"{end['val_map50']:.3f}"),
             ("widths", start["widths"], end["widths"])]
     return "\n".join(["| | before | after |", "| --- | ---: | ---: |"]
