@@ -91,3 +91,21 @@ def test_atomic_write_replaces_the_file_and_leaves_no_temporary(tmp_path) -> Non
     with pytest.raises(TypeError):
         write_json_atomic({"a": object()}, path)  # fails while writing the temporary: the old file stays
     assert json.loads(path.read_text()) == {"a": 2} and [p.name for p in path.parent.iterdir()] == ["r.json"]
+
+
+def test_uncommitted_changes_sees_edits_to_tracked_files_only(tmp_path) -> None:
+    import subprocess
+
+    from mobimanip.training.results import uncommitted_changes
+
+    assert uncommitted_changes(tmp_path) is None  # not a checkout
+    git = ["git", "-C", str(tmp_path), "-c", "user.name=t", "-c", "user.email=t@t"]
+    subprocess.run([*git, "init", "-q"], check=True)
+    (tmp_path / "a.py").write_text("x = 1\n")
+    subprocess.run([*git, "add", "a.py"], check=True)
+    subprocess.run([*git, "commit", "-qm", "a"], check=True)
+    assert uncommitted_changes(tmp_path) is False
+    (tmp_path / "notes.txt").write_text("untracked\n")  # a run's output folder, say: not the code
+    assert uncommitted_changes(tmp_path) is False
+    (tmp_path / "a.py").write_text("x = 2\n")
+    assert uncommitted_changes(tmp_path) is True

@@ -26,7 +26,7 @@ import numpy as np
 
 import mobimanip
 from mobimanip.training.progress import progress_bar
-from mobimanip.training.results import git_commit
+from mobimanip.training.results import git_commit, uncommitted_changes
 
 #: First episode seed of the arm-pose runs (far from the test seeds 100-199 and the development seeds 0-99).
 DATA_EPISODE_SEED = 50000
@@ -136,7 +136,7 @@ def write_dataset(out: str | Path, images: int, seed: int = 0, size: tuple[int, 
     (out / "dataset.json").write_text(json.dumps({
         "images": images, "seed": seed, "size": list(size), "lights": list(lights), "pose_episodes": pose_episodes,
         "arm_poses": len(arm_poses), "classes": list(names), "version": mobimanip.__version__,
-        "commit": git_commit()}, indent=2))
+        "commit": git_commit(), "uncommitted_changes": uncommitted_changes()}, indent=2))
     return annotations_path
 
 

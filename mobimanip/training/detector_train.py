@@ -37,7 +37,7 @@ from mobimanip.classical.detection.model import SSD, DetectorSpec, parameter_cou
 from mobimanip.classical.detection.preprocess import PRESETS, Preprocessing
 from mobimanip.training.detector_data import boxes_per_image, load_coco
 from mobimanip.training.progress import progress_bar
-from mobimanip.training.results import git_commit
+from mobimanip.training.results import git_commit, uncommitted_changes
 
 
 @dataclass(frozen=True)
@@ -365,6 +365,7 @@ def train_detector(data: str | Path, out: str | Path, config: DetectorTrainConfi
     detector = Detector(model, preprocessing)
     training_doc = {"data": str(data), "config": asdict(config), "parameters": parameter_count(model),
                     "version": mobimanip.__version__, "commit": git_commit(),
+                    "uncommitted_changes": uncommitted_changes(),
                     "dataset": json.loads((Path(data) / "dataset.json").read_text())
                     if (Path(data) / "dataset.json").is_file() else {}}
 

@@ -64,6 +64,18 @@ def git_commit() -> str:
     return out.stdout.strip() or "unknown"
 
 
+def uncommitted_changes(root: str | Path | None = None) -> bool | None:
+    """Whether tracked files of the checkout at ``root`` (default: mobimanip's own) differ from its commit, as
+    for a run made with edits that :func:`git_commit` does not hold; None outside a checkout."""
+    root = Path(mobimanip.__file__).resolve().parent.parent if root is None else Path(root)
+    try:
+        out = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"],
+                             capture_output=True, text=True, timeout=5, check=True)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return bool(out.stdout.strip())
+
+
 def wilson_interval(successes: int, trials: int, confidence: float = CONFIDENCE) -> tuple[float, float]:
     """The Wilson score interval of a success rate (scipy's ``binomtest(...).proportion_ci``).
 
@@ -174,6 +186,7 @@ def results_document(env_id: str, env_kwargs: dict[str, Any], policy: str, polic
         "env_id": env_id, "env_kwargs": env_kwargs, "policy": policy, "policy_kwargs": policy_kwargs,
         "seeds": list(seeds), "episodes": list(episodes), "summary": summarize(episodes),
         "complete": bool(complete), "version": mobimanip.__version__, "commit": git_commit(),
+        "uncommitted_changes": uncommitted_changes(),
     }
     if model_sha256 is not None:
         document["model_sha256"] = model_sha256

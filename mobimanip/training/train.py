@@ -39,7 +39,7 @@ from mobimanip.envs.wrappers import ScaledObservation
 from mobimanip.policies.sb3 import observation_mode, wrapper_specs
 from mobimanip.protocol import DEV_SEEDS
 from mobimanip.training.progress import progress_bar
-from mobimanip.training.results import Interrupted, git_commit, write_json_atomic
+from mobimanip.training.results import Interrupted, git_commit, uncommitted_changes, write_json_atomic
 from mobimanip.training.run_dir import checkpoint_dir, read_state, save_checkpoint
 from mobimanip.yaml_files import read_yaml_mapping
 
@@ -539,7 +539,8 @@ def train(algo: str, env_id: str, config: str | Path | None, out: str | Path, va
         "seed": seed, "requested_timesteps": total, "max_minutes": minutes, "entry": copy.deepcopy(entry),
         "init_from": None if init_from is None else str(_model_zip(init_from)),
         "demos": None if demos is None else str(demos),
-        "version": mobimanip.__version__, "commit": git_commit(), "timesteps": 0, "wall_seconds": 0.0, "parts": 0,
+        "version": mobimanip.__version__, "commit": git_commit(), "uncommitted_changes": uncommitted_changes(),
+        "timesteps": 0, "wall_seconds": 0.0, "parts": 0,
     }
     return _learn(record, out, None, checkpoint_every, progress, log)
 
