@@ -66,6 +66,19 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_run(args: argparse.Namespace) -> int:
+    from mobimanip.training.evaluate import load_policy_kwargs
+    from mobimanip.training.run_robot import format_runs, run_policy
+
+    _torch_one_thread()
+    env_kwargs, _ = _env_kwargs(args)
+    records = run_policy(args.env, args.policy, args.backend, args.episodes, args.seed, env_kwargs,
+                         load_policy_kwargs(args.policy_kwargs, args.env), max_steps=args.max_steps,
+                         progress=not args.quiet, log=print)
+    print(format_runs(records))
+    return 0
+
+
 def _cmd_train(args: argparse.Namespace) -> int:
     from mobimanip.training.train import resume_training, train
 
@@ -370,6 +383,19 @@ def build_parser() -> argparse.ArgumentParser:
                     help="YAML keyed by env id: a path, or a packaged config by name (e.g. amcl)")
     ev.add_argument("--quiet", action="store_true", help="no progress bar")
     ev.set_defaults(func=_cmd_eval)
+
+    run = command("run", "drive a stage with a policy through a backend (the simulator; the same policy object a "
+                         "robot backend would drive)")
+    run.add_argument("--env", required=True, help="registered env id (the stage whose observations and actions)")
+    run.add_argument("--policy", required=True, help="registered policy name or path to an SB3 .zip")
+    run.add_argument("--backend", default="sim", help="sim (default)")
+    run.add_argument("--episodes", type=int, default=1, help="episodes, seeded --seed, --seed + 1, ...")
+    run.add_argument("--seed", type=int, default=0, help="seed of the first episode")
+    run.add_argument("--max-steps", type=int, default=None, help="end an episode after this many commands")
+    _add_env_kwargs_options(run)
+    run.add_argument("--policy-kwargs", default=None, help="YAML keyed by env id: a path, or a packaged config")
+    run.add_argument("--quiet", action="store_true", help="no progress bar")
+    run.set_defaults(func=_cmd_run)
 
     tr = command("train", "train an SB3 agent from a packaged or given config; model, log and curve into --out; "
                           "--resume DIR continues a stopped run")
