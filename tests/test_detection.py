@@ -231,6 +231,9 @@ def test_pruning_meets_both_budgets_and_logs_each_iteration(tmp_path) -> None:
     assert log["latency_table_ms"] and all(row["ms"] > 0 for row in log["latency_table_ms"])
     pruned = load_detector(tmp_path / "pruned" / "detector.pt")
     assert list(pruned.spec.widths) == end["widths"] == log["iterations"][-1]["widths"]
+    for it in log["iterations"]:  # the family of networks, one per budget step
+        kept = load_detector(tmp_path / "pruned" / "iterations" / f"iteration{it['iteration']}.pt")
+        assert list(kept.spec.widths) == it["widths"]
     assert PruneConfig(target_parameters=None, target_latency=0.5).target_parameters is None
     with pytest.raises(ValueError, match="needs a budget"):
         PruneConfig(target_parameters=None, target_latency=None)

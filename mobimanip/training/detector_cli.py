@@ -62,9 +62,9 @@ def add_arguments(parser: argparse.ArgumentParser, parents: list[argparse.Argume
     pr.add_argument("--out", required=True, help="run folder for the pruned weights and the pruning log")
     pr.add_argument("--target-parameters", type=_share_or_none, default=0.45,
                     help="parameter budget, a share of the original's, or 'none' (default 0.45)")
-    pr.add_argument("--target-latency", type=_share_or_none, default=0.5,
+    pr.add_argument("--target-latency", type=_share_or_none, default=0.75,
                     help="budget of the network layers' CPU latency (NetAdapt's look-up table), a share of the "
-                         "original's, or 'none' (default 0.5)")
+                         "original's, or 'none' (default 0.75)")
     pr.add_argument("--step-share", type=float, default=0.2,
                     help="share of the parameters an iteration on the parameters removes (default 0.2)")
     pr.add_argument("--latency-step-share", type=float, default=0.1,

@@ -3,14 +3,15 @@
 NetAdapt does not time every candidate network: it times each layer once per shape it is asked about and
 estimates a network's latency as the sum of its layers' entries, which is fast and, on a CPU running one layer at
 a time, close to the measured total. Here a layer is a backbone block (3x3 convolution, batch norm, ReLU) or the
-pair of detection heads on a tapped feature map; an entry is the median CPU time of that layer alone at one
-thread, in milliseconds, on an input of the size the layer sees. The decoding and non-maximum suppression after
+pair of detection heads on a tapped feature map; an entry is the CPU time of that layer alone at one thread, in
+milliseconds, on an input of the size the layer sees: the fastest of ``repeats`` runs, which a second job on the
+machine disturbs least (entries are measured at different times, and a median taken under changing load once
+made a 30-channel layer look 0.3 ms slower than its 27-channel cut). The decoding and non-maximum suppression after
 the network do not depend on the widths and are not in the table.
 """
 
 from __future__ import annotations
 
-import statistics
 import time
 from collections.abc import Iterator
 
@@ -50,11 +51,11 @@ class LatencyTable:
     """Per-layer CPU latency (ms, one thread), measured on first use and kept.
 
     Args:
-        repeats: timed runs per entry (the median is kept), after ``warmup`` untimed ones.
+        repeats: timed runs per entry (the fastest is kept), after ``warmup`` untimed ones.
         warmup: untimed runs per entry.
     """
 
-    def __init__(self, repeats: int = 25, warmup: int = 5) -> None:
+    def __init__(self, repeats: int = 30, warmup: int = 5) -> None:
         if repeats < 1 or warmup < 0:
             raise ValueError(f"LatencyTable needs repeats >= 1 and warmup >= 0, got {repeats}, {warmup}")
         self.repeats, self.warmup = repeats, warmup
@@ -88,7 +89,7 @@ class LatencyTable:
                         times.append(1000.0 * (time.perf_counter() - started))
         finally:
             torch.set_num_threads(threads)
-        return statistics.median(times)
+        return min(times)
 
 
 __all__ = ["LatencyTable", "layer_shapes"]

@@ -13,8 +13,9 @@ the budget). Each backbone block is a layer, a channel's magnitude is the L1 nor
 batch-norm scale, the short fine-tuning is ``short_steps`` Adam steps, and the accuracy is mAP@0.5
 (pycocotools) on the training set's validation split. The whole detector's measured CPU latency (with decoding
 and non-maximum suppression) is logged beside the table's estimate. The run folder gets ``detector.pt`` (the
-pruned, fine-tuned weights), ``prune.json`` (every iteration's proposals and choice, and the look-up table) and
-``finetune/`` (the final fine-tuning run).
+pruned, fine-tuned weights), ``prune.json`` (every iteration's proposals and choice, and the look-up table),
+``iterations/iteration<k>.pt`` (the network each iteration kept, before the final fine-tuning: NetAdapt's family
+of networks at decreasing budgets) and ``finetune/`` (the final fine-tuning run).
 """
 
 from __future__ import annotations
@@ -62,7 +63,7 @@ class PruneConfig:
     """
 
     target_parameters: float | None = 0.45
-    target_latency: float | None = 0.5
+    target_latency: float | None = 0.75
     step_share: float = 0.2
     latency_step_share: float = 0.1
     short_steps: int = 150
@@ -171,7 +172,7 @@ def prune_detector(weights: str | Path | None, data: str | Path, out: str | Path
     returns a summary table (before and after: parameters, latency, validation mAP@0.5)."""
     config = config or PruneConfig()
     out = Path(out)
-    if any((out / name).exists() for name in ("detector.pt", "prune.json", "finetune")):
+    if any((out / name).exists() for name in ("detector.pt", "prune.json", "finetune", "iterations")):
         raise FileExistsError(f"{out} holds a pruning run: choose another --out")  # before, not after, the work
     out.mkdir(parents=True, exist_ok=True)
     original = load_detector(weights)
@@ -233,6 +234,8 @@ def prune_detector(weights: str | Path | None, data: str | Path, out: str | Path
             "measured_latency_ms": cpu_latency_ms(model), "val_map50": best["val_map50"],
             "proposals": [{k: v for k, v in p.items() if k != "model"} for p in proposals]})
         log["latency_table_ms"] = _table_rows(table)
+        Detector(model, preprocessing).save(out / "iterations" / f"iteration{iteration}.pt",
+                                            {**original.training, "pruning_iteration": iteration})
         (out / "prune.json").write_text(json.dumps(log, indent=2))
     final_config = DetectorTrainConfig(preprocess=train_config.preprocess, batch_size=train_config.batch_size,
                                        learning_rate=config.learning_rate, max_minutes=config.final_minutes,
