@@ -67,14 +67,15 @@ def _cmd_eval(args: argparse.Namespace) -> int:
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
-    from mobimanip.training.evaluate import load_policy_kwargs
+    from mobimanip.training.evaluate import load_policy_kwargs, parse_env_kwarg
     from mobimanip.training.run_robot import format_runs, run_policy
 
     _torch_one_thread()
     env_kwargs, _ = _env_kwargs(args)
+    options = dict(parse_env_kwarg(text) for text in args.reset_option or ())
     records = run_policy(args.env, args.policy, args.backend, args.episodes, args.seed, env_kwargs,
                          load_policy_kwargs(args.policy_kwargs, args.env), max_steps=args.max_steps,
-                         progress=not args.quiet, log=print)
+                         profile=args.profile, reset_options=options, progress=not args.quiet, log=print)
     print(format_runs(records))
     return 0
 
@@ -388,7 +389,13 @@ def build_parser() -> argparse.ArgumentParser:
                          "robot backend would drive)")
     run.add_argument("--env", required=True, help="registered env id (the stage whose observations and actions)")
     run.add_argument("--policy", required=True, help="registered policy name or path to an SB3 .zip")
-    run.add_argument("--backend", default="sim", help="sim (default)")
+    run.add_argument("--backend", default="sim",
+                     help="sim (default), ros (a robot behind rosbridge: --profile), or loopback (the simulator behind "
+                          "a rosbridge server on 127.0.0.1, over the ros backend's link)")
+    run.add_argument("--profile", default=None, help="robot profile YAML for --backend ros (or 'example')")
+    run.add_argument("--reset-option", action="append", default=None, metavar="KEY=VALUE",
+                     help="the operator's task input on a robot, read as YAML, e.g. --reset-option "
+                          "target=[7.5,3.0,1.57] (repeatable)")
     run.add_argument("--episodes", type=int, default=1, help="episodes, seeded --seed, --seed + 1, ...")
     run.add_argument("--seed", type=int, default=0, help="seed of the first episode")
     run.add_argument("--max-steps", type=int, default=None, help="end an episode after this many commands")

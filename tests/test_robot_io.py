@@ -91,8 +91,8 @@ def test_the_backend_limits_come_from_the_stage() -> None:
         robot = env.backend.env.unwrapped.robot
         assert env.limits.max_abs == (robot.max_linear_speed, robot.max_angular_speed)
         assert env.limits.max_rate == (robot.max_linear_accel, robot.max_angular_accel)
-        with pytest.raises(ValueError, match="backend 'ros' is not available"):
-            make_backend_env(LOCALIZATION, "ros")
+        with pytest.raises(ValueError, match="backend 'serial' is not available"):
+            make_backend_env(LOCALIZATION, "serial")
     finally:
         env.close()
 

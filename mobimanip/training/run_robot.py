@@ -1,38 +1,55 @@
-"""``mobimanip run``: a policy driving a stage through a backend (``--backend sim`` today), episode by episode.
+"""``mobimanip run``: a policy driving a stage through a backend, episode by episode.
 
-The same policy object and the same :class:`~mobimanip.robot_io.env.BackendEnv` serve the simulator and, with the
-other backends, the robot: the policy is built from the backend's prior knowledge and sees only observations.
-Ctrl-C stops the robot before the command returns.
+Backends: ``sim`` (the stage env), ``ros`` (a robot behind rosbridge, ``--profile``; the operator's task inputs as
+``--reset-option``) and ``loopback`` (the simulator behind a rosbridge-protocol server on 127.0.0.1, driven over
+the same link and code as ``ros``: a check of the whole path without a robot, each episode on its seed). The same
+policy object and the same :class:`~mobimanip.robot_io.env.BackendEnv` serve all three: the policy is built from
+the backend's prior knowledge and sees only observations. Ctrl-C stops the robot before the command returns.
 """
 
 from __future__ import annotations
 
 import signal
+import tempfile
 import time
+import warnings
 from collections.abc import Callable, Iterator, Mapping
 from contextlib import contextmanager
+from pathlib import Path
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
 
 from mobimanip import policies
 from mobimanip.robot_io import BackendEnv, SimBackend
+from mobimanip.robot_io.profile import RobotProfile, load_profile
 from mobimanip.training.evaluate import resolve_env_kwargs
 from mobimanip.training.progress import progress_bar
 
 #: The backends ``mobimanip run`` can drive.
-BACKENDS = ("sim",)
+BACKENDS = ("sim", "ros", "loopback")
 
 
-def make_backend_env(env_id: str, backend: str = "sim", env_kwargs: Mapping[str, Any] | None = None) -> BackendEnv:
-    """A :class:`BackendEnv` for ``env_id`` on ``backend``.
+def make_backend_env(env_id: str, backend: str = "sim", env_kwargs: Mapping[str, Any] | None = None,
+                     profile: str | Path | RobotProfile | None = None) -> BackendEnv:
+    """A :class:`BackendEnv` for ``env_id`` on ``backend`` (``sim`` or ``ros``; ``ros`` needs ``profile``).
 
     Raises:
-        ValueError: for a backend that is not one of :data:`BACKENDS`.
+        ValueError: for a backend that is not one of :data:`BACKENDS`, or ``ros`` without a profile.
     """
     if backend not in BACKENDS:
         raise ValueError(f"backend {backend!r} is not available; expected one of {', '.join(BACKENDS)}")
-    return BackendEnv(SimBackend.make(env_id, **dict(env_kwargs or {})))
+    if backend == "sim":
+        return BackendEnv(SimBackend.make(env_id, **dict(env_kwargs or {})))
+    if backend == "loopback":
+        raise ValueError("the loopback backend runs whole episodes: use run_policy(..., backend='loopback')")
+    if profile is None:
+        raise ValueError("--backend ros needs --profile FILE (an example: mobimanip/configs/robot/example_robot.yml)")
+    from mobimanip.robot_io.rosbridge import RosBridgeBackend
+
+    profile = profile if isinstance(profile, RobotProfile) else load_profile(profile)
+    return BackendEnv(RosBridgeBackend(env_id, profile, env_kwargs))
 
 
 @contextmanager
@@ -57,36 +74,86 @@ def _stop_on_sigint(env: BackendEnv) -> Iterator[None]:
 
 def run_policy(env_id: str, policy_name: str, backend: str = "sim", episodes: int = 1, seed: int = 0,
                env_kwargs: Mapping[str, Any] | None = None, policy_kwargs: Mapping[str, Any] | None = None,
-               max_steps: int | None = None, progress: bool = True,
+               max_steps: int | None = None, profile: str | Path | RobotProfile | None = None,
+               reset_options: Mapping[str, Any] | None = None, progress: bool = True,
                log: Callable[[str], None] | None = None) -> list[dict[str, Any]]:
     """Run ``policy_name`` on ``env_id`` through ``backend`` for ``episodes`` episodes (seeds ``seed, seed + 1,
     ...`` where the backend can be seeded); returns one record per episode (``seed``, ``steps``, ``seconds`` of
-    control time, ``wall_seconds``, and ``is_success`` where the backend knows it).
+    control time, ``wall_seconds``, and ``is_success`` where the backend knows it: on ``loopback`` the simulator
+    behind the server judges it).
 
-    ``max_steps`` ends an episode the backend would not end (a robot: default the stage's time limit).
+    ``max_steps`` ends an episode the backend would not end (a robot: default the stage's time limit);
+    ``reset_options`` are the operator's task inputs on a robot (``initial_pose``, ``target``, ``goal``, ...).
     """
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
+    if backend not in BACKENDS:
+        raise ValueError(f"backend {backend!r} is not available; expected one of {', '.join(BACKENDS)}")
     kwargs, note = resolve_env_kwargs(env_id, policy_name, env_kwargs)
     if note and log:
         log(note)
-    env = make_backend_env(env_id, backend, kwargs)
+    bar = progress_bar(range(episodes), desc=f"run {policy_name} on {env_id} ({backend})", unit="ep",
+                       disable=not progress)
+    if backend == "loopback":
+        return [_loopback_episode(env_id, policy_name, kwargs, policy_kwargs, seed + k, max_steps) for k in bar]
+    env = make_backend_env(env_id, backend, kwargs, profile)
     records = []
     try:
         policy = policies.make(policy_name, env, **dict(policy_kwargs or {}))
-        limit = max_steps or (env.spec.max_episode_steps if env.spec is not None else None) or 10_000
         with _stop_on_sigint(env):
-            for k in progress_bar(range(episodes), desc=f"run {policy_name} on {env_id} ({backend})", unit="ep",
-                                  disable=not progress):
-                records.append(_episode(env, policy, seed + k, limit))
+            for k in bar:
+                records.append(_episode(env, policy, seed + k, _limit(env, max_steps), reset_options))
     finally:
         env.close()
     return records
 
 
-def _episode(env: BackendEnv, policy: Any, seed: int, limit: int) -> dict[str, Any]:
+def _limit(env: gym.Env, max_steps: int | None) -> int:
+    return max_steps or (env.spec.max_episode_steps if env.spec is not None else None) or 10_000
+
+
+def _loopback_episode(env_id: str, policy_name: str, env_kwargs: Mapping[str, Any],
+                      policy_kwargs: Mapping[str, Any] | None, seed: int, max_steps: int | None) -> dict[str, Any]:
+    """One episode over a fresh rosbridge link to the simulator standing in as the robot (reset on ``seed``)."""
+    from mobimanip.lidar_info import write_lidar_info
+    from mobimanip.robot_io.loopback import SimRobotServer
+    from mobimanip.robot_io.rosbridge import TASK_KEYS, RosBridgeBackend
+
+    robot = gym.make(env_id, **dict(env_kwargs))
+    server = SimRobotServer(robot, RobotProfile(host="127.0.0.1"))
+    with tempfile.TemporaryDirectory(prefix="mobimanip_loopback_") as folder:
+        try:
+            first = server.reset(seed=seed)
+            files = robot.unwrapped.prior_knowledge()
+            write_lidar_info(robot.unwrapped.lidar_info(), Path(folder) / "lidar.yaml")
+            prior = {"map_yaml": files["map_yaml"], "landmarks": files["landmarks"],
+                     "lidar": Path(folder) / "lidar.yaml"}
+            with warnings.catch_warnings():  # a link on 127.0.0.1 to our own server: nobody else can command it
+                warnings.filterwarnings("ignore", message=".*neither wss:// nor rosbridge authentication")
+                env = BackendEnv(RosBridgeBackend(env_id, RobotProfile(host="127.0.0.1", port=server.port,
+                                                                       prior=prior), env_kwargs))
+            try:
+                policy = policies.make(policy_name, env, **dict(policy_kwargs or {}))
+                options = {key: first[key] for key in TASK_KEYS if key in first}
+                def judged() -> bool:  # the simulator behind the server ends the episode, as the env would
+                    outcome = server.last_outcome
+                    return outcome is not None and (outcome[1] or outcome[2])
+
+                with _stop_on_sigint(env):
+                    record = _episode(env, policy, seed, _limit(robot, max_steps), options, judged)
+            finally:
+                env.close()
+            if server.last_outcome is not None:
+                record["is_success"] = bool(server.last_outcome[3].get("is_success", False))
+            return record
+        finally:
+            server.close()
+
+
+def _episode(env: BackendEnv, policy: Any, seed: int, limit: int, options: Mapping[str, Any] | None = None,
+             judged: Callable[[], bool] | None = None) -> dict[str, Any]:
     started = time.perf_counter()
-    observation, info = env.reset(seed=seed)
+    observation, info = env.reset(seed=seed, options=dict(options) if options else None)
     state, start, steps = None, True, 0
     terminated = truncated = False
     while not (terminated or truncated) and steps < limit:
@@ -94,6 +161,7 @@ def _episode(env: BackendEnv, policy: Any, seed: int, limit: int) -> dict[str, A
         start = False
         observation, _, terminated, truncated, info = env.step(action)
         steps += 1
+        terminated = terminated or (judged is not None and judged())
     env.stop()
     record = {"seed": seed, "steps": steps, "seconds": round(steps * env.control_dt, 3),
               "wall_seconds": round(time.perf_counter() - started, 3)}
