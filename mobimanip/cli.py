@@ -204,6 +204,18 @@ def _cmd_bench(args: argparse.Namespace) -> int:
             Path(args.out).write_text(json.dumps({"peers": report}, indent=2) + "\n")
             print(f"wrote {args.out}")
         return 0
+    if args.watchdog:
+        import json
+        from pathlib import Path
+
+        from mobimanip.training.bench_watchdog import bench_watchdog, format_watchdog
+
+        report = bench_watchdog(progress=not args.quiet)
+        print(format_watchdog(report))
+        if args.out:
+            Path(args.out).write_text(json.dumps({"watchdog": report}, indent=2) + "\n")
+            print(f"wrote {args.out}")
+        return 0
     if args.training:
         import json
         from pathlib import Path
@@ -518,6 +530,8 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--peers", action="store_true",
                        help="TrackGrasp-v0 beside panda-gym's PandaPickAndPlace-v3 in simulated seconds per second "
                             "(needs panda-gym: pip install \"mobimanip[peers]\")")
+    bench.add_argument("--watchdog", action="store_true",
+                       help="how soon the watchdog's stop reaches the wire when the robot stalls (loopback link)")
     bench.add_argument("--quiet", action="store_true", help="no progress bar")
     bench.set_defaults(func=_cmd_bench)
 

@@ -243,3 +243,14 @@ def test_mobimanip_run_over_the_loopback_link_gives_the_simulators_outcome() -> 
     assert [(r["steps"], r["is_success"]) for r in over_link] == [(r["steps"], r["is_success"]) for r in direct]
     with pytest.raises(ValueError, match="needs --profile"):
         run_policy(ENV_ID, "reflector-amcl", "ros", progress=False)
+
+
+def test_the_watchdog_bench_measures_each_stall_from_the_last_scan() -> None:
+    from mobimanip.training.bench_watchdog import bench_watchdog, format_watchdog
+
+    report = bench_watchdog(trials=2, progress=False)
+    assert len(report["to_wire_ms"]) == len(report["sent_ms"]) == 2
+    # Never before the timeout, and the wire after the send; the 250 ms bound is the bench's to show.
+    assert all(w >= s >= 0.9 * report["timeout_ms"] for w, s in zip(report["to_wire_ms"], report["sent_ms"],
+                                                                     strict=True))
+    assert "stop on the robot's wire" in format_watchdog(report)

@@ -45,6 +45,8 @@ class SimRobotServer:
         #: ``(time.monotonic(), op, topic, message)`` of every message received.
         self.received: list[tuple[float, str, str, Any]] = []
         self.stalled = False
+        #: ``time.monotonic()`` of the latest message published.
+        self.last_publish = time.monotonic()
         self.last_outcome: tuple[float, bool, bool, dict[str, Any]] | None = None
         self._clients: list[Any] = []
         self._subscribers: dict[str, list[Any]] = {}
@@ -113,6 +115,7 @@ class SimRobotServer:
         self._latched[topic] = message
         for client in list(self._subscribers.get(topic, [])):
             self._send(client, topic, message)
+        self.last_publish = time.monotonic()
 
     # -- the robot ------------------------------------------------------------------------------------------------
     def _step(self, command: np.ndarray) -> None:

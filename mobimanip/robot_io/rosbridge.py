@@ -269,9 +269,10 @@ class RosBridgeBackend(Backend):
             if not self._moving:
                 return
             try:
+                started = time.monotonic()
                 self._cmd.publish(_message(msgs.twist(0.0, 0.0)))
                 self._moving = False
-                self.stops_sent.append(time.monotonic())
+                self.stops_sent.append(started)
             except Exception:  # the link is gone: the robot's own command timeout stops it
                 pass
 
