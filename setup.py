@@ -37,6 +37,7 @@ setup(
         "pycocotools>=2.0.7",  # mobimanip detector eval's mAP
         "matplotlib>=3.7",
         "roslibpy>=2.1",  # robot_io's rosbridge backend (its asyncio transport is from 2.1)
+        "rosbags>=0.10",  # robot_io's bags: ROS 1 and ROS 2, without ROS
         "scipy>=1.15",  # the results' Wilson and bootstrap intervals (stats.bootstrap's rng= is from 1.15)
         "pandas>=1.5,<3",  # SB3's load_results reads monitor.csv with it; arch 7 does not import beside pandas 3
     ],

@@ -75,7 +75,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
     options = dict(parse_env_kwarg(text) for text in args.reset_option or ())
     records = run_policy(args.env, args.policy, args.backend, args.episodes, args.seed, env_kwargs,
                          load_policy_kwargs(args.policy_kwargs, args.env), max_steps=args.max_steps,
-                         profile=args.profile, reset_options=options, progress=not args.quiet, log=print)
+                         profile=args.profile, reset_options=options, bag=args.bag, progress=not args.quiet,
+                         log=print)
     print(format_runs(records))
     return 0
 
@@ -108,6 +109,17 @@ def _cmd_record(args: argparse.Namespace) -> int:
 
     _torch_one_thread()
     env_kwargs, _ = _env_kwargs(args)
+    if args.format in ("ros1", "ros2"):
+        from mobimanip.robot_io.rosbag import bag_path, record_bag
+        from mobimanip.training.progress import progress_bar
+
+        for seed in progress_bar(range(args.seed, args.seed + args.episodes), desc="recording bags", unit="ep",
+                                 disable=args.quiet):
+            doc = record_bag(args.env, args.policy, seed, args.out, args.format, env_kwargs,
+                             load_policy_kwargs(args.policy_kwargs, args.env))
+            print(f"{bag_path(args.out, args.env, args.policy, seed, args.format)}: {doc['steps']} steps, "
+                  f"success {doc['is_success']}")
+        return 0
     path = record(args.env, args.policy, args.episodes, args.seed, args.out, env_kwargs, args.dataset_id,
                   progress=not args.quiet, overwrite=args.overwrite,
                   policy_kwargs=load_policy_kwargs(args.policy_kwargs, args.env))
@@ -402,9 +414,10 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--env", required=True, help="registered env id (the stage whose observations and actions)")
     run.add_argument("--policy", required=True, help="registered policy name or path to an SB3 .zip")
     run.add_argument("--backend", default="sim",
-                     help="sim (default), ros (a robot behind rosbridge: --profile), or loopback (the simulator behind "
-                          "a rosbridge server on 127.0.0.1, over the ros backend's link)")
+                     help="sim (default), ros (a robot behind rosbridge: --profile), loopback (the simulator behind "
+                          "a rosbridge server on 127.0.0.1, over the ros backend's link), or rosbag (replay --bag)")
     run.add_argument("--profile", default=None, help="robot profile YAML for --backend ros (or 'example')")
+    run.add_argument("--bag", default=None, help="the bag for --backend rosbag (from mobimanip record --format ros1)")
     run.add_argument("--reset-option", action="append", default=None, metavar="KEY=VALUE",
                      help="the operator's task input on a robot, read as YAML, e.g. --reset-option "
                           "target=[7.5,3.0,1.57] (repeatable)")
@@ -447,7 +460,10 @@ def build_parser() -> argparse.ArgumentParser:
     rec.add_argument("--policy", required=True, help="registered policy name")
     rec.add_argument("--episodes", type=int, default=100, help="episodes, seeded --seed, --seed + 1, ...")
     rec.add_argument("--seed", type=int, default=0, help="seed of the first episode (development seeds: 0-99)")
-    rec.add_argument("--out", required=True, help="datasets folder (Minari's MINARI_DATASETS_PATH)")
+    rec.add_argument("--out", required=True,
+                     help="datasets folder (Minari's MINARI_DATASETS_PATH), or the bags' folder")
+    rec.add_argument("--format", default="minari", choices=["minari", "ros1", "ros2"],
+                     help="a Minari dataset (default), or one bag per episode (ROS 1 .bag, ROS 2 folder; base stages)")
     rec.add_argument("--dataset-id", default=None, help="Minari dataset id (default from env, obs mode and policy)")
     rec.add_argument("--overwrite", action="store_true", help="replace an existing dataset of that id")
     _add_env_kwargs_options(rec)

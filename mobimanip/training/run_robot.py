@@ -28,12 +28,13 @@ from mobimanip.training.evaluate import resolve_env_kwargs
 from mobimanip.training.progress import progress_bar
 
 #: The backends ``mobimanip run`` can drive.
-BACKENDS = ("sim", "ros", "loopback")
+BACKENDS = ("sim", "ros", "loopback", "rosbag")
 
 
 def make_backend_env(env_id: str, backend: str = "sim", env_kwargs: Mapping[str, Any] | None = None,
-                     profile: str | Path | RobotProfile | None = None) -> BackendEnv:
-    """A :class:`BackendEnv` for ``env_id`` on ``backend`` (``sim`` or ``ros``; ``ros`` needs ``profile``).
+                     profile: str | Path | RobotProfile | None = None, bag: str | Path | None = None) -> BackendEnv:
+    """A :class:`BackendEnv` for ``env_id`` on ``backend`` (``sim``, ``ros`` with ``profile``, ``rosbag`` with
+    ``bag``).
 
     Raises:
         ValueError: for a backend that is not one of :data:`BACKENDS`, or ``ros`` without a profile.
@@ -44,6 +45,15 @@ def make_backend_env(env_id: str, backend: str = "sim", env_kwargs: Mapping[str,
         return BackendEnv(SimBackend.make(env_id, **dict(env_kwargs or {})))
     if backend == "loopback":
         raise ValueError("the loopback backend runs whole episodes: use run_policy(..., backend='loopback')")
+    if backend == "rosbag":
+        from mobimanip.robot_io.rosbag import RosbagBackend
+
+        if bag is None:
+            raise ValueError("--backend rosbag needs --bag FILE (mobimanip record --format ros1 writes them)")
+        replay = RosbagBackend(bag)
+        if replay.env_id != env_id:
+            raise ValueError(f"{bag} is an episode of {replay.env_id}, not of {env_id}")
+        return BackendEnv(replay)
     if profile is None:
         raise ValueError("--backend ros needs --profile FILE (an example: mobimanip/configs/robot/example_robot.yml)")
     from mobimanip.robot_io.rosbridge import RosBridgeBackend
@@ -75,7 +85,7 @@ def _stop_on_sigint(env: BackendEnv) -> Iterator[None]:
 def run_policy(env_id: str, policy_name: str, backend: str = "sim", episodes: int = 1, seed: int = 0,
                env_kwargs: Mapping[str, Any] | None = None, policy_kwargs: Mapping[str, Any] | None = None,
                max_steps: int | None = None, profile: str | Path | RobotProfile | None = None,
-               reset_options: Mapping[str, Any] | None = None, progress: bool = True,
+               reset_options: Mapping[str, Any] | None = None, bag: str | Path | None = None, progress: bool = True,
                log: Callable[[str], None] | None = None) -> list[dict[str, Any]]:
     """Run ``policy_name`` on ``env_id`` through ``backend`` for ``episodes`` episodes (seeds ``seed, seed + 1,
     ...`` where the backend can be seeded); returns one record per episode (``seed``, ``steps``, ``seconds`` of
@@ -96,7 +106,7 @@ def run_policy(env_id: str, policy_name: str, backend: str = "sim", episodes: in
                        disable=not progress)
     if backend == "loopback":
         return [_loopback_episode(env_id, policy_name, kwargs, policy_kwargs, seed + k, max_steps) for k in bar]
-    env = make_backend_env(env_id, backend, kwargs, profile)
+    env = make_backend_env(env_id, backend, kwargs, profile, bag)
     records = []
     try:
         policy = policies.make(policy_name, env, **dict(policy_kwargs or {}))
@@ -167,13 +177,21 @@ def _episode(env: BackendEnv, policy: Any, seed: int, limit: int, options: Mappi
               "wall_seconds": round(time.perf_counter() - started, 3)}
     if "is_success" in info:
         record["is_success"] = bool(info["is_success"])
+    recorded = getattr(env.backend, "recorded_commands", None)
+    if recorded is not None:  # a replayed bag: how far the policy's commands are from the recorded ones
+        sent = env.backend.commands
+        n = min(len(sent), len(recorded))
+        record["command_max_difference"] = float(np.max(np.abs(np.array(sent[:n]) - np.array(recorded[:n])))) if n \
+            else 0.0
     return record
 
 
 def format_runs(records: list[dict[str, Any]]) -> str:
     """One line per episode and, where the backend knows success, the count."""
     lines = [f"seed {r['seed']}: {r['steps']} steps ({r['seconds']:.1f} s of control, {r['wall_seconds']:.1f} s wall)"
-             + (f", success {r['is_success']}" if "is_success" in r else "") for r in records]
+             + (f", success {r['is_success']}" if "is_success" in r else "")
+             + (f", largest difference from the recorded commands {r['command_max_difference']:.3g}"
+                if "command_max_difference" in r else "") for r in records]
     known = [r["is_success"] for r in records if "is_success" in r]
     if known:
         lines.append(f"success {sum(known)} of {len(known)}")
