@@ -54,8 +54,15 @@ class Interrupted(KeyboardInterrupt):
 
 
 def git_commit() -> str:
-    """The commit of the source tree mobimanip is imported from, or ``"unknown"`` outside a checkout."""
-    root = Path(mobimanip.__file__).resolve().parent.parent
+    """The commit of the source tree mobimanip was imported from, or ``"unknown"`` outside a checkout.
+
+    Read once per process, when this module is imported: a long run records the commit of the code it loaded, not
+    one committed while it ran.
+    """
+    return _SOURCE_COMMIT
+
+
+def _head_commit(root: Path) -> str:
     try:
         out = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True,
                              timeout=5, check=True)
@@ -65,15 +72,26 @@ def git_commit() -> str:
 
 
 def uncommitted_changes(root: str | Path | None = None) -> bool | None:
-    """Whether tracked files of the checkout at ``root`` (default: mobimanip's own) differ from its commit, as
-    for a run made with edits that :func:`git_commit` does not hold; None outside a checkout."""
-    root = Path(mobimanip.__file__).resolve().parent.parent if root is None else Path(root)
+    """Whether tracked files of the checkout at ``root`` differ from its commit, as for a run made with edits that
+    :func:`git_commit` does not hold; None outside a checkout. For mobimanip's own checkout (``root`` None) the
+    answer of import time, like :func:`git_commit`'s."""
+    if root is None:
+        return _SOURCE_DIRTY
+    return _dirty(Path(root))
+
+
+def _dirty(root: Path) -> bool | None:
     try:
         out = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"],
                              capture_output=True, text=True, timeout=5, check=True)
     except (OSError, subprocess.SubprocessError):
         return None
     return bool(out.stdout.strip())
+
+
+_SOURCE_ROOT = Path(mobimanip.__file__).resolve().parent.parent
+_SOURCE_COMMIT = _head_commit(_SOURCE_ROOT)
+_SOURCE_DIRTY = _dirty(_SOURCE_ROOT)
 
 
 def wilson_interval(successes: int, trials: int, confidence: float = CONFIDENCE) -> tuple[float, float]:
