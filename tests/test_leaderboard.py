@@ -169,3 +169,31 @@ def test_a_board_of_one_stage_keeps_the_other_stages_sections(tmp_path) -> None:
     assert "stale" not in text and "| `ibvs` | classical | detection | 0.67" in text
     headings = [line for line in text.splitlines() if line.startswith("## ")]
     assert headings == ["## mobimanip/Localization-v0", "## mobimanip/TrackGrasp-v0", "## mobimanip/Other-v9"]
+
+
+def test_a_learned_row_without_results_files_is_archived_from_the_board_and_kept_marked(tmp_path) -> None:
+    """A row whose per-seed results were lost: filed from the board's own table, cell by cell, and shown again as
+    archived (with the board's commit) when the stage is rebuilt, never as if rebuilt."""
+    from mobimanip.training.leaderboard import archive_board_rows
+
+    _fixture(tmp_path / "results")
+    row = tmp_path / "results" / "TrackGrasp-v0" / "dagger-state"
+    row.mkdir()
+    for k, wins in enumerate(([True, True, False], [True, True, True], [True, False, True])):
+        (row / f"seed{k}.json").write_text(json.dumps({**_doc("runs/d/model.zip", wins),
+                                                       "training": {"timesteps": 1000, "wall_seconds": 60.0}}))
+    first = build_leaderboard(tmp_path, tmp_path / "results", episodes=3, env_ids=[ENV_ID], run=False)
+    original = next(line for line in first.splitlines() if line.startswith("| `dagger-state`"))
+    for path in row.iterdir():
+        path.unlink()
+    row.rmdir()  # the results files are lost
+    [filed] = archive_board_rows(tmp_path / "LEADERBOARD.md", ENV_ID, ["dagger-state"], tmp_path / "results")
+    from mobimanip.training.results import git_commit
+
+    assert json.loads(filed.read_text())["archived_from"] == git_commit()[:7]  # the commit the board names
+    text = build_leaderboard(tmp_path, tmp_path / "results", episodes=3, env_ids=[ENV_ID], run=False)
+    kept = next(line for line in text.splitlines() if line.startswith("| `dagger-state`"))
+    assert kept == original.replace("| learned |", "| learned (archived) |")
+    assert "Archived rows (`dagger-state`)" in text
+    with pytest.raises(ValueError, match="no row `nobody`"):
+        archive_board_rows(tmp_path / "LEADERBOARD.md", ENV_ID, ["nobody"], tmp_path / "results")

@@ -305,7 +305,8 @@ def plot_stage(stage: Stage, rows: Sequence[Mapping[str, Any]], path: Path) -> P
 
     ordered = sorted(rows, key=lambda r: r["success"])
     fig, ax = plt.subplots(figsize=(7, 0.45 * len(ordered) + 1.3))
-    colours = {"classical": "tab:blue", "learned": "tab:orange", "random": "tab:gray", "added": "tab:green"}
+    colours = {"classical": "tab:blue", "learned": "tab:orange", "random": "tab:gray", "added": "tab:green",
+               "learned (archived)": "navajowhite"}
     for i, r in enumerate(ordered):
         low, high = r["success_ci"]
         ax.barh(i, r["success"], color=colours.get(r["kind"], "tab:purple"), alpha=0.8)
@@ -421,6 +422,9 @@ def build_leaderboard(out: str | Path = ".", results: str | Path = "leaderboard_
             doc = _read(path)
             check_results(doc, stage.env_id, episodes, str(path))
             rows.append(classical_row(stage, doc, "added"))
+        named = {r["policy"] for r in rows}
+        archived = [row for row in archived_rows(folder) if row["policy"] not in named]
+        rows += archived
         if not rows:
             continue
         figure = plot_stage(stage, rows, out / "docs" / "leaderboard" / f"{folder.name}.png")
@@ -430,6 +434,12 @@ def build_leaderboard(out: str | Path = ".", results: str | Path = "leaderboard_
             names = ", ".join(f"`{name}`" for name in missing)
             section += [f"Not evaluated yet (no results file; `mobimanip leaderboard --env {stage.env_id}` runs them): "
                         f"{names}.", ""]
+        if archived:
+            names = ", ".join(f"`{r['policy']}`" for r in archived)
+            boards = ", ".join(sorted({r["archived_from"] for r in archived}))
+            section += [f"Archived rows ({names}): their per-seed results files were lost with a machine, so these "
+                        f"rows are carried over as the board of commit {boards} printed them "
+                        f"(`{folder.as_posix()}/archived/`), not rebuilt; retraining their seeds restores them.", ""]
         section += [f"![{folder.name}]({figure.relative_to(out).as_posix()})"]
         if profile is not None:
             section += ["", f"![{folder.name} profiles]({profile.relative_to(out).as_posix()})"]
@@ -478,6 +488,63 @@ def saved_learned_rows(folder: Path, skip: set[str]) -> dict[str, list[Path]]:
     return rows
 
 
+def archived_rows(folder: Path) -> list[dict[str, Any]]:
+    """The rows filed under ``folder/archived/`` (:func:`archive_board_rows`): table rows kept as a board printed
+    them, for learned rows whose results files are gone. Their kind reads ``learned (archived)``."""
+    rows = []
+    for path in sorted((folder / "archived").glob("*.json")):
+        doc = _read(path)
+        for key in ("row", "archived_from"):
+            if key not in doc:
+                raise ValueError(f"{path}: an archived row needs {key!r}")
+        rows.append({**doc["row"], "kind": f"{doc['row'].get('kind', 'learned')} (archived)",
+                     "archived_from": str(doc["archived_from"])})
+    return rows
+
+
+def archive_board_rows(board: str | Path, env_id: str, policies: Sequence[str],
+                       results: str | Path = "leaderboard_results") -> list[Path]:
+    """File ``policies``' rows of ``env_id``'s table in ``board`` (a LEADERBOARD.md) under
+    ``<results>/<Env-vN>/archived/``, cell by cell, with the commit the board names; returns the files.
+
+    For learned rows whose per-seed results files were lost: the board keeps them, marked, instead of dropping them
+    when the stage is rebuilt.
+
+    Raises:
+        ValueError: when the board has no such table or row.
+    """
+    text = Path(board).read_text()
+    commit = re.search(r"commit ([0-9a-f]{7,40});", text)
+    section = next((part for part in text.split("\n## ")[1:] if part.split("\n", 1)[0].strip() == env_id), None)
+    if section is None or commit is None:
+        raise ValueError(f"{board} has no table of {env_id} (or names no commit)")
+    lines = [line for line in section.splitlines() if line.startswith("|")]
+    heads = [cell.strip() for cell in lines[0].strip("|").split("|")]
+    stage = STAGES[env_id]
+    keys = {f"{k} ({DISPLAY_UNITS[k][0]})" if DISPLAY_UNITS.get(k, ("",))[0] else k: k for k in stage.metrics}
+    folder = Path(results) / env_id.split("/")[-1] / "archived"
+    written = []
+    for name in policies:
+        line = next((line for line in lines[2:] if line.split("|")[1].strip() == f"`{name}`"), None)
+        if line is None:
+            raise ValueError(f"{board}: no row `{name}` in the table of {env_id}")
+        cells = dict(zip(heads, (cell.strip() for cell in line.strip("|").split("|")), strict=True))
+        success = re.match(r"([0-9.]+) \[([0-9.]+), ([0-9.]+)\]", cells["success [95 % CI]"])
+        row = {"policy": name, "kind": cells["kind"], "success": float(success.group(1)),
+               "success_ci": [float(success.group(2)), float(success.group(3))],
+               "success_text": cells["success [95 % CI]"], "episodes": int(cells["episodes"]),
+               "training": cells["training"], "commit": cells["commit"],
+               **{key: cells[head] for head, key in keys.items()},
+               **{label: cells[label] for label, _ in stage.counts}}
+        if "observation" in cells:
+            row["observation"] = cells["observation"]
+        folder.mkdir(parents=True, exist_ok=True)
+        path = folder / f"{name}.json"
+        path.write_text(json.dumps({"row": row, "archived_from": commit.group(1)}, indent=2) + "\n")
+        written.append(path)
+    return written
+
+
 def _read(path: Path) -> dict[str, Any]:
     try:
         return json.loads(Path(path).read_text())
@@ -511,6 +578,7 @@ def write_results(doc: Mapping[str, Any], path: Path) -> Path:
     return write_json_atomic(dict(doc), path)
 
 
-__all__ = ["EPISODES", "QUICK_EPISODES", "STAGES", "Stage", "add_results", "board_seeds", "build_leaderboard",
+__all__ = ["EPISODES", "QUICK_EPISODES", "STAGES", "Stage", "add_results", "archive_board_rows", "archived_rows",
+           "board_seeds", "build_leaderboard",
            "check_results", "classical_rows", "env_version", "iqm_interval", "learned_row", "reuse_or_run",
            "stage_table"]
