@@ -197,6 +197,7 @@ def test_commands_of_a_client_that_did_not_authenticate_do_nothing(robot, monkey
         env.reset(options=task)
         with pytest.raises(RobotLinkError, match="no scan"):
             env.step(np.array([0.3, 0.0]))  # ignored by the server: it never steps, so no scan comes
+        assert server.commands() and server.last_outcome is None  # it came, and moved nothing
     finally:
         env.close()
 
