@@ -489,6 +489,7 @@ def test_detector_commands(tmp_path) -> None:
     assert "color-contour" in table and "| run |" in table
     result = json.loads((out / "run.json").read_text())
     assert set(result["per_light"]) == {"normal", "high", "dark"} and result["latency_ms"]["threads"] == 1
+    assert result["latency_measured_with"] == ["run", "color-contour"]  # timed in turns, in one run
     assert main(["detector", "eval", "--data", str(data), "--weights", str(tmp_path / "none.pt"), "--quiet",
                  "--out", str(out)]) == 2
     # shipping writes the card from the evaluation, and refuses an evaluation of other weights
@@ -573,6 +574,25 @@ def test_zoom_in_keeps_the_boxes_on_their_pixels() -> None:
             assert np.allclose(first[0].numpy(), [cols.min(), rows.min(), cols.max() + 1, rows.max() + 1], atol=1.5)
         kept_corner += int((out_labels == 2).any())
     assert kept_corner < 20  # the corner box leaves most patches
+
+
+def test_detectors_are_timed_in_turns_frame_by_frame() -> None:
+    """Latency ratios come from one run: each frame goes to every detector, the first one rotating."""
+    from mobimanip.training.detector_eval import interleaved_latency_ms
+
+    class Frames:
+        frames = np.arange(4).reshape(4, 1, 1, 1) * np.ones((4, 2, 2, 3))
+
+        def __len__(self) -> int:
+            return 4
+
+    calls: list[tuple[str, int]] = []
+    detectors = [lambda frame, n=n: calls.append((n, int(frame[0, 0, 0]))) for n in "abc"]
+    ms = interleaved_latency_ms(detectors, Frames(), latency_frames=4)
+    assert [len(m) for m in ms] == [4, 4, 4]  # after the 10 warm-up frames
+    by_frame = [calls[3 * k: 3 * k + 3] for k in range(14)]
+    assert all(sorted(n for n, _ in group) == ["a", "b", "c"] and len({f for _, f in group}) == 1 for group in by_frame)
+    assert [group[0][0] for group in by_frame[:3]] == ["a", "b", "c"]
 
 
 def test_pruning_refuses_a_folder_of_an_earlier_run_before_working(tmp_path) -> None:

@@ -5,8 +5,10 @@ Every detector sees the raw frames and runs its own preprocessing, as it would i
 box down to a score of 0.01 (``Detector.for_evaluation``: mAP integrates the precision-recall curve, as SSD's and
 COCO's evaluations do); the latency is
 that of the whole call (preprocessing, resizing, the network and non-maximum suppression), timed frame by frame
-on ``latency_frames`` frames after a warm-up, with ``torch.set_num_threads(1)``. Results go to
-``<out>/<name>.json`` and a Markdown table ``<out>/detector_eval.md``.
+on ``latency_frames`` frames after a warm-up, with ``torch.set_num_threads(1)``; several detectors take turns
+frame by frame, so that a change in the machine's load hits them alike and their ratios are measured in one run
+(timed one after the other on this shared machine, a pruned network once read slower than the full one). Results
+go to ``<out>/<name>.json`` and a Markdown table ``<out>/detector_eval.md``.
 """
 
 from __future__ import annotations
@@ -65,8 +67,9 @@ def replace_preprocessing(detector: Any, preprocessing: Any) -> Any:
 
 def evaluate_detector(detector: Any, frames: FrameSet, progress: bool = True,
                       latency_frames: int = LATENCY_FRAMES) -> dict[str, Any]:
-    """mAP overall, per light and per object x light, plus latency, of one detector on raw ``frames``."""
-    results, latencies = [], []
+    """mAP overall, per light and per object x light, plus latency (unless ``latency_frames`` is 0), of one
+    detector on raw ``frames``."""
+    results = []
     classes = frames.classes
     scoring = detector.for_evaluation() if hasattr(detector, "for_evaluation") else detector
     for k in progress_bar(range(len(frames)), desc="detecting", unit="frame", disable=not progress):
@@ -75,17 +78,6 @@ def evaluate_detector(detector: Any, frames: FrameSet, progress: bool = True,
             x0, y0, x1, y1 = d.box
             results.append({"image_id": frames.ids[k], "category_id": classes.index(d.name) + 1,
                             "bbox": [x0, y0, x1 - x0, y1 - y0], "score": d.score})
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    try:
-        for k in range(min(latency_frames, len(frames)) + 10):
-            frame = frames.frames[k % len(frames)]
-            started = time.perf_counter()
-            detector(frame)
-            if k >= 10:  # warm-up
-                latencies.append(time.perf_counter() - started)
-    finally:
-        torch.set_num_threads(threads)
     by_light = light_split(frames.coco)
     doc: dict[str, Any] = {"frames": len(frames), "objects": len(frames.coco["annotations"]), "per_light": {},
                            "per_object": {}}
@@ -98,11 +90,37 @@ def evaluate_detector(detector: Any, frames: FrameSet, progress: bool = True,
         for light, ids in by_light.items():
             map50, map_all = coco_map(frames.coco, results, image_ids=ids, category_ids=[c])
             doc["per_object"][name][light] = {"map50": map50, "map": map_all}
-    ms = [1000.0 * t for t in latencies]
-    doc["latency_ms"] = {"median": statistics.median(ms), "p95": float(np.percentile(ms, 95)), "frames": len(ms),
-                         "threads": 1}
-    doc["fps"] = 1000.0 / doc["latency_ms"]["median"]
+    if latency_frames:
+        doc.update(latency_summary(interleaved_latency_ms([detector], frames, latency_frames)[0]))
     return doc
+
+
+def interleaved_latency_ms(detectors: list[Any], frames: FrameSet, latency_frames: int = LATENCY_FRAMES
+                           ) -> list[list[float]]:
+    """Per detector, the latency of each of ``latency_frames`` frames (ms, one thread), after 10 warm-up frames;
+    the detectors take turns frame by frame (which goes first rotates), so that load hits all alike."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    latencies: list[list[float]] = [[] for _ in detectors]
+    try:
+        for k in range(min(latency_frames, len(frames)) + 10):
+            frame = frames.frames[k % len(frames)]
+            for j in range(len(detectors)):
+                i = (j + k) % len(detectors)
+                started = time.perf_counter()
+                detectors[i](frame)
+                if k >= 10:  # warm-up
+                    latencies[i].append(1000.0 * (time.perf_counter() - started))
+    finally:
+        torch.set_num_threads(threads)
+    return latencies
+
+
+def latency_summary(ms: list[float]) -> dict[str, Any]:
+    """The results document's ``latency_ms`` (median, 95th percentile, frames, threads) and ``fps``."""
+    median = statistics.median(ms)
+    return {"latency_ms": {"median": median, "p95": float(np.percentile(ms, 95)), "frames": len(ms), "threads": 1},
+            "fps": 1000.0 / median}
 
 
 def _cell(value: float) -> str:
@@ -153,10 +171,11 @@ def evaluate_detectors(data: str | Path, weights: list[str | None], out: str | P
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     frames = FrameSet(data, RAW, progress=progress)
-    docs = {}
+    docs, detectors = {}, {}
     for w in weights:
         name, detector = load_named_detector(w, preprocess)
-        doc = evaluate_detector(detector, frames, progress=progress)
+        detectors[name] = detector
+        doc = evaluate_detector(detector, frames, progress=progress, latency_frames=0)
         doc.update({"detector": name, "weights": w, "data": str(data)})
         if hasattr(detector, "model"):
             doc["parameters"] = sum(p.numel() for p in detector.model.parameters())
@@ -164,10 +183,13 @@ def evaluate_detectors(data: str | Path, weights: list[str | None], out: str | P
             doc["training"] = {k: v for k, v in detector.training.items() if k != "history"}
         dataset = Path(data) / "dataset.json"
         doc["dataset"] = json.loads(dataset.read_text()) if dataset.is_file() else {}
-        stem = name.replace(":", "_").replace("+", "_")
-        (out / f"{stem}.json").write_text(json.dumps(doc, indent=2))
-        detection_figure(detector, frames, out / f"{stem}_detections.png")
         docs[name] = doc
+    for name, ms in zip(docs, interleaved_latency_ms(list(detectors.values()), frames), strict=True):
+        docs[name].update(latency_summary(ms))
+        docs[name]["latency_measured_with"] = list(docs)
+        stem = name.replace(":", "_").replace("+", "_")
+        (out / f"{stem}.json").write_text(json.dumps(docs[name], indent=2))
+        detection_figure(detectors[name], frames, out / f"{stem}_detections.png")
     table = markdown_table(docs)
     (out / "detector_eval.md").write_text(table + "\n")
     return table
