@@ -62,10 +62,19 @@ def detector_card(name: str, evaluation: dict[str, Any], machine: str, notes: st
              f"({evaluation['fps']:.0f} frames/s; p95 {evaluation['latency_ms']['p95']:.1f} ms) |"]
     if prune is not None:
         before, after = prune.get("start", {}), prune.get("end", {})
-        lines.append(f"| pruning | {before.get('parameters')} -> {after.get('parameters')} parameters (widths "
-                     f"{before.get('widths')} -> {after.get('widths')}), validation mAP@0.5 "
+        config = prune.get("config", {})
+        latency = ""
+        if "latency_ms" in before and "latency_ms" in after:
+            latency = (f", the network layers' CPU latency {before['latency_ms']:.2f} -> {after['latency_ms']:.2f} ms "
+                       f"(NetAdapt's look-up table)")
+        budgets = ", ".join(f"{what} at most {config[key]:g} of the original" for key, what in
+                            (("target_latency", "latency"), ("target_parameters", "parameters"))
+                            if config.get(key) is not None)
+        lines.append(f"| pruning | {int(before.get('parameters', 0))} -> {int(after.get('parameters', 0))} parameters "
+                     f"(widths {before.get('widths')} -> {after.get('widths')}){latency}, validation mAP@0.5 "
                      f"{_f(before.get('val_map50'))} -> {_f(after.get('val_map50'))}, "
-                     f"{len(prune.get('iterations', []))} iterations (`prune.json`) |")
+                     f"{len(prune.get('iterations', []))} iterations (`prune.json`)"
+                     + (f"; budgets: {budgets}" if budgets else "") + " |")
     lines += ["", f'Load it with `TrackGrasp(detector="learned", detector_weights="{name}")`, '
               f'`mobimanip.classical.detection.detector.load_detector("{name}")` or '
               f"`mobimanip detector eval --weights {name}`.", "",
