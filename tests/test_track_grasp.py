@@ -203,3 +203,44 @@ def test_detection_memory_keeps_the_last_valid_detection_and_its_age() -> None:
         env.close()
     with pytest.raises(ValueError, match="detection"):
         DetectionMemory(gym.make("mobimanip/TrackGrasp-v0", obs_mode="state"))
+
+
+def test_a_docked_base_pose_parks_the_base_there_and_the_grasp_still_works() -> None:
+    """MobilePick hands the docking stage's pose to the grasp: the base stands there (the weld moved with it), the
+    nominal pose given explicitly changes nothing, and a pose beyond the desk view's calibration is refused."""
+    from mobimanip import policies
+    from mobimanip.envs.track_grasp import BASE_POSE_TOLERANCE
+
+    env = gym.make("mobimanip/TrackGrasp-v0", obs_mode="state")
+    unwrapped = env.unwrapped
+    nominal = unwrapped.nominal_base_pose.copy()
+
+    def rollout(options, seed):
+        obs, _ = env.reset(seed=seed, options=options)
+        policy, trace = policies.make("state-servo", env), [obs]
+        for k in range(400):
+            action, _ = policy.predict(obs, None, np.array([k == 0]))
+            obs, _, terminated, truncated, info = env.step(action)
+            trace.append(obs)
+            if terminated or truncated:
+                break
+        return trace, info
+
+    try:
+        plain, _ = rollout(None, 2)
+        explicit, _ = rollout({"base_pose": nominal}, 2)
+        assert len(plain) == len(explicit)
+        assert all(np.array_equal(a[k], b[k]) for a, b in zip(plain, explicit, strict=True) for k in a)
+        docked = nominal + [0.011, -0.008, np.radians(1.0)]  # a docking at about the paper's tolerance
+        for seed in (0, 1):
+            _, info = rollout({"base_pose": docked}, seed)
+            assert info["is_success"]
+            position, quaternion = unwrapped.sim.base_pose("robot")
+            assert np.allclose(position[:2], docked[:2], atol=2e-3) and np.allclose(info["true_pose"], docked)
+        _, info = rollout(None, 0)
+        assert np.allclose(info["true_pose"], nominal)  # the next episode parks at the nominal pose again
+        for bad in (nominal + [BASE_POSE_TOLERANCE[0] + 0.01, 0, 0], nominal + [0, 0, 0.2], [np.nan, 0, 0], [1, 2]):
+            with pytest.raises(ValueError, match="base_pose"):
+                env.reset(seed=0, options={"base_pose": bad})
+    finally:
+        env.close()

@@ -31,7 +31,7 @@ from mobimanip.envs.config import (
     fail,
 )
 from mobimanip.envs.realism import TRACK_GRASP_REALISM, with_realism
-from mobimanip.geometry import project
+from mobimanip.geometry import project, wrap_angle, yaw_quaternion
 from mobimanip.sim.robot import ARM_DESK_VIEW
 from mobimanip.sim.sensors import LIGHTING, WristCamera, detect_from_mask
 
@@ -83,6 +83,11 @@ FRAME_AGE_MAX = 5.0
 
 #: The base parks this far (m) before the desk centre, facing it: ``ARM_DESK_VIEW`` is calibrated for it.
 DESK_STANDOFF = 0.75
+
+#: How far (m, rad) a ``base_pose`` reset option may park the base from the nominal pose (``DESK_STANDOFF`` before
+#: the desk centre, facing it): the desk view ``ARM_DESK_VIEW`` is calibrated there; a docked robot stands within
+#: the paper's 1.1 cm and 1 degree of it, a failed docking further off (the caller re-docks).
+BASE_POSE_TOLERANCE = (0.05, math.radians(5.0))
 
 #: The parked base: the dynamic model (the arm's motors and contacts are simulated), locked by ``park()``.
 PARKED_BASE = BaseConfig(model="dynamic")
@@ -235,6 +240,9 @@ class TrackGraspEnv(MobimanipEnv):
     (the scenario's place if there is none), and moves at ``object_speed`` m/s: ``linear``
     (a random direction, bouncing off the desk edges), ``random_walk`` (the heading diffuses at
     ``turn_std`` rad/sqrt(s)) or ``conveyor`` (along the desk's long side, wrapping round).
+    ``reset(options={"base_pose": (x, y, theta)})`` parks the base elsewhere for the episode (map frame, m and rad):
+    where a docking stage left it, within ``BASE_POSE_TOLERANCE`` of the nominal parking pose, for which the desk
+    view is calibrated.
 
     ## Episode End
     Terminated on success (the target's bottom at least ``lift_height`` above the desk, grasped, for
@@ -329,7 +337,9 @@ class TrackGraspEnv(MobimanipEnv):
         self.desk_top = desk.size[2]
         self._desk_lo = np.array(desk.center) - np.array(desk.size[:2]) / 2
         self._desk_hi = np.array(desk.center) + np.array(desk.size[:2]) / 2
-        self.base_pose = np.array([desk.center[0] - DESK_STANDOFF, desk.center[1], 0.0])
+        self.nominal_base_pose = np.array([desk.center[0] - DESK_STANDOFF, desk.center[1], 0.0])
+        self.base_pose = self.nominal_base_pose.copy()  # this episode's (reset's ``base_pose`` option)
+        self._parked_elsewhere = False
         self.robot.set_pose(self.base_pose)
         self.robot.park()
         self.robot.set_arm(ARM_DESK_VIEW)
@@ -446,6 +456,12 @@ class TrackGraspEnv(MobimanipEnv):
               ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
         super().reset(seed=seed)
         self._restore()
+        self.base_pose = self.nominal_base_pose.copy()
+        if options is not None and options.get("base_pose") is not None:
+            self._park_at(options["base_pose"])
+        elif self._parked_elsewhere:  # the weld keeps its last place through a state restore: bring it back
+            self._park_at(self.nominal_base_pose)
+        self._parked_elsewhere = not np.array_equal(self.base_pose, self.nominal_base_pose)
         self.robot.hold_arm()
         names = self.world.object_names
         self.target_name = self.target_choice or names[int(self.np_random.integers(len(names)))]
@@ -460,6 +476,29 @@ class TrackGraspEnv(MobimanipEnv):
             self._frames.append(self._perceive())  # the frame of the episode's start stands in for older ones
         obs = self._observe()
         return obs, self._info(False)
+
+    def _park_at(self, pose: Any) -> None:
+        """Park the base at ``pose`` ``(x, y, theta)`` (map frame) for this episode: placed there, and the weld
+        that holds it moved with it.
+
+        Raises:
+            ValueError: for a pose that is not 3 finite numbers, or further from the nominal pose than
+                ``BASE_POSE_TOLERANCE``.
+        """
+        pose = np.asarray(pose, dtype=float)
+        if pose.shape != (3,) or not np.isfinite(pose).all():
+            raise ValueError(f"options['base_pose'] must be (x m, y m, theta rad), 3 finite numbers; got {pose!r}")
+        offset = float(np.hypot(*(pose[:2] - self.nominal_base_pose[:2])))
+        turn = abs(float(wrap_angle(pose[2] - self.nominal_base_pose[2])))
+        if offset > BASE_POSE_TOLERANCE[0] or turn > BASE_POSE_TOLERANCE[1]:
+            raise ValueError(f"options['base_pose'] {pose.tolist()} is {offset * 100:.1f} cm and "
+                             f"{math.degrees(turn):.1f} deg from the parking pose {self.nominal_base_pose.tolist()}; "
+                             f"expected within {BASE_POSE_TOLERANCE[0] * 100:.0f} cm and "
+                             f"{math.degrees(BASE_POSE_TOLERANCE[1]):.0f} deg (the desk view is calibrated there)")
+        self.base_pose = pose
+        self.robot.set_pose(pose)
+        self.sim.move_constraint(self.sim.fixed_base_constraint("robot"), (pose[0], pose[1], 0.0),
+                                 yaw_quaternion(float(pose[2])))
 
     def step(self, action: Any) -> tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
         command = validate_action(action, self.action_space)
