@@ -17,18 +17,22 @@ pytest.importorskip("rosbags")
 ENV_ID = "mobimanip/Localization-v0"
 
 
-@pytest.mark.parametrize("fmt", ["ros1", "ros2"])
-def test_a_replayed_bag_gives_the_localizers_estimates_bit_for_bit(tmp_path, fmt) -> None:
-    record = record_bag(ENV_ID, "reflector-amcl", 3, tmp_path, fmt)
+@pytest.mark.parametrize(("env_id", "policy_name", "fmt"), [
+    (ENV_ID, "reflector-amcl", "ros1"), (ENV_ID, "reflector-amcl", "ros2"),
+    ("mobimanip/Approach-v0", "navigator", "ros1"),  # global localization, people tracking and planning
+])
+def test_a_replayed_bag_gives_the_localizers_estimates_bit_for_bit(tmp_path, env_id, policy_name, fmt) -> None:
+    seed = 3 if env_id == ENV_ID else 100
+    record = record_bag(env_id, policy_name, seed, tmp_path, fmt)
     assert record["is_success"] and record["steps"] > 50
-    backend = RosbagBackend(bag_path(tmp_path, ENV_ID, "reflector-amcl", 3, fmt))
+    backend = RosbagBackend(bag_path(tmp_path, env_id, policy_name, seed, fmt))
     env = BackendEnv(backend)
-    direct = gym.make(ENV_ID)
+    direct = gym.make(env_id)
     try:
         observation, _ = env.reset()
-        expected, _ = direct.reset(seed=3)
+        expected, _ = direct.reset(seed=seed)
         assert all(np.array_equal(observation[k], expected[k]) for k in expected)  # the first observation, exactly
-        policy = policies.make("reflector-amcl", env)
+        policy = policies.make(policy_name, env)
         estimates, done, k = [], False, 0
         while not done:
             action, _ = policy.predict(observation, None, np.array([k == 0]), deterministic=True)
@@ -63,7 +67,7 @@ def test_messages_survive_the_bag_serialisation() -> None:
 def test_bags_refuse_what_they_cannot_hold(tmp_path) -> None:
     with pytest.raises(FileNotFoundError, match="no bag"):
         RosbagBackend(tmp_path / "missing.bag")
-    with pytest.raises(ValueError, match="a bag carries Localization's"):
+    with pytest.raises(ValueError, match="a bag carries a base stage's observations"):
         record_bag("mobimanip/TrackGrasp-v0", "state-servo", 0, tmp_path)
     record_bag(ENV_ID, "dead-reckoning", 1, tmp_path)
     with pytest.raises(FileExistsError, match="exists"):

@@ -2,9 +2,11 @@
 ``RosbagBackend``, which replays a bag's observations through a localizer or a policy offline.
 
 A recorded base-stage episode holds, on the profile's topics, the odometry, the reflector centres and the scan of
-every step (stamped with the step's time), the command sent after each, and the operator's task inputs:
-``initial_pose`` as ``/initialpose`` (``geometry_msgs/PoseWithCovarianceStamped``, as RViz sends it) and ``target``
-as ``/move_base_simple/goal`` (``geometry_msgs/PoseStamped``). A JSON file beside the bag says what made it (env
+every step (stamped with the step's time), the command sent after each, and the operator's task inputs in the map
+frame: Localization's ``initial_pose`` as ``/initialpose`` (``geometry_msgs/PoseWithCovarianceStamped``, as RViz
+sends it) and ``target`` as ``/move_base_simple/goal`` (``geometry_msgs/PoseStamped``); Approach's ``goal`` there
+too, and its ``start_prior`` box as the rectangle ``/start_prior`` (``geometry_msgs/PolygonStamped``, corners
+counter-clockwise from the lower left). A JSON file beside the bag says what made it (env
 id and kwargs, seed, policy, commit) and where the prior-knowledge files are (copied beside it).
 
 Replayed, the bag gives back the episode's observations exactly (the scan's ranges are float32 in the message
@@ -32,9 +34,15 @@ from mobimanip.robot_io.profile import BASE_TOPICS
 from mobimanip.robot_io.safety import CommandFilter
 from mobimanip.robot_io.sim import stage_limits
 
-#: The topics of the operator's task inputs and their types.
+#: The topics of the operator's task inputs and their types (``goal`` and ``target`` share RViz's goal topic: a
+#: stage has one or the other).
 TASK_TOPICS = {"initial_pose": ("/initialpose", "geometry_msgs/PoseWithCovarianceStamped"),
-               "target": ("/move_base_simple/goal", "geometry_msgs/PoseStamped")}
+               "target": ("/move_base_simple/goal", "geometry_msgs/PoseStamped"),
+               "goal": ("/move_base_simple/goal", "geometry_msgs/PoseStamped"),
+               "start_prior": ("/start_prior", "geometry_msgs/PolygonStamped")}
+#: The observation keys a bag carries: the sensors', and each base stage's task inputs.
+SENSED_KEYS = ("lidar", "reflectors", "reflector_mask", "odometry")
+STAGE_TASKS = ({"initial_pose", "target"}, {"goal", "start_prior"})
 #: Bag formats: ROS 1 (one ``.bag`` file) and ROS 2 (a folder, sqlite3 storage).
 FORMATS = ("ros1", "ros2")
 #: Offsets of the messages within a step, ns (the order a robot's log would have: sensors, then the command).
@@ -101,6 +109,18 @@ def _pose_doc(pose: np.ndarray, stamp_s: float, frame: str, ros_version: int, co
     return {"header": msgs.header(stamp_s, frame, ros_version), "pose": body}
 
 
+def _box_doc(box: np.ndarray, frame: str, ros_version: int) -> dict[str, Any]:
+    x0, y0, x1, y1 = (float(v) for v in box)
+    corners = [(x0, y0), (x1, y0), (x1, y1), (x0, y1)]
+    return {"header": msgs.header(0.0, frame, ros_version),
+            "polygon": {"points": [{"x": x, "y": y, "z": 0.0} for x, y in corners]}}
+
+
+def _box_from_doc(doc: Mapping[str, Any]) -> np.ndarray:
+    points = np.array([[p["x"], p["y"]] for p in doc["polygon"]["points"]], np.float32)
+    return np.array([*points.min(axis=0), *points.max(axis=0)], np.float32)
+
+
 def _pose_from_doc(doc: Mapping[str, Any]) -> np.ndarray:
     pose = doc["pose"]["pose"] if "covariance" in doc["pose"] else doc["pose"]
     q = pose["orientation"]
@@ -126,9 +146,11 @@ class BagWriter:
             self.writer = Writer(path, version=8)
         self.writer.open()
         self.control_dt, self.lidar, self.frames = control_dt, lidar, dict(frames)
-        topics = {**{k: v for k, v in BASE_TOPICS.items()}, **TASK_TOPICS}
         self.connections = {role: self.writer.add_connection(name, _msgtype(kind), typestore=self.store)
-                            for role, (name, kind) in topics.items()}
+                            for role, (name, kind) in BASE_TOPICS.items()}
+        self.connections["goal_topic"] = self.writer.add_connection(*_task_connection("goal"), typestore=self.store)
+        for role in ("initial_pose", "start_prior"):
+            self.connections[role] = self.writer.add_connection(*_task_connection(role), typestore=self.store)
 
     def _write(self, role: str, doc: Mapping[str, Any], step: int, offset_ns: int = 0) -> None:
         msgtype = self.connections[role].msgtype
@@ -138,9 +160,14 @@ class BagWriter:
         self.writer.write(self.connections[role], round(step * self.control_dt * 1e9) + offset_ns, data)
 
     def task(self, observation: Mapping[str, np.ndarray]) -> None:
+        """The operator's inputs of the episode (map frame), before its first scan."""
         v, frame = self.ros_version, "map"
-        self._write("initial_pose", _pose_doc(observation["initial_pose"], 0.0, frame, v, covariance=True), 0)
-        self._write("target", _pose_doc(observation["target"], 0.0, frame, v, covariance=False), 0)
+        if "initial_pose" in observation:
+            self._write("initial_pose", _pose_doc(observation["initial_pose"], 0.0, frame, v, covariance=True), 0)
+        if "start_prior" in observation:
+            self._write("start_prior", _box_doc(observation["start_prior"], frame, v), 0)
+        goal = observation["target"] if "target" in observation else observation["goal"]
+        self._write("goal_topic", _pose_doc(goal, 0.0, frame, v, covariance=False), 0)
 
     def observation(self, observation: Mapping[str, np.ndarray], twist: np.ndarray, step: int) -> None:
         stamp, v, f, lidar = step * self.control_dt, self.ros_version, self.frames, self.lidar
@@ -158,6 +185,20 @@ class BagWriter:
 
     def close(self) -> None:
         self.writer.close()
+
+
+def _task_connection(role: str) -> tuple[str, str]:
+    name, kind = TASK_TOPICS[role]
+    return name, _msgtype(kind)
+
+
+def _check_stage(env_id: str, keys: set[str]) -> set[str]:
+    """The task keys of a stage a bag can carry (Localization's or Approach's); raises ValueError otherwise."""
+    for task in STAGE_TASKS:
+        if keys == set(SENSED_KEYS) | task:
+            return task
+    raise ValueError(f"a bag carries a base stage's observations ({list(SENSED_KEYS)} with Localization's "
+                     f"initial_pose and target or Approach's goal and start_prior); {env_id} has {sorted(keys)}")
 
 
 def bag_path(folder: str | Path, env_id: str, policy: str, seed: int, fmt: str) -> Path:
@@ -187,10 +228,7 @@ def record_bag(env_id: str, policy_name: str, seed: int, folder: str | Path, fmt
         raise FileExistsError(f"{path} exists: choose another folder or remove it")
     env = gym.make(env_id, **dict(env_kwargs or {}))
     try:
-        keys = set(env.observation_space.spaces)
-        if not {"initial_pose", "target"} <= keys or keys - {"lidar", "reflectors", "reflector_mask", "odometry",
-                                                              "initial_pose", "target"}:
-            raise ValueError(f"a bag carries Localization's observations and task inputs; {env_id} has {sorted(keys)}")
+        _check_stage(env_id, set(env.observation_space.spaces))
         policy = policies.make(policy_name, env, **dict(policy_kwargs or {}))
         unwrapped = env.unwrapped
         lidar = unwrapped.lidar_info()
@@ -272,7 +310,10 @@ class RosbagBackend(Backend):
         self.prior = {"robot_urdf": robot_model.ROBOT_URDF,
                       **{k: prior_dir / v for k, v in self.meta.get("prior", {}).items()}}
         max_returns = int(self.observation_space["reflectors"].shape[0])
-        names = {name: role for role, (name, _) in {**BASE_TOPICS, **TASK_TOPICS}.items()}
+        task_keys = _check_stage(self.env_id, set(self.observation_space.spaces))
+        goal_key = "target" if "target" in task_keys else "goal"
+        names = {name: role for role, (name, _) in BASE_TOPICS.items()}
+        names.update({TASK_TOPICS[key][0]: key for key in task_keys})
         self.task: dict[str, np.ndarray] = {}
         self.recorded_commands: list[np.ndarray] = []
         self._observations: list[dict[str, np.ndarray]] = []
@@ -284,7 +325,9 @@ class RosbagBackend(Backend):
                 if role is None:
                     continue
                 doc = from_typed(reader.deserialize(raw, connection.msgtype))
-                if role in TASK_TOPICS:
+                if role == "start_prior":
+                    self.task[role] = _box_from_doc(doc)
+                elif role in (goal_key, "initial_pose"):
                     self.task[role] = _pose_from_doc(doc)
                 elif role == "cmd_vel":
                     self.recorded_commands.append(msgs.twist_command(doc))
@@ -329,5 +372,5 @@ class RosbagBackend(Backend):
         return dict(self.prior)
 
 
-__all__ = ["FORMATS", "TASK_TOPICS", "BagWriter", "RosbagBackend", "bag_path", "from_typed", "record_bag",
-           "to_typed"]
+__all__ = ["FORMATS", "SENSED_KEYS", "STAGE_TASKS", "TASK_TOPICS", "BagWriter", "RosbagBackend", "bag_path",
+           "from_typed", "record_bag", "to_typed"]
