@@ -102,16 +102,18 @@ def run_policy(env_id: str, policy_name: str, backend: str = "sim", episodes: in
     kwargs, note = resolve_env_kwargs(env_id, policy_name, env_kwargs)
     if note and log:
         log(note)
-    bar = progress_bar(range(episodes), desc=f"run {policy_name} on {env_id} ({backend})", unit="ep",
-                       disable=not progress)
+    def bar() -> Any:
+        return progress_bar(range(episodes), desc=f"run {policy_name} on {env_id} ({backend})", unit="ep",
+                            disable=not progress)
+
     if backend == "loopback":
-        return [_loopback_episode(env_id, policy_name, kwargs, policy_kwargs, seed + k, max_steps) for k in bar]
-    env = make_backend_env(env_id, backend, kwargs, profile, bag)
+        return [_loopback_episode(env_id, policy_name, kwargs, policy_kwargs, seed + k, max_steps) for k in bar()]
+    env = make_backend_env(env_id, backend, kwargs, profile, bag)  # a bad profile or a lost robot: before the bar
     records = []
     try:
         policy = policies.make(policy_name, env, **dict(policy_kwargs or {}))
         with _stop_on_sigint(env):
-            for k in bar:
+            for k in bar():
                 records.append(_episode(env, policy, seed + k, _limit(env, max_steps), reset_options))
     finally:
         env.close()
