@@ -3,6 +3,7 @@ simulator standing in as the robot (``robot_io.loopback``)."""
 
 from __future__ import annotations
 
+import dataclasses
 import time
 import warnings
 
@@ -15,7 +16,7 @@ from mobimanip import policies
 from mobimanip.lidar_info import write_lidar_info
 from mobimanip.robot_io import BackendEnv
 from mobimanip.robot_io import ros_messages as msgs
-from mobimanip.robot_io.loopback import SimRobotServer
+from mobimanip.robot_io.loopback import LOOPBACK_WATCHDOG_S, SimRobotServer
 from mobimanip.robot_io.profile import RobotProfile, load_profile
 from mobimanip.robot_io.rosbridge import RobotLinkError, RosBridgeBackend
 
@@ -35,6 +36,7 @@ def robot(tmp_path):
     server = SimRobotServer(env, RobotProfile(host="127.0.0.1"), secret="s3cret")
     first = server.reset(seed=SEED)
     profile = RobotProfile(host="127.0.0.1", port=server.port, secret_env="MOBIMANIP_TEST_ROSAUTH",
+                           watchdog_timeout=LOOPBACK_WATCHDOG_S,
                            prior={"map_yaml": files["map_yaml"], "landmarks": files["landmarks"],
                                   "lidar": tmp_path / "lidar.yaml"})
     yield server, profile, {key: first[key] for key in TASK}
@@ -175,6 +177,7 @@ def test_a_fault_on_the_link_stops_the_robot_and_no_command_follows(robot, fault
 def test_the_watchdog_stop_goes_out_when_the_scans_stop(robot) -> None:
     """A stalled robot: the watchdog's zero twist arrives without any call of the policy (its own thread)."""
     server, profile, task = robot
+    profile = dataclasses.replace(profile, watchdog_timeout=0.2)  # the robot's own timeout, measured here
     env = _connect(profile)
     try:
         env.reset(options=task)

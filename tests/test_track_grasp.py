@@ -231,15 +231,16 @@ def test_a_docked_base_pose_parks_the_base_there_and_the_grasp_still_works() -> 
         explicit, _ = rollout({"base_pose": nominal}, 2)
         assert len(plain) == len(explicit)
         assert all(np.array_equal(a[k], b[k]) for a, b in zip(plain, explicit, strict=True) for k in a)
-        docked = nominal + [0.011, -0.008, np.radians(1.0)]  # a docking at about the paper's tolerance
+        docked = nominal + np.array([0.011, -0.008, np.radians(1.0)])  # a docking at about the paper's tolerance
         for seed in (0, 1):
             _, info = rollout({"base_pose": docked}, seed)
             assert info["is_success"]
-            position, quaternion = unwrapped.sim.base_pose("robot")
+            position, _ = unwrapped.sim.base_pose("robot")
             assert np.allclose(position[:2], docked[:2], atol=2e-3) and np.allclose(info["true_pose"], docked)
         _, info = rollout(None, 0)
         assert np.allclose(info["true_pose"], nominal)  # the next episode parks at the nominal pose again
-        for bad in (nominal + [BASE_POSE_TOLERANCE[0] + 0.01, 0, 0], nominal + [0, 0, 0.2], [np.nan, 0, 0], [1, 2]):
+        too_far, too_turned = nominal + np.array([BASE_POSE_TOLERANCE[0] + 0.01, 0, 0]), nominal + np.array([0, 0, 0.2])
+        for bad in (too_far, too_turned, [np.nan, 0, 0], [1, 2]):
             with pytest.raises(ValueError, match="base_pose"):
                 env.reset(seed=0, options={"base_pose": bad})
     finally:

@@ -7,6 +7,10 @@ lockstep: each ``geometry_msgs/Twist`` on ``cmd_vel`` steps the stage env one co
 server publishes that step's odometry, reflector centres and scan (in that order), so that a run over the link is
 the run of the simulator on the same seed. It records every message it receives with its arrival time, and can
 stall, drop the connection or publish a message of the caller's (malformed ones for the tests).
+
+The server answers as fast as the simulator steps, which on a loaded machine can take longer than a real robot's
+scan period: clients of it use :data:`LOOPBACK_WATCHDOG_S` as their watchdog timeout, except where the watchdog
+itself is measured.
 """
 
 from __future__ import annotations
@@ -23,6 +27,10 @@ import numpy as np
 from mobimanip.robot_io import ros_messages as msgs
 from mobimanip.robot_io.profile import RobotProfile
 from mobimanip.robot_io.rosbridge import rosauth_mac
+
+#: The watchdog timeout (s) of a client of the loopback server: the simulated robot may answer a command later than
+#: the real one's 8 Hz scans would come (a busy machine), and a stall there is a slow simulator, not a lost robot.
+LOOPBACK_WATCHDOG_S = 2.0
 
 
 class SimRobotServer:
@@ -190,4 +198,4 @@ class SimRobotServer:
             self.env.close()
 
 
-__all__ = ["SimRobotServer"]
+__all__ = ["LOOPBACK_WATCHDOG_S", "SimRobotServer"]

@@ -128,7 +128,7 @@ def _loopback_episode(env_id: str, policy_name: str, env_kwargs: Mapping[str, An
                       policy_kwargs: Mapping[str, Any] | None, seed: int, max_steps: int | None) -> dict[str, Any]:
     """One episode over a fresh rosbridge link to the simulator standing in as the robot (reset on ``seed``)."""
     from mobimanip.lidar_info import write_lidar_info
-    from mobimanip.robot_io.loopback import SimRobotServer
+    from mobimanip.robot_io.loopback import LOOPBACK_WATCHDOG_S, SimRobotServer
     from mobimanip.robot_io.rosbridge import TASK_KEYS, RosBridgeBackend
 
     robot = gym.make(env_id, **dict(env_kwargs))
@@ -142,8 +142,9 @@ def _loopback_episode(env_id: str, policy_name: str, env_kwargs: Mapping[str, An
                      "lidar": Path(folder) / "lidar.yaml"}
             with warnings.catch_warnings():  # a link on 127.0.0.1 to our own server: nobody else can command it
                 warnings.filterwarnings("ignore", message=".*neither wss:// nor rosbridge authentication")
-                env = BackendEnv(RosBridgeBackend(env_id, RobotProfile(host="127.0.0.1", port=server.port,
-                                                                       prior=prior), env_kwargs))
+                profile = RobotProfile(host="127.0.0.1", port=server.port, prior=prior,
+                                       watchdog_timeout=LOOPBACK_WATCHDOG_S)
+                env = BackendEnv(RosBridgeBackend(env_id, profile, env_kwargs))
             try:
                 policy = policies.make(policy_name, env, **dict(policy_kwargs or {}))
                 options = {key: first[key] for key in TASK_KEYS if key in first}
