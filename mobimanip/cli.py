@@ -110,8 +110,9 @@ def _cmd_record(args: argparse.Namespace) -> int:
     _torch_one_thread()
     env_kwargs, _ = _env_kwargs(args)
     if args.format in ("ros1", "ros2"):
-        from mobimanip.robot_io.rosbag import bag_path, record_bag
+        from mobimanip.robot_io.rosbag import bag_path
         from mobimanip.training.progress import progress_bar
+        from mobimanip.training.record_bag import record_bag
 
         for seed in progress_bar(range(args.seed, args.seed + args.episodes), desc="recording bags", unit="ep",
                                  disable=args.quiet):

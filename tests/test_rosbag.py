@@ -10,7 +10,8 @@ import mobimanip  # noqa: F401  (registers the envs)
 from mobimanip import policies
 from mobimanip.robot_io import BackendEnv
 from mobimanip.robot_io import ros_messages as msgs
-from mobimanip.robot_io.rosbag import RosbagBackend, _typestore, bag_path, from_typed, record_bag, to_typed
+from mobimanip.robot_io.rosbag import RosbagBackend, _typestore, bag_path, from_typed, to_typed
+from mobimanip.training.record_bag import record_bag
 
 pytest.importorskip("rosbags")
 

@@ -28,6 +28,9 @@ FORBIDDEN = {
             "mobimanip.cli", "gymnasium", "pettingzoo", "stable_baselines3"),
     "maps": ("mobimanip.sim", "mobimanip.classical", "mobimanip.envs", "mobimanip.policies", "mobimanip.training",
              "pybullet"),
+    # policies -> robot_io -> envs: a backend knows a stage through gymnasium, and never the policies driving it
+    "robot_io": ("mobimanip.policies", "mobimanip.training", "mobimanip.cli", "mobimanip.classical", "mobimanip.sim",
+                 "pybullet"),
 }
 
 #: The leaves that everyone may import, and all they may import themselves besides the standard library.

@@ -17,7 +17,6 @@ computed in the simulator, bit for bit.
 from __future__ import annotations
 
 import json
-import shutil
 from collections.abc import Mapping
 from dataclasses import fields as dataclass_fields
 from dataclasses import is_dataclass
@@ -31,7 +30,6 @@ from mobimanip.geometry import yaw_from_quaternion, yaw_quaternion
 from mobimanip.robot_io import ros_messages as msgs
 from mobimanip.robot_io.backend import Backend, StepOutcome
 from mobimanip.robot_io.profile import BASE_TOPICS
-from mobimanip.robot_io.safety import CommandFilter
 from mobimanip.robot_io.sim import stage_limits
 
 #: The topics of the operator's task inputs and their types (``goal`` and ``target`` share RViz's goal topic: a
@@ -192,7 +190,7 @@ def _task_connection(role: str) -> tuple[str, str]:
     return name, _msgtype(kind)
 
 
-def _check_stage(env_id: str, keys: set[str]) -> set[str]:
+def check_bag_stage(env_id: str, keys: set[str]) -> set[str]:
     """The task keys of a stage a bag can carry (Localization's or Approach's); raises ValueError otherwise."""
     for task in STAGE_TASKS:
         if keys == set(SENSED_KEYS) | task:
@@ -202,79 +200,10 @@ def _check_stage(env_id: str, keys: set[str]) -> set[str]:
 
 
 def bag_path(folder: str | Path, env_id: str, policy: str, seed: int, fmt: str) -> Path:
-    """Where :func:`record_bag` puts an episode: ``<folder>/<Env-vN>_<policy>_seed<k>.bag`` (ROS 2: a folder)."""
+    """Where ``mobimanip record --format`` (:func:`mobimanip.training.record_bag.record_bag`) puts an episode:
+    ``<folder>/<Env-vN>_<policy>_seed<k>.bag`` (ROS 2: a folder)."""
     name = f"{env_id.split('/')[-1]}_{Path(policy).stem}_seed{seed}"
     return Path(folder) / (f"{name}.bag" if fmt == "ros1" else name)
-
-
-def record_bag(env_id: str, policy_name: str, seed: int, folder: str | Path, fmt: str = "ros1",
-               env_kwargs: Mapping[str, Any] | None = None, policy_kwargs: Mapping[str, Any] | None = None,
-               ) -> dict[str, Any]:
-    """Run one simulated episode of ``policy_name`` and write it as a bag; returns the episode's record, with the
-    policy's pose estimate at each step (``estimates``) where it has one, and the commands sent (``commands``:
-    the policy's actions through the backends' :class:`~mobimanip.robot_io.safety.CommandFilter`, as a robot
-    backend sends them and as ``/cmd_vel`` carries them).
-
-    Raises:
-        FileExistsError: when the bag is there already.
-        ValueError: for a stage whose task inputs a bag does not carry yet (only Localization's).
-    """
-    from mobimanip import policies
-    from mobimanip.lidar_info import write_lidar_info
-    from mobimanip.training.results import git_commit, uncommitted_changes
-
-    path = bag_path(folder, env_id, policy_name, seed, fmt)
-    if path.exists():
-        raise FileExistsError(f"{path} exists: choose another folder or remove it")
-    env = gym.make(env_id, **dict(env_kwargs or {}))
-    try:
-        _check_stage(env_id, set(env.observation_space.spaces))
-        policy = policies.make(policy_name, env, **dict(policy_kwargs or {}))
-        unwrapped = env.unwrapped
-        lidar = unwrapped.lidar_info()
-        path.parent.mkdir(parents=True, exist_ok=True)
-        prior_dir = path.parent / f"{path.name}.prior"
-        prior_dir.mkdir(exist_ok=True)
-        files = unwrapped.prior_knowledge()
-        prior = {"map_yaml": prior_dir / "map.yaml", "landmarks": prior_dir / "reflectors.yaml",
-                 "lidar": prior_dir / "lidar.yaml"}
-        map_doc = (Path(files["map_yaml"]).read_text())
-        shutil.copyfile(files["map_yaml"], prior["map_yaml"])
-        image = next(line.split(":", 1)[1].strip() for line in map_doc.splitlines() if line.startswith("image"))
-        shutil.copyfile(Path(files["map_yaml"]).parent / image, prior_dir / Path(image).name)
-        shutil.copyfile(files["landmarks"], prior["landmarks"])
-        write_lidar_info(lidar, prior["lidar"])
-        writer = BagWriter(path, fmt, unwrapped.control_dt, lidar,
-                           {"odom": "odom", "base": "base_link", "laser": lidar.frame_id or "laser"})
-        estimates, commands = [], []
-        try:
-            observation, _ = env.reset(seed=seed)
-            writer.task(observation)
-            writer.observation(observation, unwrapped.robot.twist, 0)
-            command_filter = CommandFilter(stage_limits(env), unwrapped.control_dt)  # what a robot backend sends
-            step, done, info = 0, False, {}
-            while not done:
-                action, _ = policy.predict(observation, None, np.array([step == 0]), deterministic=True)
-                estimate = policy.pose_estimate() if hasattr(policy, "pose_estimate") else None
-                estimates.append(None if estimate is None else np.asarray(estimate, float).tolist())
-                command = command_filter(action)
-                commands.append(command.tolist())
-                writer.command(command, step)
-                observation, _, terminated, truncated, info = env.step(command.astype(np.float32))
-                step += 1
-                writer.observation(observation, unwrapped.robot.twist, step)
-                done = terminated or truncated
-        finally:
-            writer.close()
-    finally:
-        env.close()
-    record = {"env_id": env_id, "env_kwargs": dict(env_kwargs or {}), "policy": policy_name,
-              "policy_kwargs": dict(policy_kwargs or {}), "seed": seed, "format": fmt, "steps": step,
-              "is_success": bool(info.get("is_success", False)),
-              "prior": {k: v.name for k, v in prior.items()}, "commit": git_commit(),
-              "uncommitted_changes": uncommitted_changes(), "estimates": estimates, "commands": commands}
-    Path(f"{path}.json").write_text(json.dumps(record, indent=1))
-    return record
 
 
 class RosbagBackend(Backend):
@@ -283,7 +212,8 @@ class RosbagBackend(Backend):
     with the bag's own (``recorded_commands``). The episode is truncated at the bag's last scan.
 
     Args:
-        path: the bag (a ``.bag`` file or a ROS 2 bag folder) with its JSON file beside it (:func:`record_bag`).
+        path: the bag (a ``.bag`` file or a ROS 2 bag folder) with its JSON file beside it
+            (:func:`mobimanip.training.record_bag.record_bag`).
     """
 
     def __init__(self, path: str | Path) -> None:
@@ -310,7 +240,7 @@ class RosbagBackend(Backend):
         self.prior = {"robot_urdf": robot_model.ROBOT_URDF,
                       **{k: prior_dir / v for k, v in self.meta.get("prior", {}).items()}}
         max_returns = int(self.observation_space["reflectors"].shape[0])
-        task_keys = _check_stage(self.env_id, set(self.observation_space.spaces))
+        task_keys = check_bag_stage(self.env_id, set(self.observation_space.spaces))
         goal_key = "target" if "target" in task_keys else "goal"
         names = {name: role for role, (name, _) in BASE_TOPICS.items()}
         names.update({TASK_TOPICS[key][0]: key for key in task_keys})
@@ -373,4 +303,4 @@ class RosbagBackend(Backend):
 
 
 __all__ = ["FORMATS", "SENSED_KEYS", "STAGE_TASKS", "TASK_TOPICS", "BagWriter", "RosbagBackend", "bag_path",
-           "from_typed", "record_bag", "to_typed"]
+           "check_bag_stage", "from_typed", "to_typed"]
