@@ -19,9 +19,11 @@ ENV_TABLE: dict[str, tuple[str, int, dict]] = {
     "mobimanip/Approach-v0": ("mobimanip.envs.approach:ApproachEnv", 4000, {}),
     "mobimanip/TrackGrasp-v0": ("mobimanip.envs.track_grasp:TrackGraspEnv", 400, {}),
     "mobimanip/TrackGraspGoal-v0": ("mobimanip.envs.track_grasp_goal:TrackGraspGoalEnv", 400, {}),
+    "mobimanip/MobilePick-v0": ("mobimanip.envs.mobile_pick:MobilePickEnv", 6000, {}),
     "mobimanip/Localization-v1": ("mobimanip.envs.localization:LocalizationEnv", 800, {"realism": "paper"}),
     "mobimanip/Approach-v1": ("mobimanip.envs.approach:ApproachEnv", 4000, {"realism": "paper"}),
     "mobimanip/TrackGrasp-v1": ("mobimanip.envs.track_grasp:TrackGraspEnv", 400, {"realism": "paper"}),
+    "mobimanip/MobilePick-v1": ("mobimanip.envs.mobile_pick:MobilePickEnv", 6000, {"realism": "paper"}),
 }
 
 

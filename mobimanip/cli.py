@@ -289,6 +289,15 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
         if args.episodes < 1:
             raise ValueError(f"--episodes must be >= 1, got {args.episodes}")
         print(reproduce_approach(args.episodes, seed, args.out or "reproduce/approach"))
+    elif args.what == "pick":
+        from mobimanip.training.reproduce_pick import reproduce_pick
+
+        env_id = args.env or "mobimanip/MobilePick-v0"
+        if env_id not in ("mobimanip/MobilePick-v0", "mobimanip/MobilePick-v1"):
+            raise ValueError(f"--env must be mobimanip/MobilePick-v0 or -v1 for pick, got {env_id!r}")
+        pick_seed = args.seed if args.seed is not None else TEST_SEEDS[0]
+        default_out = "reproduce/pick" + ("" if env_id.endswith("-v0") else "-v1")
+        print(reproduce_pick(args.runs, pick_seed, args.out or default_out, env_id=env_id))
     return 0
 
 
@@ -556,17 +565,19 @@ def build_parser() -> argparse.ArgumentParser:
     pol.set_defaults(func=_cmd_policies)
 
     rep = command("reproduce", "regenerate the paper's results in simulation")
-    rep.add_argument("what", choices=["localization", "tracking", "approach"], help="which results")
-    rep.add_argument("--runs", type=int, default=20, help="localization: runs per method for the table")
+    rep.add_argument("what", choices=["localization", "tracking", "approach", "pick"], help="which results")
+    rep.add_argument("--runs", type=int, default=20,
+                     help="localization: runs per method for the table; pick: runs per object (Table 4: 20)")
     rep.add_argument("--trials", type=int, default=10, help="tracking: episodes per table cell / sweep point")
     rep.add_argument("--part", action="append", choices=["sweep", "table3"], default=None,
                      help="tracking: which part (repeatable; default both)")
     rep.add_argument("--episodes", type=int, default=100, help="approach: episodes per policy")
     rep.add_argument("--seed", type=int, default=None,
-                     help="seed of the first run / trial (default 0; approach: 100, the first test seed)")
+                     help="seed of the first run / trial (default 0; approach and pick: 100, the first test seed)")
     rep.add_argument("--env", default=None,
                      help="localization: mobimanip/Localization-v0 (default) or -v1 (the paper's world); "
-                          "tracking: mobimanip/TrackGrasp-v0 (default) or -v1")
+                          "tracking: mobimanip/TrackGrasp-v0 (default) or -v1; pick: mobimanip/MobilePick-v0 "
+                          "(default) or -v1")
     rep.add_argument("--detector", default=None, choices=["mask", "color", "learned"],
                      help="tracking: the detector of every trial (default: the env's; v0 mask, v1 learned)")
     rep.add_argument("--out", default=None, help="output directory (default: reproduce/<what>)")

@@ -96,8 +96,9 @@ def test_training_config_env_kwargs_build_their_env() -> None:
             env = gym.make(env_id, **kwargs)
             env.close()
     # Localization-v0, Approach-v0, TrackGrasp-v0 state and detection, TrackGraspGoal-v0 state and detection with
-    # the sparse reward (HER) and the dense one (PPO); and the v1 worlds' Localization, Approach and TrackGrasp's two
-    assert len(seen) == 12
+    # the sparse reward (HER) and the dense one (PPO); the v1 worlds' Localization, Approach and TrackGrasp's two;
+    # MobilePick-v0 and -v1
+    assert len(seen) == 14
 
 
 def test_a_training_config_with_a_bad_key_names_it_and_the_close_match(tmp_path) -> None:

@@ -27,6 +27,10 @@ INFO_KEYS = {
                                 "manipulability", "grasped"},
     "mobimanip/TrackGraspGoal-v0": {"true_pose", "tracking_error_px", "target_visible", "tracking_error_m",
                                     "manipulability", "grasped"},
+    "mobimanip/MobilePick-v0": {"true_pose", "position_error", "heading_error", "collision", "navigation",
+                                "localization", "detection", "grasp", "navigation_time", "localization_time",
+                                "detection_time", "grasp_time", "docking_position_error", "docking_heading_error",
+                                "path_length", "min_person_distance", "target", "parked"},
 }
 
 
@@ -65,7 +69,7 @@ def info_keys(env_id: str) -> set[str]:
 def test_registry_lists_every_stage_env() -> None:
     assert {e.rsplit("-v", 1)[0] + "-v0" for e in ENV_IDS} == set(INFO_KEYS)
     assert {e for e in ENV_IDS if e.endswith("-v1")} == {"mobimanip/Localization-v1", "mobimanip/Approach-v1",
-                                                            "mobimanip/TrackGrasp-v1"}
+                                                            "mobimanip/TrackGrasp-v1", "mobimanip/MobilePick-v1"}
     assert "mobimanip/Localization-v0" in gym.registry
     gym.register_envs(mobimanip)  # the documented idiom works
     for env_id in ENV_IDS:
@@ -285,7 +289,15 @@ def _rss_mb() -> float:
         return int(f.read().split()[1]) * resource.getpagesize() / 2**20
 
 
-@pytest.mark.parametrize("env_id", ENV_IDS)
+#: Simulators per env: a MobilePick env runs two stage worlds, each with its own client.
+WORLDS = {"mobimanip/MobilePick-v0": 2}
+
+#: A MobilePick cycle costs two worlds' construction (about 1 s): 210 of them are in the slow run. The default run
+#: checks each of its worlds' envs (Approach, TrackGrasp), and tests/test_mobile_pick.py that it closes both.
+LEAK_IDS = [pytest.param(e, marks=pytest.mark.slow) if e.startswith("mobimanip/MobilePick") else e for e in ENV_IDS]
+
+
+@pytest.mark.parametrize("env_id", LEAK_IDS)
 def test_creating_and_closing_200_envs_leaks_no_client_and_no_memory(env_id: str) -> None:
     import pybullet
 
@@ -303,4 +315,5 @@ def test_creating_and_closing_200_envs_leaks_no_client_and_no_memory(env_id: str
     growth = _rss_mb() - before
     connected = [c for c in range(256) if pybullet.getConnectionInfo(physicsClientId=c)["isConnected"]]
     assert connected == []
-    assert growth < 40.0, f"resident memory grew {growth:.1f} MB over 200 envs"
+    bound = 40.0 * WORLDS.get(env_id.rsplit("-v", 1)[0] + "-v0", 1)  # per simulator client
+    assert growth < bound, f"resident memory grew {growth:.1f} MB over 200 envs"

@@ -73,4 +73,9 @@ mobimanip/TrackGraspGoal-v0:  # goal-conditioned (HER relabels the stored goals;
 # The v1 worlds (realism="paper") train with their v0 settings.
 mobimanip/Localization-v1: *localization
 mobimanip/Approach-v1: *approach
+# The whole task (MobilePick) trains with Approach-v0's settings: a minute-long episode at 8 Hz driving, then the
+# arm at 20 Hz. Learning it end to end from scratch is not expected on a CPU budget; a learned stage drops into
+# the mobile-pick state machine instead (mobile-pick's grasp=MODEL.zip).
+mobimanip/MobilePick-v0: *approach
+mobimanip/MobilePick-v1: *approach
 mobimanip/TrackGrasp-v1: *trackgrasp

@@ -240,6 +240,7 @@ class TrackGraspEnv(MobimanipEnv):
     (the scenario's place if there is none), and moves at ``object_speed`` m/s: ``linear``
     (a random direction, bouncing off the desk edges), ``random_walk`` (the heading diffuses at
     ``turn_std`` rad/sqrt(s)) or ``conveyor`` (along the desk's long side, wrapping round).
+    ``reset(options={"target": name})`` names this episode's target (over ``target``; nothing is drawn for it).
     ``reset(options={"base_pose": (x, y, theta)})`` parks the base elsewhere for the episode (map frame, m and rad):
     where a docking stage left it, within ``BASE_POSE_TOLERANCE`` of the nominal parking pose, for which the desk
     view is calibrated.
@@ -464,7 +465,10 @@ class TrackGraspEnv(MobimanipEnv):
         self._parked_elsewhere = not np.array_equal(self.base_pose, self.nominal_base_pose)
         self.robot.hold_arm()
         names = self.world.object_names
-        self.target_name = self.target_choice or names[int(self.np_random.integers(len(names)))]
+        chosen = None if options is None else options.get("target")
+        if chosen is not None and chosen not in names:
+            raise ValueError(f"options['target'] must be one of the scene's objects {list(names)}, got {chosen!r}")
+        self.target_name = chosen or self.target_choice or names[int(self.np_random.integers(len(names)))]
         self._start_motion()
         self.time = 0.0
         self._substep: int | None = None

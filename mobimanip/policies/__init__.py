@@ -6,6 +6,7 @@ from mobimanip.policies.dead_reckoning import DeadReckoningNavigator, make_dead_
 from mobimanip.policies.ibvs import IBVSGraspPolicy, make_ibvs, make_ibvs_predictive
 from mobimanip.policies.localizer_observation import GoalInEstimatedFrame, LocalizerEstimate, LocalizerObservation
 from mobimanip.policies.localizing import LOCALIZATION_POLICIES, LocalizingNavigator
+from mobimanip.policies.mobile_pick import MobilePickPolicy, make_mobile_pick
 from mobimanip.policies.navigator import (
     Navigator,
     make_dead_reckoning_navigator,
@@ -50,6 +51,10 @@ for _model, _record in shipped_models().items():
                     f"learned: {_record['algo'].upper()} shipped model (see its MODEL_CARD.md)",
                     _record.get("env_kwargs"))
 
+register_policy("mobile-pick", make_mobile_pick, ("mobimanip/MobilePick-v0", "mobimanip/MobilePick-v1"),
+                "the paper's whole task as a state machine: navigator, reflector-AMCL docking, search, detector, IBVS "
+                "grasp (each replaceable by name), with an operator's retries")
+
 register_policy("random", make_random, tuple(ENV_IDS),
                 "uniform random actions (seeded per episode): the floor of every leaderboard table")
 
@@ -70,6 +75,7 @@ __all__ = [
     "LocalizerEstimate",
     "LocalizerObservation",
     "LocalizingNavigator",
+    "MobilePickPolicy",
     "Navigator",
     "Policy",
     "PolicySpec",

@@ -31,7 +31,10 @@ from mobimanip.yaml_files import read_yaml_mapping
 #: ``info`` keys copied into each episode's record when present (the stage's ground-truth metrics).
 METRIC_KEYS = ("position_error", "heading_error", "collision", "reflectors_visible", "time",
                "tracking_error_px", "target_visible", "tracking_error_m", "manipulability", "grasped",
-               "path_length", "shortest_path_length", "spl", "time_to_goal", "min_person_distance")
+               "path_length", "shortest_path_length", "spl", "time_to_goal", "min_person_distance",
+               # MobilePick-v0: each stage's outcome and time, the docking error, the named object
+               "target", "navigation", "localization", "detection", "grasp", "navigation_time", "localization_time",
+               "detection_time", "grasp_time", "docking_position_error", "docking_heading_error", "park_attempts")
 
 #: How the printed summary shows a metric: ``(unit, factor from the SI value)``, in the units of the stage's
 #: success criterion (Localization: cm and degrees; TrackGrasp: px, cm, s). The results file stays SI.
@@ -39,7 +42,9 @@ DISPLAY_UNITS: dict[str, tuple[str, float]] = {
     "position_error": ("cm", 100.0), "heading_error": ("deg", 180.0 / math.pi), "time": ("s", 1.0),
     "tracking_error_px": ("px", 1.0), "tracking_error_m": ("cm", 100.0), "length": ("steps", 1.0),
     "path_length": ("m", 1.0), "shortest_path_length": ("m", 1.0), "spl": ("", 1.0), "time_to_goal": ("s", 1.0),
-    "min_person_distance": ("m", 1.0),
+    "min_person_distance": ("m", 1.0), "navigation_time": ("s", 1.0), "localization_time": ("s", 1.0),
+    "detection_time": ("s", 1.0), "grasp_time": ("s", 1.0), "docking_position_error": ("cm", 100.0),
+    "docking_heading_error": ("deg", 180.0 / math.pi),
 }
 
 #: Where the example env-kwargs files ship, inside the package (``<EnvName>-v<N>_<what>.yml``).
@@ -139,7 +144,7 @@ def accepted_env_kwargs(env_id: str) -> tuple[str, ...] | None:
     names = [p.name for p in parameters if p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY)]
     table = getattr(creator, "kwargs_table", None)
     if table is not None:
-        names += [name for name in table.names() if name not in names]
+        names += [name for name in (*table.names(), *getattr(creator, "extra_kwargs", ())) if name not in names]
     elif any(p.kind is inspect.Parameter.VAR_KEYWORD for p in parameters):
         return None
     return (*names, *_MAKE_KWARGS)
