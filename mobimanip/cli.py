@@ -45,7 +45,8 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     from mobimanip.training.demo import run_demo
 
     env_kwargs, origins = _env_kwargs(args)
-    files = run_demo(args.env, args.policy, args.seed, args.out, env_kwargs, origins, log=print)
+    files = run_demo(args.env, args.policy, args.seed, args.out, env_kwargs, origins, log=print, video=args.video,
+                     target_object=args.target)
     print("demo written:")
     for name, path in files.items():
         print(f"  {name:9s} {path.resolve()}")
@@ -397,10 +398,14 @@ def build_parser() -> argparse.ArgumentParser:
 
     demo = command("demo", "one episode of the default scene; pictures and results into --out",
                    epilog_factory=_epilog)
-    demo.add_argument("--env", default="mobimanip/Localization-v0", help="registered env id")
+    demo.add_argument("--env", default="mobimanip/MobilePick-v0", help="registered env id (default: the whole task)")
     demo.add_argument("--policy", default=None, help="registered policy name (default: the env's reference)")
     demo.add_argument("--seed", type=int, default=0, help="the episode's reset seed")
     demo.add_argument("--out", default="mobimanip_demo", help="output directory")
+    demo.add_argument("--video", nargs="?", const="episode.mp4", default=None, metavar="FILE",
+                      help="MobilePick: also write a video of the episode (.mp4 or .gif; default episode.mp4 in --out)")
+    demo.add_argument("--target", default=None, metavar="OBJECT",
+                      help="MobilePick: the object the operator names (default: one drawn from the seed)")
     _add_env_kwargs_options(demo)
     demo.set_defaults(func=_cmd_demo)
 

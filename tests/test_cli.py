@@ -20,8 +20,31 @@ def test_policies_lists_the_reference_navigator() -> None:
     assert out.returncode == 0 and "dead-reckoning" in out.stdout and "mobimanip/Localization-v0" in out.stdout
 
 
+def test_demo_is_the_whole_task_with_a_picture_per_stage_the_map_a_video_and_results(tmp_path) -> None:
+    out = _run("demo", "--out", str(tmp_path / "demo"), "--video", "pick.gif", "--target", "paper_cup")
+    assert out.returncode == 0, out.stderr
+    for name in ("stages.png", "top_down.png", "pick.gif", "results.json"):
+        path = tmp_path / "demo" / name
+        assert path.is_file() and str(path) in out.stdout
+    video = Image.open(tmp_path / "demo" / "pick.gif")
+    assert video.n_frames > 100  # a frame every 0.25 s of a 40-60 s episode
+    assert Image.open(tmp_path / "demo" / "stages.png").size[0] > 1500  # five pictures side by side
+    doc = json.loads((tmp_path / "demo" / "results.json").read_text())
+    assert doc["env_id"] == "mobimanip/MobilePick-v0" and doc["policy"] == "mobile-pick"
+    episode = doc["episodes"][0]
+    assert episode["target"] == "paper_cup" and all(episode[s] for s in ("navigation", "localization", "detection"))
+    assert "paper_cup: navigation yes" in out.stdout
+
+
+def test_demo_video_needs_the_whole_task_and_a_known_format(tmp_path) -> None:
+    out = _run("demo", "--env", "mobimanip/Localization-v0", "--video", "--out", str(tmp_path / "d"))
+    assert out.returncode == 2 and "--video and --target are for mobimanip/MobilePick" in out.stderr
+    out = _run("demo", "--video", "clip.avi", "--out", str(tmp_path / "d"))
+    assert out.returncode == 2 and "--video must end in .mp4 or .gif" in out.stderr
+
+
 def test_demo_writes_map_picture_camera_frame_and_results(tmp_path) -> None:
-    out = _run("demo", "--out", str(tmp_path / "demo"))
+    out = _run("demo", "--env", "mobimanip/Localization-v0", "--out", str(tmp_path / "demo"))
     assert out.returncode == 0, out.stderr
     for name in ("top_down.png", "camera.png", "results.json"):
         path = tmp_path / "demo" / name

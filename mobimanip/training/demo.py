@@ -21,7 +21,11 @@ from mobimanip.training.progress import progress_bar
 from mobimanip.training.results import results_document, write_results
 
 DEFAULT_POLICY = {"mobimanip/Localization-v0": "reflector-amcl", "mobimanip/Approach-v0": "navigator",
-                  "mobimanip/TrackGrasp-v0": "ibvs-predictive"}
+                  "mobimanip/TrackGrasp-v0": "ibvs-predictive", "mobimanip/MobilePick-v0": "mobile-pick",
+                  "mobimanip/MobilePick-v1": "mobile-pick"}
+
+#: The demo's default: the whole task.
+DEFAULT_ENV = "mobimanip/MobilePick-v0"
 #: The TrackGrasp demo's scene: joint-velocity control, as in the reproduction (the user's kwargs override it).
 #: The observation mode is the policy's to declare (the IBVS grasps need ``obs_mode="detection"``).
 GRASP_DEMO_KWARGS = {"control": "joint_velocity"}
@@ -94,12 +98,15 @@ def save_camera_frame(env: gym.Env, path: Path) -> Path:
     return path
 
 
-def run_demo(env_id: str = "mobimanip/Localization-v0", policy_name: str | None = None, seed: int = 0,
+def run_demo(env_id: str = DEFAULT_ENV, policy_name: str | None = None, seed: int = 0,
              out: str | Path = "mobimanip_demo", env_kwargs: dict[str, Any] | None = None,
              env_kwargs_origins: dict[str, str] | None = None,
-             log: Callable[[str], None] | None = None) -> dict[str, Path]:
+             log: Callable[[str], None] | None = None, video: str | Path | None = None,
+             target_object: str | None = None) -> dict[str, Path]:
     """Run one episode, write ``top_down.png``, ``camera.png`` and ``results.json`` into ``out``
-    (TrackGrasp-v0: ``grasp.png`` and ``results.json``).
+    (TrackGrasp-v0: ``grasp.png`` and ``results.json``; MobilePick: ``stages.png``, ``top_down.png``,
+    ``results.json`` and the ``video`` file, see :mod:`mobimanip.training.demo_pick`; ``target_object`` names its
+    object).
 
     The env kwargs are ``env_kwargs`` plus what the policy needs; ``log`` gets one line saying what was
     applied (``env_kwargs_origins``: per kwarg, the file or flag it came from, for the errors).
@@ -116,6 +123,14 @@ def run_demo(env_id: str = "mobimanip/Localization-v0", policy_name: str | None 
         log(note)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    pick = env_id.startswith("mobimanip/MobilePick-")
+    if not pick and (video is not None or target_object is not None):
+        raise ValueError(f"--video and --target are for mobimanip/MobilePick-v0 and -v1, not {env_id!r}")
+    if pick:
+        from mobimanip.training.demo_pick import run_pick_demo
+
+        return run_pick_demo(env_id, policy_name, seed, out, env_kwargs, env_kwargs_origins, video=video,
+                             target_object=target_object, log=log)
     if env_id == "mobimanip/TrackGrasp-v0":
         return run_grasp_demo(policy_name, seed, out, env_kwargs, env_kwargs_origins)
     env = make_env(env_id, env_kwargs, env_kwargs_origins, render_mode="rgb_array")

@@ -257,12 +257,14 @@ def load_policy_kwargs(path: str | Path | None, env_id: str) -> dict[str, Any]:
 
 # -- running -----------------------------------------------------------------------------------------
 def run_episode(env: gym.Env, policy: Any, seed: int,
-                on_step: Callable[[dict[str, Any], dict[str, Any]], None] | None = None) -> dict[str, Any]:
-    """One episode from ``reset(seed=seed)``; returns its metric record (``is_success``, return, length, ...).
+                on_step: Callable[[dict[str, Any], dict[str, Any]], None] | None = None,
+                options: dict[str, Any] | None = None) -> dict[str, Any]:
+    """One episode from ``reset(seed=seed, options=options)``; returns its metric record (``is_success``, return,
+    length, ...).
 
     ``on_step(observation, info)`` is called after the reset and after every step (for the demo's paths).
     """
-    obs, info = env.reset(seed=seed)
+    obs, info = env.reset(seed=seed, options=options)
     if on_step:
         on_step(obs, info)
     episode_start = np.array([True])
