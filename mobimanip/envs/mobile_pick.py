@@ -11,7 +11,7 @@ robot's arm starts from wherever the base stopped.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, ClassVar
@@ -513,6 +513,17 @@ class MobilePickEnv(gym.Env):
         """The period of the acting world's steps, s: the lobby's scan (0.125 s) while driving, the arm's 0.05 s
         while parked."""
         return float(self.arm_world.control_dt if self.parked else self.base_world.control_dt)
+
+    @property
+    def robot(self) -> Any:
+        """The lobby's robot (its ``pose`` is the base's, map frame)."""
+        return self.base_world.robot
+
+    def raw_step_calls(self, poses: np.ndarray | None = None) -> Callable[[], Any]:
+        """The simulator calls one step of the acting world makes (see Approach-v0's and TrackGrasp-v0's): the
+        lobby's while driving (``poses`` ``(k, 3)``, map frame, cycled through), the desk's while parked.
+        ``mobimanip bench`` times it for the simulator's limit on this env's step rate."""
+        return self.arm_world.raw_step_calls() if self.parked else self.base_world.raw_step_calls(poses)
 
     def render(self) -> np.ndarray | None:
         """The acting world's frame: the lobby's chase view while driving, the desk view while parked."""

@@ -29,6 +29,25 @@ def variant_name(env_id: str, env_kwargs: dict[str, Any]) -> str:
     return " ".join([env_id, *shown])
 
 
+#: Action entries held at zero in a bench, by env name: MobilePick's ``park`` (a random park far from the desk is
+#: refused without a step of either world, and a bench of refused parks would time nothing). Its bench is therefore
+#: of the driving phase; the parked phase is TrackGrasp-v0's step, benched in its own row.
+HELD_ACTIONS: dict[str, tuple[int, ...]] = {"mobimanip/MobilePick": (-1,)}
+
+
+def _sampler(env: gym.Env, env_id: str) -> Callable[[], np.ndarray]:
+    """Seeded random actions for a bench, with the ``HELD_ACTIONS`` of ``env_id`` at zero."""
+    held = HELD_ACTIONS.get(env_id.rsplit("-v", 1)[0], ())
+
+    def sample() -> np.ndarray:
+        action = env.action_space.sample()
+        for index in held:
+            action[index] = 0.0
+        return action
+
+    return sample
+
+
 def _rate(fn: Callable[[], Any], seconds: float, min_calls: int = 5) -> float:
     """Calls per second of ``fn``, timed for about ``seconds``."""
     fn()  # warm-up
@@ -52,9 +71,10 @@ def bench_env(env_id: str, seconds: float = 3.0, seed: int = 0, rounds: int = 10
     try:
         env.reset(seed=seed)
         env.action_space.seed(seed)
+        sample = _sampler(env, env_id)
         poses = []  # a warm-up rollout: the raw calls replay its poses
         for _ in range(200):
-            _, _, terminated, truncated, _ = env.step(env.action_space.sample())
+            _, _, terminated, truncated, _ = env.step(sample())
             poses.append(env.unwrapped.robot.pose.copy())
             if terminated or truncated:
                 env.reset()
@@ -68,7 +88,7 @@ def bench_env(env_id: str, seconds: float = 3.0, seed: int = 0, rounds: int = 10
         for _ in range(rounds):
             deadline = time.perf_counter() + slice_s
             while time.perf_counter() < deadline:
-                action = env.action_space.sample()
+                action = sample()
                 t0 = time.perf_counter()
                 _, _, terminated, truncated, _ = env.step(action)
                 stepping += time.perf_counter() - t0

@@ -79,6 +79,11 @@ STAGES: dict[str, Stage] = {
                                    counts=(("static collisions", "static"), ("person collisions", "person"))),
     "mobimanip/TrackGrasp-v0": Stage("mobimanip/TrackGrasp-v0", ("time", "return"),
                                      variants=("mobimanip/TrackGraspGoal-v0",), observation_modes="state"),
+    # The whole task: each stage's rate over all episodes (Table 4's conditional rates: `reproduce pick`).
+    "mobimanip/MobilePick-v0": Stage("mobimanip/MobilePick-v0",
+                                     ("navigation", "localization", "detection", "time", "docking_position_error"),
+                                     successes_only=("time",),
+                                     counts=(("static collisions", "static"), ("person collisions", "person"))),
 }
 # The paper's world (realism="paper"): the same tables, a version apart (results of one never count for the other).
 STAGES.update({
@@ -86,6 +91,7 @@ STAGES.update({
     "mobimanip/Approach-v1": replace(STAGES["mobimanip/Approach-v0"], env_id="mobimanip/Approach-v1"),
     "mobimanip/TrackGrasp-v1": replace(STAGES["mobimanip/TrackGrasp-v0"], env_id="mobimanip/TrackGrasp-v1",
                                        variants=()),
+    "mobimanip/MobilePick-v1": replace(STAGES["mobimanip/MobilePick-v0"], env_id="mobimanip/MobilePick-v1"),
 })
 
 _VERSION = re.compile(r"-v(\d+)$")
