@@ -151,31 +151,34 @@ def stage_observation(space: spaces.Dict, observation: Mapping[str, np.ndarray],
 
 
 class StageView(gym.Env):
-    """What a stage policy is built from: one stage env's spaces, id and published files, without its simulator.
+    """What a stage policy is built from: one stage env's spaces, id, control settings and published files, without
+    a simulator.
 
     ``mobimanip.policies.make(name, view)`` builds a navigator, a docking localizer or a grasp policy for one stage
-    of MobilePick-v0 as it builds it for the stage's own env; :meth:`MobilePickEnv.stage_observation` gives it its
-    observations.
+    of MobilePick as it builds it for the stage's own env; :func:`stage_observation` gives it its observations.
 
     Args:
         env_id: the stage env's id (``mobimanip/Approach-v0``, ...), which the policy registry checks.
         observation_space: the stage's observation space.
         action_space: the stage's action space.
-        world: the inner world whose files and control settings the stage uses.
+        control_dt: the stage's control period, s.
+        prior: the files its policies load (map, landmarks, lidar, camera_info, robot_urdf).
+        control: the arm's control mode (the grasp stage), else None.
+        obs_mode: the arm's observation mode (the grasp stage), else None.
     """
 
-    def __init__(self, env_id: str, observation_space: spaces.Dict, action_space: spaces.Box,
-                 world: ApproachEnv | TrackGraspEnv) -> None:
+    def __init__(self, env_id: str, observation_space: spaces.Dict, action_space: spaces.Box, control_dt: float,
+                 prior: Mapping[str, Path], control: str | None = None, obs_mode: str | None = None) -> None:
         self.spec = EnvSpec(env_id)
         self.observation_space = observation_space
         self.action_space = action_space
-        self.control_dt = float(world.control_dt)
-        self.control = getattr(world, "control", None)
-        self.obs_mode = getattr(world, "obs_mode", None)
-        self._prior = world.prior_knowledge()
+        self.control_dt = float(control_dt)
+        self.control = control
+        self.obs_mode = obs_mode
+        self._prior = dict(prior)
 
     def prior_knowledge(self) -> dict[str, Path]:
-        """The stage world's files (map, landmarks, URDF, lidar or camera_info)."""
+        """The files the stage's policies load."""
         return dict(self._prior)
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> Any:
@@ -183,6 +186,59 @@ class StageView(gym.Env):
 
     def step(self, action: Any) -> Any:
         raise TypeError("a StageView only builds policies; step MobilePickEnv itself")
+
+
+@dataclass(frozen=True)
+class StageLayout:
+    """Where each stage's part lies in MobilePick's observation and action, and its control settings.
+
+    Attributes:
+        version: ``"v0"`` or ``"v1"``: the stage env ids' version.
+        base_keys: the lobby's observation entries (Approach's, ``goal`` and ``start_prior`` included).
+        arm_keys: the desk's observation entries (TrackGrasp's of its ``obs_mode``).
+        base_dt: the lobby's control period, s.
+        arm_dt: the arm's control period, s.
+        arm_control: TrackGrasp's ``control``.
+        arm_obs_mode: TrackGrasp's ``obs_mode``.
+    """
+
+    version: str
+    base_keys: tuple[str, ...]
+    arm_keys: tuple[str, ...]
+    base_dt: float
+    arm_dt: float
+    arm_control: str
+    arm_obs_mode: str
+
+
+#: The action's layout: the base twist ``[0:2]``, the arm's commands and gripper ``[2:-1]``, ``park`` ``[-1]``.
+BASE_ACTION, ARM_ACTION = slice(0, 2), slice(2, -1)
+
+
+def stage_view(layout: StageLayout, stage: str, observation_space: spaces.Dict, action_space: spaces.Box,
+               prior: Mapping[str, Path]) -> StageView:
+    """The :class:`StageView` of ``stage`` (``"navigation"``, ``"docking"`` or ``"grasp"``) of a MobilePick env
+    whose spaces and layout are given, with ``prior``'s files (the simulator's, or a robot profile's).
+
+    Raises:
+        ValueError: for an unknown stage.
+    """
+    if stage not in STAGE_ENVS:
+        raise ValueError(f"stage must be one of {list(STAGE_ENVS)}, got {stage!r}")
+    name, world = STAGE_ENVS[stage]
+    env_id = f"mobimanip/{name}-{layout.version}"
+    part = ARM_ACTION if world == "arm" else BASE_ACTION
+    actions = spaces.Box(action_space.low[part], action_space.high[part], dtype=np.float32)
+    if world == "arm":
+        entries = spaces.Dict({k: observation_space[k] for k in layout.arm_keys})
+        return StageView(env_id, entries, actions, layout.arm_dt, prior, layout.arm_control, layout.arm_obs_mode)
+    base = {k: observation_space[k] for k in layout.base_keys if k not in ("goal", "start_prior")}
+    pose = observation_space["goal"]
+    if stage == "navigation":
+        base.update(goal=pose, start_prior=observation_space["start_prior"])
+    else:
+        base.update(initial_pose=pose, target=pose)
+    return StageView(env_id, spaces.Dict(base), actions, layout.base_dt, prior)
 
 
 class MobilePickEnv(gym.Env):
@@ -323,6 +379,9 @@ class MobilePickEnv(gym.Env):
         if shared:
             raise RuntimeError(f"MobilePickEnv: the stage worlds share observation keys {shared}")
         self.base_keys, self.arm_keys = tuple(base_entries), tuple(arm_entries)
+        #: Where each stage's part lies in the observation and the action (what a robot backend needs too).
+        self.layout = StageLayout("v1" if self.realism == "paper" else "v0", self.base_keys, self.arm_keys,
+                                  float(base.control_dt), float(arm.control_dt), arm.control, arm.obs_mode)
         self.observation_space = spaces.Dict({**base_entries, "target": base_entries["goal"], **arm_entries,
                                               PARKED_KEY: spaces.Box(0.0, 1.0, (1,), np.float32)})
         self._target_map = base.to_map(self.dock_target, taught=True).astype(np.float32)
@@ -341,34 +400,16 @@ class MobilePickEnv(gym.Env):
         self._views: dict[str, StageView] = {}
 
     # -- stage views for the stage policies -----------------------------------------------------------
-    @property
-    def version(self) -> str:
-        """``"v0"`` (ideal) or ``"v1"`` (paper realism): the stage env ids' version."""
-        return "v1" if self.realism == "paper" else "v0"
-
     def stage_env(self, stage: str) -> StageView:
         """The env a stage policy is built for (``"navigation"``, ``"docking"`` or ``"grasp"``): its stage env id,
-        spaces and files; :meth:`stage_observation` gives that policy its observations.
+        spaces, settings and files (:func:`stage_view`); :meth:`stage_observation` gives it its observations.
 
         Raises:
             ValueError: for an unknown stage.
         """
-        if stage not in STAGE_ENVS:
-            raise ValueError(f"stage must be one of {list(STAGE_ENVS)}, got {stage!r}")
         if stage not in self._views:
-            name, world = STAGE_ENVS[stage]
-            env_id = f"mobimanip/{name}-{self.version}"
-            if world == "arm":
-                view = StageView(env_id, self.arm_world.observation_space, self.arm_action_space, self.arm_world)
-            else:
-                entries = {k: self.observation_space[k] for k in self.base_keys if k not in ("goal", "start_prior")}
-                pose = self.observation_space["goal"]
-                if stage == "navigation":
-                    entries.update(goal=pose, start_prior=self.observation_space["start_prior"])
-                else:
-                    entries.update(initial_pose=pose, target=pose)
-                view = StageView(env_id, spaces.Dict(entries), self.base_action_space, self.base_world)
-            self._views[stage] = view
+            self._views[stage] = stage_view(self.layout, stage, self.observation_space, self.action_space,
+                                            self.prior_knowledge())
         return self._views[stage]
 
     def stage_observation(self, stage: str, observation: Mapping[str, np.ndarray],
@@ -378,9 +419,10 @@ class MobilePickEnv(gym.Env):
 
 
     def prior_knowledge(self) -> dict[str, Path]:
-        """Both worlds' files: the lobby's (``map_yaml``, ``landmarks``, ``robot_urdf``, ``lidar``) and the desk's
-        ``camera_info``."""
-        return {**self.base_world.prior_knowledge(), "camera_info": self.arm_world.prior_knowledge()["camera_info"]}
+        """Both worlds' files: the lobby's (``map_yaml``, ``landmarks``, ``lidar``) and the desk's (``camera_info``,
+        ``robot_urdf``: in v1 with the believed camera mounting, as TrackGrasp-v1 gives it)."""
+        arm = self.arm_world.prior_knowledge()  # its robot_urdf: the believed camera mounting, in v1
+        return {**self.base_world.prior_knowledge(), "camera_info": arm["camera_info"], "robot_urdf": arm["robot_urdf"]}
 
     # -- gym API --------------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None
@@ -412,7 +454,7 @@ class MobilePickEnv(gym.Env):
 
     def step(self, action: Any) -> tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
         command = validate_action(action, self.action_space)
-        twist, arm_command, park = command[:2], command[2:-1], float(command[-1])
+        twist, arm_command, park = command[BASE_ACTION], command[ARM_ACTION], float(command[-1])
         self._park_refused = False
         reward = 0.0
         if not self.parked and park > 0.5:
@@ -542,5 +584,5 @@ class MobilePickEnv(gym.Env):
 
 document_kwargs(MobilePickEnv, KWARGS)
 
-__all__ = ["STAGES", "MobilePickConfig", "MobilePickEnv", "MobilePickTaskConfig", "StageView", "StageWorldsConfig",
-           "stage_observation"]
+__all__ = ["STAGES", "MobilePickConfig", "MobilePickEnv", "MobilePickTaskConfig", "StageLayout", "StageView",
+           "StageWorldsConfig", "stage_observation", "stage_view"]

@@ -23,6 +23,9 @@ def stage_limits(env: gym.Env) -> CommandLimits:
     robot = getattr(unwrapped, "robot", None)
     if len(high) == 2 and robot is not None and not hasattr(unwrapped, "control"):  # a base twist
         return CommandLimits(high, (float(robot.max_linear_accel), float(robot.max_angular_accel)))
+    if hasattr(unwrapped, "layout"):  # MobilePick: the base twist first, then the arm, the gripper and park
+        accel = (float(robot.max_linear_accel), float(robot.max_angular_accel))
+        return CommandLimits(high, accel + (math.inf,) * (len(high) - 2))
     return CommandLimits(high, (math.inf,) * len(high))
 
 
@@ -43,6 +46,8 @@ class SimBackend(Backend):
         unwrapped = env.unwrapped
         self.control_dt = float(unwrapped.control_dt)
         self.settings = {"control": unwrapped.control} if hasattr(unwrapped, "control") else {}
+        if hasattr(unwrapped, "stage_env"):  # MobilePick: its stage policies are built from its stage views
+            self.settings["stage_env"] = unwrapped.stage_env
         self.limits = stage_limits(env)
         self.stops = 0
         self._observation: dict[str, np.ndarray] | None = None

@@ -176,7 +176,9 @@ def _episode(env: BackendEnv, policy: Any, seed: int, limit: int, options: Mappi
         steps += 1
         terminated = terminated or (judged is not None and judged())
     env.stop()
-    record = {"seed": seed, "steps": steps, "seconds": round(steps * env.control_dt, 3),
+    # the episode's own clock where the backend reports one (MobilePick's steps are 0.125 s driving, 0.05 s parked)
+    seconds = float(info["time"]) if "time" in info else steps * env.control_dt
+    record = {"seed": seed, "steps": steps, "seconds": round(seconds, 3),
               "wall_seconds": round(time.perf_counter() - started, 3)}
     if "is_success" in info:
         record["is_success"] = bool(info["is_success"])
