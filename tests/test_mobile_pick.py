@@ -197,10 +197,13 @@ def test_close_closes_both_worlds_and_is_safe_twice() -> None:
 
 def test_mobile_pick_through_the_sim_backend_runs_the_episode_of_the_env(env) -> None:
     """``mobimanip run --backend sim``: the policy is built from the backend's stage views and its commands pass the
-    safety filter (the base's acceleration limits), and the episode is the env's own on that seed."""
+    safety filter, which ramps the base twist under the acceleration limits (the docking controller's steps are
+    ramped: the run differs from the bare env's by a few steps), to the same outcome; the reported time is the
+    episode's clock, not steps x 0.125 s."""
     from mobimanip.training.run_robot import run_policy
 
     direct = run_episode(env, policies.make("mobile-pick", env), seed=3)
     [record] = run_policy("mobimanip/MobilePick-v0", "mobile-pick", "sim", seed=3, progress=False)
     assert record["is_success"] == direct["is_success"] is True
-    assert record["steps"] == direct["length"] and record["seconds"] == pytest.approx(direct["time"], abs=1e-6)
+    assert abs(record["steps"] - direct["length"]) < 0.05 * direct["length"]
+    assert record["seconds"] < 0.125 * record["steps"] - 1.0  # parked steps are 0.05 s
