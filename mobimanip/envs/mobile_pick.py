@@ -556,6 +556,10 @@ class MobilePickEnv(gym.Env):
         while parked."""
         return float(self.arm_world.control_dt if self.parked else self.base_world.control_dt)
 
+    def lidar_info(self) -> Any:
+        """The scanner's geometry as a real robot's driver publishes it (the lobby's, Approach-v0's)."""
+        return self.base_world.lidar_info()
+
     @property
     def robot(self) -> Any:
         """The lobby's robot (its ``pose`` is the base's, map frame)."""

@@ -55,6 +55,13 @@ def make_detector(name: str, weights: str | Path | None, scenario: Any) -> Any:
                          f"(`mobimanip detector dataset` and `mobimanip detector train`) and pass detector_weights=")
     return detector
 
+def detect_target(detector: Any, rgb: np.ndarray, depth: np.ndarray, target: str) -> np.ndarray:
+    """The ``detection`` observation row of ``target`` in a camera frame: the detector's box of it (the highest
+    scoring), the depth at the box centre from the depth image (m), and the validity flag; zeros when it is not
+    detected. What the env computes from its own frames, and a robot backend from the camera's."""
+    return detection_vector(detector(rgb), target, depth).astype(np.float32)
+
+
 OBS_MODES = ("state", "detection", "rgbd")
 CONTROLS = ("ee_twist", "joint_velocity")
 MOTIONS = ("linear", "random_walk", "conveyor")
@@ -579,8 +586,8 @@ class TrackGraspEnv(MobimanipEnv):
             position, rotation = self.robot.camera_pose()
         frame = self.camera.capture(position, rotation, self.np_random, segmentation=self._needs_mask)
         if self.detector is not None:
-            detection = detection_vector(self.detector(frame.rgb), self.target_name, frame.depth)
-            return {"detection": detection.astype(np.float32), "time": np.array([self._frame_time()])}
+            detection = detect_target(self.detector, frame.rgb, frame.depth, self.target_name)
+            return {"detection": detection, "time": np.array([self._frame_time()])}
         if self.obs_mode == "detection":
             detection = detect_from_mask(frame, self.sim.bodies[self.target_name], self.np_random, self.jitter_px,
                                          self.miss_prob, contrast_scale=self.contrast_scale,

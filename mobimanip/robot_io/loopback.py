@@ -8,6 +8,11 @@ server publishes that step's odometry, reflector centres and scan (in that order
 the run of the simulator on the same seed. It records every message it receives with its arrival time, and can
 stall, drop the connection or publish a message of the caller's (malformed ones for the tests).
 
+For MobilePick the server also publishes the arm's joint states, the wrist camera's colour and depth frames
+(its env runs in ``obs_mode="rgbd"``, so that the client's detector sees the frames the simulator's own detector
+would) and the parking mode, and collects the joint velocities, the gripper command and the park requests that
+come before each step's twist.
+
 The server answers as fast as the simulator steps, which on a loaded machine can take longer than a real robot's
 scan period: clients of it use :data:`LOOPBACK_WATCHDOG_S` as their watchdog timeout, except where the watchdog
 itself is measured.
@@ -24,6 +29,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from mobimanip import robot_model
 from mobimanip.robot_io import ros_messages as msgs
 from mobimanip.robot_io.profile import RobotProfile
 from mobimanip.robot_io.rosbridge import rosauth_mac
@@ -46,6 +52,13 @@ class SimRobotServer:
 
     def __init__(self, env: gym.Env, profile: RobotProfile, port: int = 0, secret: str | None = None) -> None:
         self.env, self.profile, self.secret = env, profile, secret
+        self.layout = getattr(env.unwrapped, "layout", None)  # MobilePick: the arm too
+        if self.layout is not None and "rgb" not in env.observation_space.spaces:
+            raise ValueError("the loopback robot publishes its camera's frames: make its MobilePick env with "
+                             "obs_mode='rgbd' (the client runs the detector on them)")
+        self._arm_command = np.zeros(len(profile.arm_joints))
+        self._gripper = 1.0  # open
+        self._park = 0.0
         lidar = env.unwrapped.lidar_info()
         self._scan_geometry = (lidar.angle_min, lidar.angle_increment, lidar.range_min, lidar.range_max,
                                lidar.scan_time)
@@ -109,11 +122,20 @@ class SimRobotServer:
                 self._send(client, topic, self._latched[topic])
         elif op == "unsubscribe" and client in self._subscribers.get(topic, []):
             self._subscribers[topic].remove(client)
-        elif op == "publish" and topic == self.profile.topics["cmd_vel"].name:
+        elif op == "publish":
             if self.secret is not None and not client.authenticated:
                 return  # rosbridge ignores an unauthenticated client
-            if not self.stalled:
-                self._step(msgs.twist_command(doc["msg"]))
+            topics = self.profile.topics
+            if topic == topics["cmd_vel"].name:
+                if not self.stalled:
+                    self._step(msgs.twist_command(doc["msg"]))
+            elif self.layout is not None and topic == topics["joint_velocity"].name:
+                self._arm_command = msgs.float64_array_values(doc["msg"], len(self.profile.arm_joints))
+            elif self.layout is not None and topic == topics["gripper"].name:
+                gap, _ = msgs.gripper_command_values(doc["msg"])
+                self._gripper = gap / (2 * robot_model.FINGER_STROKE) * 2.0 - 1.0
+            elif self.layout is not None and topic == topics["park"].name:
+                self._park = 1.0 if msgs.boolean_value(doc["msg"]) else -1.0
 
     def _send(self, client: Any, topic: str, message: dict[str, Any]) -> None:
         client.sendMessage(json.dumps({"op": "publish", "topic": topic, "msg": message}).encode("utf8"))
@@ -127,6 +149,9 @@ class SimRobotServer:
 
     # -- the robot ------------------------------------------------------------------------------------------------
     def _step(self, command: np.ndarray) -> None:
+        if self.layout is not None:  # the whole command: twist, joint velocities, gripper, park (used once)
+            command = np.r_[command, self._arm_command, self._gripper, self._park]
+            self._park = 0.0
         obs, reward, terminated, truncated, info = self.env.step(command.astype(np.float32))
         self._steps += 1
         self.last_outcome = (float(reward), bool(terminated), bool(truncated), info)
@@ -138,9 +163,22 @@ class SimRobotServer:
         self._publish("odom", msgs.odometry(obs["odometry"], robot.twist, stamp, p.odom_frame, p.base_frame, v))
         self._publish("reflectors", msgs.reflector_poses(obs["reflectors"], obs["reflector_mask"], stamp,
                                                          p.laser_frame, v))
+        if self.layout is not None:
+            self._publish_arm(obs, stamp)
         angle_min, increment, range_min, range_max, scan_time = self._scan_geometry
         self._publish("scan", msgs.laser_scan(obs["lidar"], angle_min, increment, range_min, range_max, scan_time,
                                               stamp, p.laser_frame, v))
+
+    def _publish_arm(self, obs: dict[str, np.ndarray], stamp: float) -> None:
+        """The parking mode, the joint states (the finger gap as the profile's ``gripper_joint``) and the camera's
+        colour and depth frames (the depth last: it completes a frame pair)."""
+        p, v = self.profile, self.profile.ros_version
+        self._publish("parked", msgs.boolean(bool(obs["parked"][0] > 0.5)))
+        names = [*p.arm_joints, p.gripper_joint]
+        self._publish("joint_states", msgs.joint_state(names, [*obs["joint_pos"], float(obs["gripper"][0])],
+                                                       [*obs["joint_vel"], 0.0], stamp, v))
+        self._publish("color", msgs.image(obs["rgb"], "rgb8", stamp, p.camera_frame, v))
+        self._publish("depth", msgs.image(obs["depth"][..., 0], "32FC1", stamp, p.camera_frame, v))
 
     def _call(self, fn: Any, *args: Any) -> Any:
         """Run ``fn`` on the server's thread and wait for it (the env and the sockets live there)."""
@@ -165,6 +203,8 @@ class SimRobotServer:
         def run() -> dict[str, np.ndarray]:
             obs, _ = self.env.reset(seed=seed, options=options)
             self._steps = 0
+            self._arm_command[:] = 0.0
+            self._gripper, self._park = 1.0, 0.0
             self._publish_observation(obs)
             return obs
         return self._call(run)

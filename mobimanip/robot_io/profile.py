@@ -16,6 +16,7 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
+from mobimanip import robot_model
 from mobimanip.yaml_files import read_yaml_mapping
 
 #: The topics of a base stage and their default names and types (ROS 1 names; ROS 2 the same with ``/msg/``).
@@ -25,6 +26,22 @@ BASE_TOPICS = {
     "scan": ("/scan", "sensor_msgs/LaserScan"),
     "reflectors": ("/nav350/reflectors", "geometry_msgs/PoseArray"),
 }
+
+#: The topics of the arm stage (MobilePick's desk part): joint states, the UR driver's joint-velocity command, the
+#: gripper, the wrist camera's colour and aligned depth images, and the base's parking mode (``park`` commands it,
+#: ``parked`` reports it: the arm acts only while the base is parked).
+ARM_TOPICS = {
+    "joint_states": ("/joint_states", "sensor_msgs/JointState"),
+    "joint_velocity": ("/joint_group_vel_controller/command", "std_msgs/Float64MultiArray"),
+    "gripper": ("/gripper/command", "control_msgs/GripperCommand"),
+    "color": ("/camera/color/image_raw", "sensor_msgs/Image"),
+    "depth": ("/camera/aligned_depth_to_color/image_raw", "sensor_msgs/Image"),
+    "park": ("/mobimanip/park", "std_msgs/Bool"),
+    "parked": ("/mobimanip/parked", "std_msgs/Bool"),
+}
+
+#: Every topic role a profile may name.
+TOPICS = {**BASE_TOPICS, **ARM_TOPICS}
 
 #: The example profile shipped with the package.
 EXAMPLE_PROFILE = ("configs", "robot", "example_robot.yml")
@@ -49,10 +66,14 @@ class RobotProfile:
         secret_file: a file holding the rosbridge authentication secret (rosauth), or None.
         secret_env: an environment variable holding it, or None.
         ros_version: 1 or 2 (the header fields and message type names differ).
-        topics: ``{role: TopicSpec}`` for the roles of :data:`BASE_TOPICS`.
+        topics: ``{role: TopicSpec}`` for the roles of :data:`BASE_TOPICS` and, for the arm, :data:`ARM_TOPICS`.
         base_frame: the robot's base frame (``child_frame_id`` of the odometry).
         odom_frame: the odometry frame.
         laser_frame: the scanner frame (the scan's and the reflectors' ``frame_id``).
+        camera_frame: the wrist camera's colour optical frame (the images' ``frame_id``; the depth is aligned to it).
+        arm_joints: the UR5e's joint names in ``joint_states``, base to wrist (the order of the joint-velocity
+            command).
+        gripper_joint: the ``joint_states`` entry whose position is the gripper's finger gap, m.
         prior: the files a policy loads, ``{"map_yaml", "landmarks", "robot_urdf", "lidar", ...}`` (paths relative
             to the profile), as an env's ``prior_knowledge()``.
         max_linear_speed: tighter than the stage's, m/s (None: the stage's).
@@ -67,10 +88,13 @@ class RobotProfile:
     secret_file: str | None = None
     secret_env: str | None = None
     ros_version: int = 1
-    topics: dict[str, TopicSpec] = field(default_factory=lambda: {k: TopicSpec(*v) for k, v in BASE_TOPICS.items()})
+    topics: dict[str, TopicSpec] = field(default_factory=lambda: {k: TopicSpec(*v) for k, v in TOPICS.items()})
     base_frame: str = "base_link"
     odom_frame: str = "odom"
     laser_frame: str = "laser"
+    camera_frame: str = "camera_color_optical_frame"
+    arm_joints: tuple[str, ...] = robot_model.ARM_JOINTS
+    gripper_joint: str = "finger_gap"
     prior: dict[str, Path] = field(default_factory=dict)
     max_linear_speed: float | None = None
     max_angular_speed: float | None = None
@@ -87,6 +111,9 @@ class RobotProfile:
         missing = sorted(set(BASE_TOPICS) - set(self.topics))
         if missing:
             raise ValueError(f"profile: topics lacks {missing} (roles: {sorted(BASE_TOPICS)})")
+        if len(self.arm_joints) != len(robot_model.ARM_JOINTS) or not all(isinstance(n, str) for n in self.arm_joints):
+            raise ValueError(f"profile: arm_joints must name the arm's {len(robot_model.ARM_JOINTS)} joints, base to "
+                             f"wrist, got {self.arm_joints!r}")
         for name in ("watchdog_timeout", "connect_timeout", "max_linear_speed", "max_angular_speed"):
             value = getattr(self, name)
             if value is not None and not (isinstance(value, (int, float)) and value > 0):
@@ -142,16 +169,18 @@ def load_profile(path: str | Path) -> RobotProfile:
     if unknown:
         raise ValueError(f"{path}: unknown profile keys {unknown}; known: {sorted(known)}")
     kwargs: dict[str, Any] = dict(doc)
-    topics = {k: TopicSpec(*v) for k, v in BASE_TOPICS.items()}
+    topics = {k: TopicSpec(*v) for k, v in TOPICS.items()}
     for role, spec in (doc.get("topics") or {}).items():
-        if role not in BASE_TOPICS:
-            raise ValueError(f"{path}: unknown topic role {role!r}; roles: {sorted(BASE_TOPICS)}")
+        if role not in TOPICS:
+            raise ValueError(f"{path}: unknown topic role {role!r}; roles: {sorted(TOPICS)}")
         if not isinstance(spec, dict) or set(spec) - {"name", "type"}:
             raise ValueError(f"{path}: topics.{role} must be a mapping with name and type")
         topics[role] = TopicSpec(str(spec.get("name", topics[role].name)), str(spec.get("type", topics[role].type)))
     kwargs["topics"] = topics
+    if "arm_joints" in doc:
+        kwargs["arm_joints"] = tuple(doc["arm_joints"])
     kwargs["prior"] = {str(k): (path.parent / str(v)).resolve() for k, v in (doc.get("prior") or {}).items()}
     return RobotProfile(**kwargs)
 
 
-__all__ = ["BASE_TOPICS", "RobotProfile", "TopicSpec", "load_profile"]
+__all__ = ["ARM_TOPICS", "BASE_TOPICS", "TOPICS", "RobotProfile", "TopicSpec", "load_profile"]

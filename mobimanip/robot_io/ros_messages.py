@@ -24,7 +24,16 @@ FIELDS = {
     "geometry_msgs/PoseArray": ("header", "poses"),
     "nav_msgs/Odometry": ("header", "child_frame_id", "pose", "twist"),
     "geometry_msgs/Twist": ("linear", "angular"),
+    "sensor_msgs/JointState": ("header", "name", "position", "velocity", "effort"),
+    "sensor_msgs/Image": ("header", "height", "width", "encoding", "is_bigendian", "step", "data"),
+    "std_msgs/Float64MultiArray": ("layout", "data"),
+    "control_msgs/GripperCommand": ("position", "max_effort"),
+    "std_msgs/Bool": ("data",),
 }
+
+#: Image encodings read here (REP 118 for depth): the numpy type and channels of each.
+IMAGE_ENCODINGS = {"rgb8": (np.dtype(np.uint8), 3), "bgr8": (np.dtype(np.uint8), 3),
+                   "32FC1": (np.dtype("<f4"), 1), "16UC1": (np.dtype("<u2"), 1)}
 
 
 class MalformedMessageError(ValueError):
@@ -183,5 +192,131 @@ def twist_command(msg: Mapping[str, Any]) -> np.ndarray:
                      _finite(_field(_field(msg, "angular", "Twist"), "z", "Twist.angular"), "Twist.angular.z")])
 
 
-__all__ = ["FIELDS", "MalformedMessageError", "frame_id", "header", "laser_scan", "odometry", "odometry_pose",
+# -- the arm: joint states, images, commands -----------------------------------------------------------------
+def joint_state(names: Sequence[str], positions: Sequence[float], velocities: Sequence[float], stamp_s: float,
+                ros_version: int = 1) -> dict[str, Any]:
+    """A sensor_msgs/JointState (rad and rad/s; a prismatic finger joint in m and m/s)."""
+    return {"header": header(stamp_s, "", ros_version), "name": [str(n) for n in names],
+            "position": [float(v) for v in positions], "velocity": [float(v) for v in velocities], "effort": []}
+
+
+def joint_readings(msg: Mapping[str, Any], names: Sequence[str]) -> tuple[np.ndarray, np.ndarray]:
+    """``(positions, velocities)`` float64 of the joints ``names`` (in that order) from a sensor_msgs/JointState,
+    whose joints may come in any order and include others (a driver publishes the gripper's too).
+
+    Raises:
+        MalformedMessageError: a joint missing, arrays of unequal lengths, or a value not finite.
+    """
+    listed = _field(msg, "name", "JointState")
+    position, velocity = _field(msg, "position", "JointState"), _field(msg, "velocity", "JointState")
+    for label, values in (("name", listed), ("position", position), ("velocity", velocity)):
+        if not isinstance(values, Sequence) or isinstance(values, (str, bytes)):
+            raise MalformedMessageError(f"JointState.{label} is {type(values).__name__}; expected a list")
+    if not len(listed) == len(position) == len(velocity):
+        raise MalformedMessageError(f"JointState has {len(listed)} names, {len(position)} positions and "
+                                    f"{len(velocity)} velocities; expected as many of each")
+    index = {str(n): k for k, n in enumerate(listed)}
+    missing = [n for n in names if n not in index]
+    if missing:
+        raise MalformedMessageError(f"JointState has no joint {missing[0]!r} (it lists {list(listed)})")
+    q = np.array([_finite(position[index[n]], f"JointState.position of {n}") for n in names])
+    qd = np.array([_finite(velocity[index[n]], f"JointState.velocity of {n}") for n in names])
+    return q, qd
+
+
+def image(array: np.ndarray, encoding: str, stamp_s: float, frame: str, ros_version: int = 1) -> dict[str, Any]:
+    """A sensor_msgs/Image of ``array`` (``(h, w, 3)`` uint8 for ``rgb8``, ``(h, w)`` float32 m for ``32FC1``), its
+    ``data`` base64 as rosbridge carries ``uint8[]``."""
+    import base64
+
+    dtype, channels = IMAGE_ENCODINGS[encoding]
+    data = np.ascontiguousarray(np.asarray(array).astype(dtype, copy=False))
+    height, width = data.shape[:2]
+    return {"header": header(stamp_s, frame, ros_version), "height": int(height), "width": int(width),
+            "encoding": encoding, "is_bigendian": 0, "step": int(width * channels * dtype.itemsize),
+            "data": base64.b64encode(data.tobytes()).decode("ascii")}
+
+
+def image_array(msg: Mapping[str, Any], size: tuple[int, int], kind: str) -> np.ndarray:
+    """A camera frame from a sensor_msgs/Image: ``kind="color"``: ``(h, w, 3)`` uint8 RGB (``rgb8``, ``bgr8``);
+    ``"depth"``: ``(h, w)`` float32 m (``32FC1`` m or ``16UC1`` mm, REP 118; NaN and 0, no measurement, read 0).
+
+    Args:
+        msg: the message (``data`` base64, as rosbridge sends ``uint8[]``, or a list of bytes).
+        size: the camera's ``(width, height)`` (its camera_info).
+        kind: ``"color"`` or ``"depth"``.
+
+    Raises:
+        MalformedMessageError: an encoding that is not one of ``kind``'s, another size than the camera's, a
+            ``step`` or data length that does not match, big-endian data.
+    """
+    import base64
+
+    encoding = str(_field(msg, "encoding", "Image"))
+    allowed = ("rgb8", "bgr8") if kind == "color" else ("32FC1", "16UC1")
+    if encoding not in allowed:
+        raise MalformedMessageError(f"{kind} Image has encoding {encoding!r}; expected one of {list(allowed)}")
+    width, height = (int(_finite(_field(msg, k, "Image"), f"Image.{k}")) for k in ("width", "height"))
+    if (width, height) != tuple(size):
+        raise MalformedMessageError(f"{kind} Image is {width}x{height}; the camera's camera_info says "
+                                    f"{size[0]}x{size[1]}")
+    if _field(msg, "is_bigendian", "Image"):
+        raise MalformedMessageError(f"{kind} Image is big-endian; expected little-endian data")
+    dtype, channels = IMAGE_ENCODINGS[encoding]
+    row = width * channels * dtype.itemsize
+    if int(_finite(_field(msg, "step", "Image"), "Image.step")) != row:
+        raise MalformedMessageError(f"{kind} Image.step is {msg['step']}; {width} px of {encoding} are {row} bytes")
+    data = _field(msg, "data", "Image")
+    raw = base64.b64decode(data, validate=True) if isinstance(data, str) else bytes(bytearray(data))
+    if len(raw) != row * height:
+        raise MalformedMessageError(f"{kind} Image has {len(raw)} bytes of data; {width}x{height} {encoding} is "
+                                    f"{row * height}")
+    array = np.frombuffer(raw, dtype).reshape(height, width, channels)
+    if kind == "color":
+        return np.ascontiguousarray(array[..., ::-1] if encoding == "bgr8" else array)
+    depth = array[..., 0].astype(np.float32) * (np.float32(1e-3) if encoding == "16UC1" else np.float32(1.0))
+    depth[~np.isfinite(depth)] = 0.0
+    return depth
+
+
+def float64_array(values: Sequence[float]) -> dict[str, Any]:
+    """A std_msgs/Float64MultiArray of ``values`` (the UR driver's joint-velocity command, rad/s)."""
+    return {"layout": {"dim": [], "data_offset": 0}, "data": [float(v) for v in values]}
+
+
+def float64_array_values(msg: Mapping[str, Any], length: int) -> np.ndarray:
+    """The ``data`` of a std_msgs/Float64MultiArray, checked to have ``length`` finite numbers."""
+    data = _field(msg, "data", "Float64MultiArray")
+    if not isinstance(data, Sequence) or len(data) != length:
+        raise MalformedMessageError(f"Float64MultiArray.data must be {length} numbers, got {data!r}")
+    return np.array([_finite(v, f"Float64MultiArray.data[{k}]") for k, v in enumerate(data)])
+
+
+def gripper_command(position: float, max_effort: float) -> dict[str, Any]:
+    """A control_msgs/GripperCommand: the finger gap to reach (m) with at most ``max_effort`` (N)."""
+    return {"position": float(position), "max_effort": float(max_effort)}
+
+
+def gripper_command_values(msg: Mapping[str, Any]) -> tuple[float, float]:
+    """``(position m, max_effort N)`` of a control_msgs/GripperCommand."""
+    return (_finite(_field(msg, "position", "GripperCommand"), "GripperCommand.position"),
+            _finite(_field(msg, "max_effort", "GripperCommand"), "GripperCommand.max_effort"))
+
+
+def boolean(value: bool) -> dict[str, Any]:
+    """A std_msgs/Bool."""
+    return {"data": bool(value)}
+
+
+def boolean_value(msg: Mapping[str, Any]) -> bool:
+    """The ``data`` of a std_msgs/Bool."""
+    value = _field(msg, "data", "Bool")
+    if not isinstance(value, bool):
+        raise MalformedMessageError(f"Bool.data is {value!r}; expected true or false")
+    return value
+
+
+__all__ = ["FIELDS", "IMAGE_ENCODINGS", "MalformedMessageError", "boolean", "boolean_value", "float64_array",
+           "float64_array_values", "frame_id", "gripper_command", "gripper_command_values", "header", "image",
+           "image_array", "joint_readings", "joint_state", "laser_scan", "odometry", "odometry_pose",
            "reflector_poses", "reflector_returns", "scan_ranges", "stamp_seconds", "twist", "twist_command"]

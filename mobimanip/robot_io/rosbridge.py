@@ -1,11 +1,18 @@
-"""``RosBridgeBackend``: a base stage (Localization, Approach) on a robot behind a rosbridge server (``roslibpy``).
+"""``RosBridgeBackend``: a base stage (Localization, Approach) or the whole task (MobilePick) on a robot behind a
+rosbridge server (``roslibpy``).
 
 Subscribes the scan (``sensor_msgs/LaserScan``), the NAV350's reflector centres (``geometry_msgs/PoseArray`` in the
 scanner frame) and the odometry (``nav_msgs/Odometry``); publishes base twists (``geometry_msgs/Twist``) on
-``cmd_vel``. Topic names, types and frames come from the :class:`~mobimanip.robot_io.profile.RobotProfile`.
+``cmd_vel``. MobilePick adds the arm: ``sensor_msgs/JointState`` (the UR5e's joints and the finger gap), the wrist
+camera's colour and aligned depth ``sensor_msgs/Image`` (the named object's ``detection`` row is computed here, by
+the env's own detector, from each frame), the base's parking mode (``std_msgs/Bool`` on ``parked``), and publishes
+the UR driver's joint velocities (``std_msgs/Float64MultiArray``), the gripper's ``control_msgs/GripperCommand`` and
+the park requests (``std_msgs/Bool`` on ``park``). Topic names, types and frames come from the
+:class:`~mobimanip.robot_io.profile.RobotProfile`.
 
 What the robot cannot publish (Localization's ``initial_pose`` and ``target``, Approach's ``goal`` and
-``start_prior``) the operator gives as ``reset(options={...})``, in the map frame.
+``start_prior``, MobilePick's ``goal``, ``start_prior``, ``target`` and the ``target_object`` the operator names)
+the operator gives as ``reset(options={...})``, in the map frame.
 
 Safety: every message is checked as it arrives; a malformed one, a stalled stream (no scan for the profile's
 ``watchdog_timeout``, 200 ms by default: the watchdog sends zero twists at once, from its own thread) and a dropped
@@ -39,6 +46,10 @@ from mobimanip.robot_io.sim import stage_limits
 
 #: Observation keys the robot's sensors give.
 SENSED_KEYS = ("lidar", "reflectors", "reflector_mask", "odometry")
+#: MobilePick's further keys: the arm's readings, the detection computed here, and the parking mode.
+ARM_KEYS = ("joint_pos", "joint_vel", "gripper", "detection", "parked")
+#: Topics without a header (no stamp, no frame).
+HEADERLESS = ("parked",)
 #: Observation keys the operator gives at reset (map frame).
 TASK_KEYS = ("initial_pose", "target", "goal", "start_prior")
 #: Prior-knowledge files the profile must name.
@@ -75,13 +86,17 @@ class RosBridgeBackend(Backend):
             self.observation_space, self.action_space = stage.observation_space, stage.action_space
             self.control_dt = float(stage.unwrapped.control_dt)
             limits = stage_limits(stage)
+            self.layout = getattr(stage.unwrapped, "layout", None)  # MobilePick's: the arm too
+            if self.layout is not None:
+                self._configure_arm(stage.unwrapped)
         finally:
             stage.close()
         keys = set(self.observation_space.spaces)
-        unknown = sorted(keys - set(SENSED_KEYS) - set(TASK_KEYS))
+        speaks = set(SENSED_KEYS) | set(TASK_KEYS) | (set(ARM_KEYS) if self.layout is not None else set())
+        unknown = sorted(keys - speaks)
         if unknown or not set(SENSED_KEYS) <= keys:
             raise ValueError(f"RosBridgeBackend speaks the base stages' observations {list(SENSED_KEYS)} plus "
-                             f"{list(TASK_KEYS)}; {env_id} has {sorted(keys)}")
+                             f"{list(TASK_KEYS)} (MobilePick: plus {list(ARM_KEYS)}); {env_id} has {sorted(keys)}")
         self.task_keys = [k for k in TASK_KEYS if k in keys]
         missing = [k for k in PRIOR_KEYS if k not in profile.prior]
         if missing:
@@ -95,14 +110,26 @@ class RosBridgeBackend(Backend):
                              f"{self.observation_space['lidar'].shape[0]}")
         self.num_beams, self.range_max = lidar.num_beams, float(lidar.range_max)
         self.max_returns = int(self.observation_space["reflectors"].shape[0])
-        self.limits = CommandLimits(
+        self.limits = CommandLimits(  # the base twist's bounds tightened by the profile's, the rest the stage's
             (min(limits.max_abs[0], profile.max_linear_speed or math.inf),
-             min(limits.max_abs[1], profile.max_angular_speed or math.inf)), limits.max_rate)
+             min(limits.max_abs[1], profile.max_angular_speed or math.inf), *limits.max_abs[2:]), limits.max_rate)
         self.settings: dict[str, Any] = {}
+        if self.layout is not None:
+            from mobimanip.envs.mobile_pick import stage_view
+
+            missing = [k for k in ("camera_info",) if k not in profile.prior]
+            if missing:
+                raise ValueError(f"the robot profile names no prior-knowledge file {missing} (the wrist camera's "
+                                 f"calibration, which the grasp stage loads)")
+            self.settings["stage_env"] = lambda stage: stage_view(self.layout, stage, self.observation_space,
+                                                                  self.action_space, self.prior)
         self._condition = threading.Condition()
         self._latest: dict[str, Any] = {}
         self._scans = 0
         self._seen_scans = 0
+        self._frames = 0
+        self._seen_frames = 0
+        self._target_object: str | None = None
         self._error: Exception | None = None
         self._task: dict[str, np.ndarray] = {}
         self._closed = False
@@ -112,6 +139,32 @@ class RosBridgeBackend(Backend):
         self.stops_sent: list[float] = []
         self.watchdog = Watchdog(self._watchdog_stop, profile.watchdog_timeout)
         self._connect()
+
+    def _configure_arm(self, pick: Any) -> None:
+        """MobilePick's arm: the detector that turns the camera's frames into the ``detection`` row, the camera's
+        size, the objects the operator may name.
+
+        Raises:
+            ValueError: for settings a robot cannot serve: TCP-twist control (the UR driver takes joint velocities),
+                an observation mode other than ``detection``, the simulator's mask detector (a robot has no
+                segmentation mask) or late frames (``frame_age``).
+        """
+        arm = pick.arm_world
+        if arm.control != "joint_velocity":
+            raise ValueError(f"{self.env_id} on a robot: the UR driver takes joint velocities; make the env with "
+                             f"arm_world={{'control': 'joint_velocity'}} (got control={arm.control!r})")
+        if arm.obs_mode != "detection" or arm.detector is None:
+            raise ValueError(f"{self.env_id} on a robot: the arm observes the detector's box of the named object; make "
+                             f"the env with obs_mode='detection' and detector='learned' or 'color' (the simulator's "
+                             f"'mask' detector reads a segmentation mask no camera gives); got obs_mode="
+                             f"{arm.obs_mode!r}, detector={arm.detector_name!r}")
+        if arm.stamped:
+            raise ValueError(f"{self.env_id} on a robot: frames come as the camera sends them; make the env with "
+                             f"detection_latency=0 (the robot's own latency is real)")
+        self.detector = arm.detector
+        self.camera_size = (int(arm.camera.width), int(arm.camera.height))
+        self.object_names = tuple(pick.object_names)
+        self.finger_gap_max = float(2 * robot_model.FINGER_STROKE)
 
     # -- the connection ------------------------------------------------------------------------------------
     def _connect(self) -> None:
@@ -132,7 +185,16 @@ class RosBridgeBackend(Backend):
         self._cmd = roslibpy.Topic(self.ros, topics["cmd_vel"].name, topics["cmd_vel"].type)
         self._cmd.advertise()
         self._subscriptions = []
-        for role, parse in (("odom", self._on_odom), ("reflectors", self._on_reflectors), ("scan", self._on_scan)):
+        readers = [("odom", self._on_odom), ("reflectors", self._on_reflectors), ("scan", self._on_scan)]
+        self._arm_publishers: dict[str, Any] = {}
+        if self.layout is not None:
+            readers += [("parked", self._on_parked), ("joint_states", self._on_joint_states),
+                        ("color", self._on_color), ("depth", self._on_depth)]
+            for role in ("park", "gripper", "joint_velocity"):
+                topic = roslibpy.Topic(self.ros, topics[role].name, topics[role].type)
+                topic.advertise()
+                self._arm_publishers[role] = topic
+        for role, parse in readers:
             topic = roslibpy.Topic(self.ros, topics[role].name, topics[role].type, queue_length=1)
             topic.subscribe(parse)
             self._subscriptions.append(topic)
@@ -163,24 +225,33 @@ class RosBridgeBackend(Backend):
     def _store(self, role: str, value: Any, message: Mapping[str, Any]) -> None:
         with self._condition:
             self._latest[role] = value
-            self._latest[f"{role}_stamp"] = msgs.stamp_seconds(message, role)
+            if role not in HEADERLESS:
+                self._latest[f"{role}_stamp"] = msgs.stamp_seconds(message, role)
             if role == "scan":
                 self._scans += 1
+            elif role == "depth":  # the colour frame comes first, its aligned depth completes the pair
+                self._frames += 1
             self._condition.notify_all()
 
     def _guarded(self, role: str, parse: Any, message: Mapping[str, Any]) -> None:
         try:
-            if msgs.frame_id(message, role) not in ("", self._frame(role)):
+            frame = self._frame(role)
+            if frame is not None and msgs.frame_id(message, role) not in ("", frame):
                 raise msgs.MalformedMessageError(f"{role} in frame {msgs.frame_id(message, role)!r}; the profile "
-                                                 f"says {self._frame(role)!r}")
+                                                 f"says {frame!r}")
             self._store(role, parse(message), message)
         except Exception as err:  # a malformed message: stop and report, never act on it
             self._fail(RobotLinkError(f"{self.profile.topics[role].name}: {err}"))
             return
-        if role == "scan":
+        if role in ("scan", "depth"):
             self.watchdog.feed()
 
-    def _frame(self, role: str) -> str:
+    def _frame(self, role: str) -> str | None:
+        """The ``frame_id`` the profile gives ``role``'s messages (None: no header, or any frame)."""
+        if role in HEADERLESS or role == "joint_states":
+            return None
+        if role in ("color", "depth"):
+            return self.profile.camera_frame
         return self.profile.odom_frame if role == "odom" else self.profile.laser_frame
 
     def _on_scan(self, message: Mapping[str, Any]) -> None:
@@ -192,11 +263,30 @@ class RosBridgeBackend(Backend):
     def _on_odom(self, message: Mapping[str, Any]) -> None:
         self._guarded("odom", msgs.odometry_pose, message)
 
+    def _on_parked(self, message: Mapping[str, Any]) -> None:
+        self._guarded("parked", msgs.boolean_value, message)
+
+    def _on_joint_states(self, message: Mapping[str, Any]) -> None:
+        names = [*self.profile.arm_joints, self.profile.gripper_joint]
+        self._guarded("joint_states", lambda m: msgs.joint_readings(m, names), message)
+
+    def _on_color(self, message: Mapping[str, Any]) -> None:
+        self._guarded("color", lambda m: msgs.image_array(m, self.camera_size, "color"), message)
+
+    def _on_depth(self, message: Mapping[str, Any]) -> None:
+        self._guarded("depth", lambda m: msgs.image_array(m, self.camera_size, "depth"), message)
+
     # -- the protocol ----------------------------------------------------------------------------------------
     def start_episode(self, seed: int | None = None, options: dict[str, Any] | None = None
                       ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
         """Check the operator's task inputs (``options``) and wait for a scan, odometry and reflectors."""
         options = dict(options or {})
+        if self.layout is not None:
+            name = options.pop("target_object", None)
+            if name not in self.object_names:
+                raise ValueError(f"{self.env_id} on a robot needs reset(options={{'target_object': NAME}}), the "
+                                 f"object the operator names: one of {list(self.object_names)}; got {name!r}")
+            self._target_object = name
         missing = [k for k in self.task_keys if k not in options]
         if missing:
             raise ValueError(f"{self.env_id} on a robot needs reset(options=...) with {missing} (map frame; "
@@ -210,41 +300,73 @@ class RosBridgeBackend(Backend):
                                  f"{options[key]!r}")
             self._task[key] = value
         deadline = time.monotonic() + self.profile.connect_timeout
+        needed = ("scan", "odom", "reflectors") + (("parked", "joint_states", "color", "depth")
+                                                   if self.layout is not None else ())
         with self._condition:
-            while not self._error and not all(r in self._latest for r in ("scan", "odom", "reflectors")):
+            while not self._error and not all(r in self._latest for r in needed):
                 if not self._condition.wait(max(deadline - time.monotonic(), 0.0)) and time.monotonic() > deadline:
                     break
         self._check()
-        missing_topics = [self.profile.topics[r].name for r in ("scan", "odom", "reflectors") if r not in self._latest]
+        missing_topics = [self.profile.topics[r].name for r in needed if r not in self._latest]
         if missing_topics:
             self.stop()
             raise RobotLinkError(f"no message on {missing_topics} within {self.profile.connect_timeout} s")
-        self._seen_scans = self._scans
+        self._seen_scans, self._seen_frames = self._scans, self._frames
         return self._observation(), {}
 
     def apply(self, command: np.ndarray) -> None:
         self._check()
         v, w = float(command[0]), float(command[1])
+        with self._condition:  # what observe() waits for: a scan (a frame, parked) that came after this command
+            self._seen_scans, self._seen_frames = self._scans, self._frames
         with self._send_lock:
+            arm_moving = False
+            if self.layout is not None:
+                v, w, arm_moving = self._apply_arm(np.asarray(command, float), v, w)
             self._cmd.publish(_message(msgs.twist(v, w)))
-            self._moving = v != 0.0 or w != 0.0
+            self._moving = arm_moving or v != 0.0 or w != 0.0
+
+    def _apply_arm(self, command: np.ndarray, v: float, w: float) -> tuple[float, float, bool]:
+        """MobilePick's command besides the twist: a park request, and while parked the gripper and the joint
+        velocities (while driving the arm is sent nothing but zero velocities, and while parked the base only zero
+        twists); returns the twist to send and whether the arm was told to move."""
+        parked = bool(self._latest.get("parked", False))
+        park = float(command[-1])
+        if (park > 0.5 and not parked) or (park < -0.5 and parked):
+            self._arm_publishers["park"].publish(_message(msgs.boolean(park > 0.5)))
+        velocities = command[2:-2] if parked else np.zeros(len(self.profile.arm_joints))
+        if parked:
+            gap = (float(command[-2]) + 1.0) / 2.0 * self.finger_gap_max
+            self._arm_publishers["gripper"].publish(_message(msgs.gripper_command(gap,
+                                                                                  robot_model.GRIPPER_FORCE_LIMIT)))
+        self._arm_publishers["joint_velocity"].publish(_message(msgs.float64_array(velocities)))
+        return (0.0, 0.0, True) if parked else (v, w, False)
 
     def observe(self) -> dict[str, np.ndarray]:
-        """The observation of the next scan after the latest one observed (the odometry and reflectors are the
-        latest that came with or before it)."""
+        """The observation of the first scan after the latest command (parked in MobilePick: of the first camera
+        frame); the other readings are the latest that came with or before it. Counting from the command, not from
+        the previous observation: a scan that came late, after an observation of the arm's frames, does not pass
+        for the next one."""
         deadline = time.monotonic() + self.profile.watchdog_timeout
+        arm = self.layout is not None and bool(self._latest.get("parked", False))  # the arm's loop: camera frames
+        role = "depth" if arm else "scan"
+
+        def waiting() -> bool:
+            return self._frames <= self._seen_frames if arm else self._scans <= self._seen_scans
+
         with self._condition:
-            while not self._error and self._scans <= self._seen_scans:
+            while not self._error and waiting():
                 remaining = deadline - time.monotonic()
                 if remaining <= 0:
                     break
                 self._condition.wait(remaining)
         self._check()
-        if self._scans <= self._seen_scans:  # a stalled link stays failed: no command follows it
-            self._fail(RobotLinkError(f"no scan on {self.profile.topics['scan'].name} for "
-                                      f"{self.profile.watchdog_timeout} s"))
+        if waiting():  # a stalled link stays failed: no command follows it
+            self._fail(RobotLinkError(f"no {'depth frame' if arm else 'scan'} on {self.profile.topics[role].name} "
+                                      f"for {self.profile.watchdog_timeout} s"))
             self._check()
-        self._seen_scans = self._scans
+        with self._condition:
+            self._seen_scans, self._seen_frames = self._scans, self._frames
         return self._observation()
 
     def _observation(self) -> dict[str, np.ndarray]:
@@ -252,7 +374,27 @@ class RosBridgeBackend(Backend):
             returns, mask = self._latest["reflectors"]
             obs = {"lidar": self._latest["scan"].copy(), "reflectors": returns.copy(), "reflector_mask": mask.copy(),
                    "odometry": self._latest["odom"].copy()}
+            if self.layout is not None:
+                obs.update(self._arm_observation())
         return {key: (obs[key] if key in obs else self._task[key].copy()) for key in self.observation_space.spaces}
+
+    def _arm_observation(self) -> dict[str, np.ndarray]:
+        """The arm's entries (under the condition's lock): joint readings clipped to the env's bounds, the finger
+        gap, the parking mode and, while parked, the detector's row of the named object in the latest frame."""
+        from mobimanip.envs.track_grasp import detect_target
+
+        space = self.observation_space
+        q, qd = self._latest["joint_states"]
+        parked = bool(self._latest["parked"])
+        detection = np.zeros(space["detection"].shape, np.float32)
+        if parked:
+            detection = detect_target(self.detector, self._latest["color"], self._latest["depth"],
+                                      self._target_object)
+        return {
+            "joint_pos": np.clip(q[:-1], space["joint_pos"].low, space["joint_pos"].high).astype(np.float32),
+            "joint_vel": np.clip(qd[:-1], space["joint_vel"].low, space["joint_vel"].high).astype(np.float32),
+            "gripper": np.clip(q[-1:], space["gripper"].low, space["gripper"].high).astype(np.float32),
+            "detection": detection, "parked": np.array([1.0 if parked else 0.0], np.float32)}
 
     def _check(self) -> None:
         if self._error is not None:
@@ -271,6 +413,9 @@ class RosBridgeBackend(Backend):
             try:
                 started = time.monotonic()
                 self._cmd.publish(_message(msgs.twist(0.0, 0.0)))
+                if "joint_velocity" in getattr(self, "_arm_publishers", {}):
+                    zeros = msgs.float64_array([0.0] * len(self.profile.arm_joints))
+                    self._arm_publishers["joint_velocity"].publish(_message(zeros))
                 self._moving = False
                 self.stops_sent.append(started)
             except Exception:  # the link is gone: the robot's own command timeout stops it
@@ -291,6 +436,8 @@ class RosBridgeBackend(Backend):
         try:
             for topic in getattr(self, "_subscriptions", []):
                 topic.unsubscribe()
+            for topic in getattr(self, "_arm_publishers", {}).values():
+                topic.unadvertise()
             self._cmd.unadvertise()
             self.ros.close()
         except Exception:  # closing a dropped link
@@ -303,4 +450,4 @@ def _message(doc: dict[str, Any]) -> Any:
     return roslibpy.Message(doc)
 
 
-__all__ = ["PRIOR_KEYS", "SENSED_KEYS", "TASK_KEYS", "RobotLinkError", "RosBridgeBackend", "rosauth_mac"]
+__all__ = ["ARM_KEYS", "PRIOR_KEYS", "SENSED_KEYS", "TASK_KEYS", "RobotLinkError", "RosBridgeBackend", "rosauth_mac"]

@@ -131,7 +131,9 @@ def _loopback_episode(env_id: str, policy_name: str, env_kwargs: Mapping[str, An
     from mobimanip.robot_io.loopback import LOOPBACK_WATCHDOG_S, SimRobotServer
     from mobimanip.robot_io.rosbridge import TASK_KEYS, RosBridgeBackend
 
-    robot = gym.make(env_id, **dict(env_kwargs))
+    pick = env_id.startswith("mobimanip/MobilePick-")
+    # MobilePick: the simulated robot renders its camera's frames and the client detects on them, as on a robot
+    robot = gym.make(env_id, **{**dict(env_kwargs), **({"obs_mode": "rgbd"} if pick else {})})
     server = SimRobotServer(robot, RobotProfile(host="127.0.0.1"))
     with tempfile.TemporaryDirectory(prefix="mobimanip_loopback_") as folder:
         try:
@@ -140,6 +142,8 @@ def _loopback_episode(env_id: str, policy_name: str, env_kwargs: Mapping[str, An
             write_lidar_info(robot.unwrapped.lidar_info(), Path(folder) / "lidar.yaml")
             prior = {"map_yaml": files["map_yaml"], "landmarks": files["landmarks"],
                      "lidar": Path(folder) / "lidar.yaml"}
+            if pick:
+                prior.update(camera_info=files["camera_info"], robot_urdf=files["robot_urdf"])
             with warnings.catch_warnings():  # a link on 127.0.0.1 to our own server: nobody else can command it
                 warnings.filterwarnings("ignore", message=".*neither wss:// nor rosbridge authentication")
                 profile = RobotProfile(host="127.0.0.1", port=server.port, prior=prior,
@@ -148,6 +152,8 @@ def _loopback_episode(env_id: str, policy_name: str, env_kwargs: Mapping[str, An
             try:
                 policy = policies.make(policy_name, env, **dict(policy_kwargs or {}))
                 options = {key: first[key] for key in TASK_KEYS if key in first}
+                if pick:  # the operator names the object the simulator drew
+                    options["target_object"] = robot.unwrapped.target_name
                 def judged() -> bool:  # the simulator behind the server ends the episode, as the env would
                     outcome = server.last_outcome
                     return outcome is not None and (outcome[1] or outcome[2])
@@ -157,7 +163,10 @@ def _loopback_episode(env_id: str, policy_name: str, env_kwargs: Mapping[str, An
             finally:
                 env.close()
             if server.last_outcome is not None:
-                record["is_success"] = bool(server.last_outcome[3].get("is_success", False))
+                judged_info = server.last_outcome[3]
+                record["is_success"] = bool(judged_info.get("is_success", False))
+                if "time" in judged_info:  # the simulator's clock (MobilePick's parked steps are 0.05 s)
+                    record["seconds"] = round(float(judged_info["time"]), 3)
             return record
         finally:
             server.close()
