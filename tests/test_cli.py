@@ -64,6 +64,13 @@ def test_grasp_demo_writes_its_picture_and_results(tmp_path) -> None:
     assert "tracking_error_m" in doc["episodes"][0]
 
 
+def test_reproduce_pick_rejects_bad_runs_and_other_envs(tmp_path) -> None:
+    out = _run("reproduce", "pick", "--runs", "0", "--out", str(tmp_path / "p"))
+    assert out.returncode == 2 and "runs must be >= 1" in out.stderr
+    out = _run("reproduce", "pick", "--env", "mobimanip/Approach-v0", "--out", str(tmp_path / "p"))
+    assert out.returncode == 2 and "--env must be mobimanip/MobilePick-v0 or -v1 for pick" in out.stderr
+
+
 def test_reproduce_tracking_rejects_bad_trials(tmp_path) -> None:
     out = _run("reproduce", "tracking", "--trials", "0", "--out", str(tmp_path / "t"))
     assert out.returncode == 2 and "trials must be >= 1" in out.stderr

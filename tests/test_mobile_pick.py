@@ -207,3 +207,27 @@ def test_mobile_pick_through_the_sim_backend_runs_the_episode_of_the_env(env) ->
     assert record["is_success"] == direct["is_success"] is True
     assert abs(record["steps"] - direct["length"]) < 0.05 * direct["length"]
     assert record["seconds"] < 0.125 * record["steps"] - 1.0  # parked steps are 0.05 s
+
+
+def test_the_table4_analogue_counts_each_stage_among_the_runs_that_reached_it() -> None:
+    """The paper's yida row read as conditional rates: 17 of 20 navigated (0.85), 15 of those detected (0.88), 14 of
+    those grasped (0.93), 14 of 20 overall (0.70); a docking collision fails docking, not detection."""
+    from mobimanip.training.reproduce_pick import PAPER_TABLE4, markdown, stage_rates
+
+    def episode(nav: bool, dock: bool, det: bool, grasp: bool, collision: str = "none") -> dict:
+        return {"navigation": nav, "localization": dock, "detection": det, "grasp": grasp, "is_success": grasp,
+                "collision": collision, "time": 50.0, "docking_position_error": 0.003, "truncated": False}
+
+    runs = ([episode(True, True, True, True)] * 14 + [episode(True, True, True, False)]
+            + [episode(True, True, False, False)] * 2 + [episode(False, False, False, False, "person")] * 3)
+    row = stage_rates(runs)
+    assert [(row[s]["wins"], row[s]["n"]) for s in ("navigation", "docking", "detection", "grasping")] == [
+        (17, 20), (17, 17), (15, 17), (14, 15)]
+    assert row["overall"]["rate"] == pytest.approx(0.70) and row["failures"]["collision"] == 3
+    assert row["navigation"]["rate"] == PAPER_TABLE4["yida_bottle"]["navigation"]
+    assert round(row["detection"]["rate"], 2) == PAPER_TABLE4["yida_bottle"]["detection"]
+    assert round(row["grasping"]["rate"], 2) == PAPER_TABLE4["yida_bottle"]["grasping"]
+    docked_into_desk = stage_rates([episode(True, False, False, False, "static")])
+    assert docked_into_desk["docking"]["wins"] == 0 and docked_into_desk["detection"]["n"] == 0
+    assert "0.70 [" in markdown({"yida_bottle": row}, list(range(100, 120))) and "(paper 0.70)" in markdown(
+        {"yida_bottle": row}, list(range(100, 120)))

@@ -10,7 +10,8 @@ Every object runs ``mobile-pick`` through :func:`mobimanip.training.evaluate.eva
 seed + 1, ...``; the documented test seeds start at 100), the object named by the env kwarg ``target``. Outputs in
 ``--out``: one results file per object (resumable), ``pick.md`` (per object and stage: the rate with its 95 %
 Wilson interval beside the paper's, the overall success and the mean time of the successful runs with its bootstrap
-interval) and ``pick_stages.png`` (the same as bars).
+interval) and ``pick_stages.png`` (the same as bars). The docking on the reflectors gets a column of its own, which
+Table 4 has not.
 """
 
 from __future__ import annotations
@@ -34,8 +35,11 @@ POLICY = "mobile-pick"
 #: Table 4's objects, in the paper's order.
 OBJECTS = ("yida_bottle", "tennis_ball", "paper_cup")
 
-#: The stages of Table 4 and the ``info`` outcome each is read from.
-TABLE_STAGES = (("navigation", "navigation"), ("detection", "detection"), ("grasping", "grasp"))
+#: The stages of the table and the ``info`` outcome each is read from: Table 4's three, with the docking on the
+#: reflectors between navigation and detection (the paper's robot docks there too, Fig. 15 d-e, but Table 4 has no
+#: column for it).
+TABLE_STAGES = (("navigation", "navigation"), ("docking", "localization"), ("detection", "detection"),
+                ("grasping", "grasp"))
 
 #: The paper's Table 4 (20 runs per object): each rate among the runs that reached the stage (module docstring).
 PAPER_TABLE4: dict[str, dict[str, float]] = {
@@ -87,17 +91,18 @@ def markdown(rows: dict[str, dict[str, Any]], seeds: Sequence[int], env_id: str 
     lines = [f"{env_id}, `{POLICY}`, seeds {seeds[0]}-{seeds[-1]} ({len(seeds)} runs per object). Each stage's rate "
              "is among the runs that reached it, as the paper's Table 4 counts (95 % Wilson intervals); the paper's "
              "20 runs per object in parentheses.", "",
-             "| object | navigation | detection | grasping | overall | time (s) | docking error (cm) | failures |",
-             "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+             "| object | navigation | docking | detection | grasping | overall | time (s) | docking error (cm) | "
+             "failures |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for name, row in rows.items():
         paper = PAPER_TABLE4.get(name, {})
         cells = []
         for label, _ in TABLE_STAGES:
             r = row[label]
-            cells.append(f"{r['rate']:.2f} [{r['ci'][0]:.2f}, {r['ci'][1]:.2f}] ({r['wins']}/{r['n']}; paper "
-                         f"{paper.get(label, float('nan')):.2f})")
+            theirs = f"; paper {paper[label]:.2f}" if label in paper else ""
+            cells.append(f"{r['rate']:.2f} [{r['ci'][0]:.2f}, {r['ci'][1]:.2f}] ({r['wins']}/{r['n']}{theirs})")
         o = row["overall"]
-        paper_overall = float(np.prod([paper[label] for label, _ in TABLE_STAGES])) if paper else float("nan")
+        paper_overall = float(np.prod(list(paper.values()))) if paper else float("nan")
         overall = f"{o['rate']:.2f} [{o['ci'][0]:.2f}, {o['ci'][1]:.2f}] (paper {paper_overall:.2f})"
         time = "-" if row["time"] is None else (f"{row['time']:.1f}" + (
             f" [{row['time_ci'][0]:.1f}, {row['time_ci'][1]:.1f}]" if row["time_ci"] else ""))
@@ -119,12 +124,12 @@ def plot_stages(rows: dict[str, dict[str, Any]], path: Path) -> Path:
         paper = PAPER_TABLE4.get(name)
         ax.bar(x - 0.2, ours, 0.4, yerr=np.abs(ci - ours), capsize=3, label="mobimanip (sim)")
         if paper:
-            values = [paper[label] for label, _ in TABLE_STAGES]
-            ax.bar(x + 0.2, [*values, float(np.prod(values))], 0.4, label="paper (Table 4)")
+            values = [paper.get(label, np.nan) for label, _ in TABLE_STAGES]
+            ax.bar(x + 0.2, [*values, float(np.prod(list(paper.values())))], 0.4, label="paper (Table 4)")
         ax.set_xticks(x, labels, rotation=20)
         ax.set_title(name)
         ax.set_ylim(0, 1.05)
-    axes[0][0].set_ylabel("success rate (stage: among runs that reached it)")
+    axes[0][0].set_ylabel("rate among runs reaching the stage")
     axes[0][0].legend(loc="lower left", fontsize=8)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
