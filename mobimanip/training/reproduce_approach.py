@@ -27,6 +27,7 @@ import numpy as np
 from mobimanip import policies
 from mobimanip.maps import load_occupancy_map
 from mobimanip.training.evaluate import evaluate, make_env, run_episode
+from mobimanip.training.figures import save_figure
 from mobimanip.training.results import bootstrap_ci, wilson_interval
 
 ENV_ID = "mobimanip/Approach-v0"
@@ -131,11 +132,7 @@ def plot_paths(runs: list[dict[str, Any]], occupancy: Any, path: Path) -> Path:
     ax.set_aspect("equal")
     ax.set_title("Approach-v0: navigator paths (solid), people (dotted), unmapped boxes (shaded), goals (stars)")
     ax.legend(loc="upper left", fontsize=8)
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
 
 
 def reproduce_approach(episodes: int = 100, seed: int = 100, out: str | Path = "reproduce/approach",

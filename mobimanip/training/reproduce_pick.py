@@ -27,6 +27,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from mobimanip.training.evaluate import evaluate
+from mobimanip.training.figures import save_figure
 from mobimanip.training.results import bootstrap_ci, wilson_interval
 
 ENV_ID = "mobimanip/MobilePick-v0"
@@ -131,11 +132,7 @@ def plot_stages(rows: dict[str, dict[str, Any]], path: Path) -> Path:
         ax.set_ylim(0, 1.05)
     axes[0][0].set_ylabel("rate among runs reaching the stage")
     axes[0][0].legend(loc="lower left", fontsize=8)
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
 
 
 def reproduce_pick(runs: int = 20, seed: int = 100, out: str | Path = "reproduce/pick",
