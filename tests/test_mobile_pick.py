@@ -132,7 +132,7 @@ def test_refused_parks_are_retried_by_backing_off_and_docking_again_then_given_u
     policy = MobilePickPolicy(env, MobilePickParams(max_docks=2))
     record = run_episode(env, policy, seed=2)
     phases = [phase for _, phase in policy.episode_state().history]
-    assert phases[:3] == ["navigate", "dock", "park"]
+    assert phases[:4] == ["navigate", "dock", "approach", "park"]
     assert phases.count("dock") == 2 and phases.count("back_off") == 2 and phases[-1] == "give_up"
     assert record["park_attempts"] == 2 and not record["localization"] and record["collision"] == "none"
     assert record["navigation"] and record["truncated"]
@@ -167,7 +167,8 @@ def test_mobile_pick_does_the_whole_task_on_a_seed_with_every_stage_timed(env) -
     times = [record[f"{s}_time"] for s in STAGES]
     assert all(record[s] for s in STAGES) and times == sorted(times) and 0 < times[0] < times[-1] == record["time"]
     assert record["docking_position_error"] < 0.011  # the paper's 1.1 cm docking
-    assert [p for _, p in policy.episode_state().history] == ["navigate", "dock", "park", "search", "grasp"]
+    assert [p for _, p in policy.episode_state().history] == ["navigate", "dock", "approach", "park", "search",
+                                                               "grasp"]
 
 
 def test_a_stage_is_replaced_by_name_the_state_servo_grasp_after_classical_navigation() -> None:

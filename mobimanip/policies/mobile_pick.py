@@ -6,8 +6,13 @@ next phase:
 * ``navigate``: the navigation policy (``navigator`` by default: global localization in the corridor, reflector AMCL,
   global and local planning among people) drives to the work-area ``goal``; it has arrived when it stands still for
   ``settle_steps`` steps with its estimate within ``arrive_tolerance`` of the goal;
-* ``dock``: the docking policy (``reflector-amcl``: the paper's reflector-enhanced AMCL and turn-drive-turn docking,
-  Localization-v0's reference) drives onto the docking ``target``, starting from the navigator's estimate;
+* ``dock``: the docking policy (``reflector-amcl-plus``: the paper's reflector-enhanced AMCL, which in the paper's
+  world runs on de-skewed scans at their own times, and turn-drive-turn docking with a pulsed final alignment; the
+  paper's ``reflector-amcl`` as it is docks a v1 robot outside the arm's tolerance on development seeds 0-2),
+  starting from the navigator's estimate, docks precisely on the work-area ``goal``,
+  ``pre_dock_distance`` before the docking ``target`` and facing it, where the chassis has room to turn;
+* ``approach``: the base creeps straight ahead onto ``target`` on the docking localizer's estimate, without turning
+  (45 cm from the desk the chassis' corners sweep into it on any turn: a final alignment there struck the desk);
 * ``park``: asks the env to park (the arm takes over); refused (the base is too far from the target for the desk
   view) or docked with the estimate off the target: ``back_off`` (reverse ``back_off_distance``) and dock again,
   at most ``max_docks`` times;
@@ -37,14 +42,8 @@ from mobimanip.envs.mobile_pick import PARKED_KEY, STILL_TWIST, stage_observatio
 from mobimanip.geometry import compose, inverse, wrap_angle
 from mobimanip.policies.base import Policy
 
-#: The docking policy's keywords: no redrives. Docked 45 cm from the desk, the chassis has no room to turn, and a
-#: redrive (the estimate jittered 4 mm off the 2 mm tolerance) first turns to face a target millimetres away: its
-#: corner struck the desk on development seed 8. Without redrives the docking stops within the tolerance it reached
-#: (millimetres; the arm needs 5 cm).
-DOCKING_KWARGS: dict[str, Any] = {"controller": {"max_redrives": 0}}
-
 #: The phases of one episode, in the order a successful one passes through them.
-PHASES = ("navigate", "dock", "park", "back_off", "search", "grasp", "unpark", "give_up")
+PHASES = ("navigate", "dock", "approach", "park", "back_off", "search", "grasp", "unpark", "give_up")
 
 
 @dataclass(frozen=True)
@@ -53,12 +52,14 @@ class MobilePickParams:
 
     Attributes:
         navigation, docking, grasp: the stage policies, by registered name or SB3 ``.zip`` path.
-        navigation_kwargs, docking_kwargs, grasp_kwargs: their construction keywords (docking: ``DOCKING_KWARGS``).
+        navigation_kwargs, docking_kwargs, grasp_kwargs: their construction keywords.
         settle_steps: still steps (``STILL_TWIST``) that end a base stage.
         arrive_tolerance: ``(m, rad)``: the navigator's estimate within it of the goal ends navigation (the env's
             navigation test is 10 cm and 5 degrees).
         park_tolerance: ``(m, rad)``: the docking estimate within it of the target asks to park (the env accepts
             5 cm and 5 degrees).
+        approach_speed: the straight creep's top speed onto the target, m/s.
+        approach_tolerance: the creep stops within this along-track distance of the target, m.
         back_off_distance: how far the base reverses before docking again, m.
         back_off_speed: m/s.
         max_docks: docking attempts.
@@ -70,14 +71,16 @@ class MobilePickParams:
     """
 
     navigation: str = "navigator"
-    docking: str = "reflector-amcl"
+    docking: str = "reflector-amcl-plus"
     grasp: str = "ibvs"
     navigation_kwargs: Mapping[str, Any] = field(default_factory=dict)
-    docking_kwargs: Mapping[str, Any] = field(default_factory=lambda: dict(DOCKING_KWARGS))
+    docking_kwargs: Mapping[str, Any] = field(default_factory=dict)
     grasp_kwargs: Mapping[str, Any] = field(default_factory=dict)
     settle_steps: int = 4
     arrive_tolerance: tuple[float, float] = (0.10, math.radians(5.0))
     park_tolerance: tuple[float, float] = (0.03, math.radians(3.0))
+    approach_speed: float = 0.15
+    approach_tolerance: float = 0.003
     back_off_distance: float = 0.3
     back_off_speed: float = 0.1
     max_docks: int = 3
@@ -96,7 +99,8 @@ class MobilePickParams:
             value = getattr(self, name)
             if not (isinstance(value, int) and value >= 1):
                 raise ValueError(f"MobilePickParams.{name} must be an integer >= 1, got {value!r}")
-        for name in ("back_off_distance", "back_off_speed", "search_wait", "grasp_timeout", "time_limit"):
+        for name in ("approach_speed", "approach_tolerance", "back_off_distance", "back_off_speed", "search_wait",
+                     "grasp_timeout", "time_limit"):
             value = getattr(self, name)
             if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
                 raise ValueError(f"MobilePickParams.{name} must be a positive number, got {value!r}")
@@ -182,7 +186,8 @@ class MobilePickPolicy(Policy):
         self.base_dim = int(views["navigation"].action_space.shape[0])
         self.arm_dim = int(views["grasp"].action_space.shape[0])
         self.phases: dict[str, Callable[[dict[str, np.ndarray], MobilePickState], np.ndarray]] = {
-            "navigate": self._navigate, "dock": self._dock, "park": self._park, "back_off": self._back_off,
+            "navigate": self._navigate, "dock": self._dock, "approach": self._approach, "park": self._park,
+            "back_off": self._back_off,
             "search": self._search, "grasp": self._grasp, "unpark": self._unpark, "give_up": self._give_up,
         }
 
@@ -269,19 +274,46 @@ class MobilePickPolicy(Policy):
         if state.phase_start == state.time and state.still_steps == 0 and state.estimate_odometry is not None:
             state.estimate = self._carry_estimate(observation, state)  # where docking starts from
             state.estimate_odometry = np.asarray(observation["odometry"], float).copy()
-        view_obs = self._stage_obs("docking", observation, initial_pose=self._initial_guess(observation, state))
-        twist = state.docking.act(view_obs)
+        twist = state.docking.act(self._docking_obs(observation, state))
         if self._settled(twist, state):
             estimate = state.docking.estimate()
-            target = np.asarray(observation["target"], float)
             if estimate is not None:
                 self._hand_over(observation, state, estimate)
-            if estimate is None or _within(estimate, target, self.params.park_tolerance):
+            goal = np.asarray(observation["goal"], float)
+            if estimate is None or _within(estimate, goal, self.params.park_tolerance):
+                self._enter(state, "approach", "docked before the desk")
+            else:
+                self._enter(state, "back_off", "docked off the pre-docking pose")
+            return self._action(np.zeros(2))
+        return self._action(twist)
+
+    def _docking_obs(self, observation: dict[str, np.ndarray], state: MobilePickState) -> dict[str, np.ndarray]:
+        """Localization-v0's observation for the docking policy: its ``target`` is the pre-docking ``goal``."""
+        view_obs = self._stage_obs("docking", observation, initial_pose=self._initial_guess(observation, state))
+        view_obs["target"] = np.asarray(observation["goal"], np.float32).copy()
+        return view_obs
+
+    def _approach(self, observation: dict[str, np.ndarray], state: MobilePickState) -> np.ndarray:
+        """Creep straight onto ``target``: the docking localizer keeps the estimate (its own command, to hold the
+        pre-docking pose, is not sent), the twist is the along-track distance's, without turning."""
+        state.docking.act(self._docking_obs(observation, state))
+        estimate = state.docking.estimate()
+        target = np.asarray(observation["target"], float)
+        if estimate is None:  # a learned docking stage keeps no estimate: park where it stopped
+            self._enter(state, "park", "approached (no estimate)")
+            return self._action(np.zeros(2))
+        offset = target[:2] - estimate[:2]
+        along = float(offset @ np.array([np.cos(estimate[2]), np.sin(estimate[2])]))
+        p = self.params
+        if abs(along) <= p.approach_tolerance:
+            self._hand_over(observation, state, estimate)
+            if _within(estimate, target, p.park_tolerance):
                 self._enter(state, "park", "docked")
             else:
                 self._enter(state, "back_off", "docked off the target")
             return self._action(np.zeros(2))
-        return self._action(twist)
+        speed = min(p.approach_speed, abs(along) / self.base_dt, float(np.sqrt(2 * 0.3 * abs(along))))
+        return self._action(np.array([np.copysign(speed, along), 0.0]))
 
     def _initial_guess(self, observation: dict[str, np.ndarray], state: MobilePickState) -> np.ndarray:
         """Localization-v0's ``initial_pose`` for the docking policy: the handed-over estimate at the docking
