@@ -393,6 +393,7 @@ class MobilePickEnv(gym.Env):
             self._stowed["target_cam"][:] = 0.0
         self.time = 0.0
         self.parked = False
+        self._fresh: str | None = None  # which world's readings are this step's own arrays (see _observe)
         self._base_obs: dict[str, np.ndarray] = {}
         self._arm_obs: dict[str, np.ndarray] = dict(self._stowed)
         self._base_info: dict[str, Any] = {}
@@ -464,11 +465,13 @@ class MobilePickEnv(gym.Env):
             self._arm_obs = {k: v.copy() for k, v in self._stowed.items()}
         elif self.parked:
             self._arm_obs, reward, terminated, _, self._arm_info = self.arm_world.step(arm_command)
+            self._fresh = "arm"
             self.time += self.arm_world.control_dt
             self._fell = terminated and not self._arm_info["is_success"]
             self._note_arm_outcomes()
         else:
             self._base_obs, base_reward, _, _, self._base_info = self.base_world.step(twist)
+            self._fresh = "base"
             self.time += self.base_world.control_dt
             if self._base_info["is_success"]:
                 base_reward -= self.base_world.task.success_bonus  # the stage's bonus, not the task's
@@ -521,8 +524,12 @@ class MobilePickEnv(gym.Env):
 
     # -- observations and info ------------------------------------------------------------------------
     def _observe(self) -> dict[str, np.ndarray]:
-        return {**{k: v.copy() for k, v in self._base_obs.items()}, "target": self._target_map.copy(),
-                **{k: v.copy() for k, v in self._arm_obs.items()},
+        # The acting world's readings are fresh arrays of this step; the other world's are held over steps, so the
+        # caller gets copies of them (an observation is the caller's to change).
+        fresh, self._fresh = self._fresh, None
+        base = dict(self._base_obs) if fresh == "base" else {k: v.copy() for k, v in self._base_obs.items()}
+        arm = dict(self._arm_obs) if fresh == "arm" else {k: v.copy() for k, v in self._arm_obs.items()}
+        return {**base, "target": self._target_map.copy(), **arm,
                 PARKED_KEY: np.array([1.0 if self.parked else 0.0], np.float32)}
 
     def _info(self) -> dict[str, Any]:
