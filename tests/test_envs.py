@@ -292,7 +292,7 @@ def _rss_mb() -> float:
 #: Simulators per env: a MobilePick env runs two stage worlds, each with its own client.
 WORLDS = {"mobimanip/MobilePick-v0": 2}
 
-#: A MobilePick cycle costs two worlds' construction (about 1 s): 210 of them are in the slow run. The default run
+#: A MobilePick cycle builds two worlds: its 210 cycles (about 40 s per version) are in the slow run. The default run
 #: checks each of its worlds' envs (Approach, TrackGrasp), and tests/test_mobile_pick.py that it closes both.
 LEAK_IDS = [pytest.param(e, marks=pytest.mark.slow) if e.startswith("mobimanip/MobilePick") else e for e in ENV_IDS]
 
