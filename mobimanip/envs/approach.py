@@ -12,7 +12,14 @@ from gymnasium import spaces
 
 from mobimanip import robot_model
 from mobimanip.envs.base import MAP_RESOLUTION, MobimanipEnv, validate_action
-from mobimanip.envs.base_sensing import BASE_SENSING_KWARGS, BaseSensing, clear_disc, pose_errors, uniform_pose
+from mobimanip.envs.base_sensing import (
+    BASE_SENSING_KWARGS,
+    BaseSensing,
+    clear_disc,
+    is_still,
+    pose_errors,
+    uniform_pose,
+)
 from mobimanip.envs.config import (
     BaseConfig,
     KwargTable,
@@ -409,7 +416,7 @@ class ApproachEnv(MobimanipEnv):
         self.time += dt
         self._update_person_distance(footprint)
         obs = self._observe()
-        still = abs(command[0]) <= 0.002 and abs(command[1]) <= 0.005
+        still = is_still(command)
         pos_err, head_err = self._errors()
         inside = pos_err < self.task.position_tolerance and head_err < self.task.heading_tolerance
         self._still_steps = self._still_steps + 1 if (still and inside) else 0

@@ -54,6 +54,16 @@ BASE_SENSING_KWARGS: dict[str, tuple[str, str]] = {
 }
 
 
+#: The largest commanded twist ``(|v| m/s, |omega| rad/s)`` that counts as standing still: a base stage's success
+#: waits for it (Localization-v0's and Approach-v0's settling, MobilePick's stage hand-overs).
+STILL_TWIST = (0.002, 0.005)
+
+
+def is_still(twist: np.ndarray) -> bool:
+    """Whether a commanded base twist ``(v m/s, omega rad/s)`` is within :data:`STILL_TWIST` (standing still)."""
+    return abs(twist[0]) <= STILL_TWIST[0] and abs(twist[1]) <= STILL_TWIST[1]
+
+
 #: The largest ``data_age`` reported, s.
 DATA_AGE_MAX = 5.0
 

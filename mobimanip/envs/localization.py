@@ -13,7 +13,14 @@ from gymnasium import spaces
 
 from mobimanip import robot_model
 from mobimanip.envs.base import MAP_RESOLUTION, MobimanipEnv, validate_action
-from mobimanip.envs.base_sensing import BASE_SENSING_KWARGS, BaseSensing, clear_disc, pose_errors, uniform_pose
+from mobimanip.envs.base_sensing import (
+    BASE_SENSING_KWARGS,
+    BaseSensing,
+    clear_disc,
+    is_still,
+    pose_errors,
+    uniform_pose,
+)
 from mobimanip.envs.config import (
     BaseConfig,
     KwargTable,
@@ -336,7 +343,7 @@ class LocalizationEnv(MobimanipEnv):
         self.time += self.control_dt
         if self.kidnap is not None and self.time - self.control_dt < self.kidnap[0] <= self.time:
             self.robot.set_pose(self.kidnap[1:])  # carried away: the wheels (odometry) see nothing
-        still = abs(command[0]) <= 0.002 and abs(command[1]) <= 0.005
+        still = is_still(command)
         self._still_steps = self._still_steps + 1 if still else 0
         obs = self._observe()
         pos_err, head_err = self._last_errors = self._errors()

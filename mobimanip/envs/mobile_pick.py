@@ -49,9 +49,6 @@ OVERVIEW_CAMERA = RenderCamera(distance=7.0, yaw=0.0, pitch=-70.0, target=(1.0, 
 #: Reward on the first accepted park (the base has docked where the arm reaches the desk).
 PARK_BONUS = 5.0
 
-#: The largest commanded twist that counts as standing still, ``(m/s, rad/s)``: Approach-v0's.
-STILL_TWIST = (0.002, 0.005)
-
 
 @dataclass(frozen=True)
 class MobilePickTaskConfig:

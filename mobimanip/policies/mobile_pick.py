@@ -38,7 +38,8 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from mobimanip.envs.mobile_pick import PARKED_KEY, STILL_TWIST, stage_observation
+from mobimanip.envs.base_sensing import is_still
+from mobimanip.envs.mobile_pick import PARKED_KEY, stage_observation
 from mobimanip.geometry import compose, inverse, wrap_angle
 from mobimanip.policies.base import Policy
 
@@ -53,7 +54,7 @@ class MobilePickParams:
     Attributes:
         navigation, docking, grasp: the stage policies, by registered name or SB3 ``.zip`` path.
         navigation_kwargs, docking_kwargs, grasp_kwargs: their construction keywords.
-        settle_steps: still steps (``STILL_TWIST``) that end a base stage.
+        settle_steps: still steps (``envs.base_sensing.is_still``) that end a base stage.
         arrive_tolerance: ``(m, rad)``: the navigator's estimate within it of the goal ends navigation (the env's
             navigation test is 10 cm and 5 degrees).
         park_tolerance: ``(m, rad)``: the docking estimate within it of the target asks to park (the env accepts
@@ -236,8 +237,7 @@ class MobilePickPolicy(Policy):
         return action
 
     def _settled(self, twist: np.ndarray, state: MobilePickState) -> bool:
-        still = abs(twist[0]) <= STILL_TWIST[0] and abs(twist[1]) <= STILL_TWIST[1]
-        state.still_steps = state.still_steps + 1 if still else 0
+        state.still_steps = state.still_steps + 1 if is_still(twist) else 0
         return state.still_steps >= self.params.settle_steps
 
     def _carry_estimate(self, observation: dict[str, np.ndarray], state: MobilePickState) -> np.ndarray:
