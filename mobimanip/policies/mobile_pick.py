@@ -38,10 +38,13 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from mobimanip.envs.base_sensing import is_still
+from mobimanip.envs.base_sensing import is_still, pose_errors
 from mobimanip.envs.mobile_pick import PARKED_KEY, stage_observation
-from mobimanip.geometry import compose, inverse, wrap_angle
+from mobimanip.geometry import compose, inverse
 from mobimanip.policies.base import Policy
+
+#: The straight creep onto the docking target slows down to stop at it at this deceleration, m/s^2.
+APPROACH_DECEL = 0.3
 
 #: The phases of one episode, in the order a successful one passes through them.
 PHASES = ("navigate", "dock", "approach", "park", "back_off", "search", "grasp", "unpark", "give_up")
@@ -210,7 +213,6 @@ class MobilePickPolicy(Policy):
     def act(self, observation: dict[str, np.ndarray], state: MobilePickState) -> np.ndarray:
         if state.time >= self.params.time_limit and state.phase != "give_up":
             self._enter(state, "give_up", f"the operator's {self.params.time_limit:g} s are up")
-        action = np.zeros(self.base_dim + self.arm_dim + 1)
         for _ in range(len(self.phases)):  # a handler may hand over to the next phase within the step
             before = state.phase
             action = self.phases[before](observation, state)
@@ -272,8 +274,7 @@ class MobilePickPolicy(Policy):
 
     def _dock(self, observation: dict[str, np.ndarray], state: MobilePickState) -> np.ndarray:
         if state.phase_start == state.time and state.still_steps == 0 and state.estimate_odometry is not None:
-            state.estimate = self._carry_estimate(observation, state)  # where docking starts from
-            state.estimate_odometry = np.asarray(observation["odometry"], float).copy()
+            self._hand_over(observation, state, self._carry_estimate(observation, state))  # where docking starts
         twist = state.docking.act(self._docking_obs(observation, state))
         if self._settled(twist, state):
             estimate = state.docking.estimate()
@@ -289,7 +290,7 @@ class MobilePickPolicy(Policy):
 
     def _docking_obs(self, observation: dict[str, np.ndarray], state: MobilePickState) -> dict[str, np.ndarray]:
         """Localization-v0's observation for the docking policy: its ``target`` is the pre-docking ``goal``."""
-        view_obs = self._stage_obs("docking", observation, initial_pose=self._initial_guess(observation, state))
+        view_obs = self._stage_obs("docking", observation, initial_pose=self._initial_guess(state))
         view_obs["target"] = np.asarray(observation["goal"], np.float32).copy()
         return view_obs
 
@@ -312,10 +313,10 @@ class MobilePickPolicy(Policy):
             else:
                 self._enter(state, "back_off", "docked off the target")
             return self._action(np.zeros(2))
-        speed = min(p.approach_speed, abs(along) / self.base_dt, float(np.sqrt(2 * 0.3 * abs(along))))
+        speed = min(p.approach_speed, abs(along) / self.base_dt, float(np.sqrt(2 * APPROACH_DECEL * abs(along))))
         return self._action(np.array([np.copysign(speed, along), 0.0]))
 
-    def _initial_guess(self, observation: dict[str, np.ndarray], state: MobilePickState) -> np.ndarray:
+    def _initial_guess(self, state: MobilePickState) -> np.ndarray:
         """Localization-v0's ``initial_pose`` for the docking policy: the handed-over estimate at the docking
         episode's first observation, whose odometry it belongs to (kept for the whole docking episode)."""
         if state.estimate is None:
@@ -340,8 +341,7 @@ class MobilePickPolicy(Policy):
         p = self.params
         if state.time - state.phase_start >= p.back_off_distance / p.back_off_speed:
             if state.estimate is not None:
-                state.estimate = self._carry_estimate(observation, state)
-                state.estimate_odometry = np.asarray(observation["odometry"], float).copy()
+                self._hand_over(observation, state, self._carry_estimate(observation, state))
             self._start_docking(state, "backed off")
             return self._action(np.zeros(2))
         return self._action(np.array([-p.back_off_speed, 0.0]))
@@ -356,8 +356,7 @@ class MobilePickPolicy(Policy):
             self._enter(state, "grasp", "the target is in view")
             return self._grasp(observation, state)
         elapsed = state.time - state.phase_start - self.params.search_wait
-        arm = np.zeros(self.arm_dim)
-        arm[-1] = 1.0
+        arm = self._open_arm()
         if elapsed < 0:
             return self._action(arm=arm)
         for speed, duration in self.params.search_sweep:
@@ -406,8 +405,8 @@ class MobilePickPolicy(Policy):
 
 
 def _within(pose: np.ndarray, target: np.ndarray, tolerance: tuple[float, float]) -> bool:
-    distance = float(np.hypot(*(np.asarray(pose[:2]) - np.asarray(target[:2]))))
-    return distance <= tolerance[0] and abs(float(wrap_angle(pose[2] - target[2]))) <= tolerance[1]
+    position_error, heading_error = pose_errors(pose, target)
+    return position_error <= tolerance[0] and heading_error <= tolerance[1]
 
 
 def _target_detected(observation: dict[str, np.ndarray]) -> bool:
