@@ -62,6 +62,17 @@ def detect_target(detector: Any, rgb: np.ndarray, depth: np.ndarray, target: str
     return detection_vector(detector(rgb), target, depth).astype(np.float32)
 
 
+def finger_gap_for(command: float) -> float:
+    """The finger gap target (m) of the action's gripper command ``g`` in ``[-1, 1]``: ``(g + 1) / 2`` of the
+    2F-85's 85 mm stroke (-1 closes, 1 opens)."""
+    return (float(command) + 1.0) / 2.0 * 2 * robot_model.FINGER_STROKE
+
+
+def gripper_command_for(gap: float) -> float:
+    """The gripper command ``g`` whose finger gap target is ``gap`` (m): the inverse of :func:`finger_gap_for`."""
+    return float(gap) / (2 * robot_model.FINGER_STROKE) * 2.0 - 1.0
+
+
 OBS_MODES = ("state", "detection", "rgbd")
 CONTROLS = ("ee_twist", "joint_velocity")
 MOTIONS = ("linear", "random_walk", "conveyor")
@@ -521,7 +532,7 @@ class TrackGraspEnv(MobimanipEnv):
         limit = self.robot.arm_max_velocity
         scale = max(1.0, float(np.max(np.abs(q_dot) / limit)))  # keep the direction, respect the limits
         self.robot.command_arm_velocities(q_dot / scale)
-        self.robot.command_gripper((float(command[6]) + 1.0) / 2.0 * 2 * robot_model.FINGER_STROKE)
+        self.robot.command_gripper(finger_gap_for(command[6]))
         dt = self.sim.time_step
         for k in range(self.substeps):
             if not self._released:

@@ -29,7 +29,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from mobimanip import robot_model
+from mobimanip.envs.track_grasp import gripper_command_for
 from mobimanip.robot_io import ros_messages as msgs
 from mobimanip.robot_io.profile import RobotProfile
 from mobimanip.robot_io.rosbridge import rosauth_mac
@@ -133,7 +133,7 @@ class SimRobotServer:
                 self._arm_command = msgs.float64_array_values(doc["msg"], len(self.profile.arm_joints))
             elif self.layout is not None and topic == topics["gripper"].name:
                 gap, _ = msgs.gripper_command_values(doc["msg"])
-                self._gripper = gap / (2 * robot_model.FINGER_STROKE) * 2.0 - 1.0
+                self._gripper = gripper_command_for(gap)
             elif self.layout is not None and topic == topics["park"].name:
                 self._park = 1.0 if msgs.boolean_value(doc["msg"]) else -1.0
 
