@@ -475,8 +475,7 @@ class MobilePickEnv(gym.Env):
                 self._reach("navigation")
             self._collision = self._base_info["collision"]
             reward = base_reward
-            if not self.parked:
-                self._docking_errors = self._base_errors()
+            self._docking_errors = self._base_errors()
         success = self._outcome["grasp"]
         terminated = success or self._collision != "none" or self._fell
         truncated = not terminated and self.time >= self.config.task.time_limit - 1e-9

@@ -329,15 +329,17 @@ class RosBridgeBackend(Backend):
         """MobilePick's command besides the twist: a park request, and while parked the gripper and the joint
         velocities (while driving the arm is sent nothing but zero velocities, and while parked the base only zero
         twists); returns the twist to send and whether the arm was told to move."""
+        from mobimanip.envs.mobile_pick import ARM_ACTION
         from mobimanip.envs.track_grasp import finger_gap_for
 
         parked = bool(self._latest.get("parked", False))
         park = float(command[-1])
         if (park > 0.5 and not parked) or (park < -0.5 and parked):
             self._arm_publishers["park"].publish(_message(msgs.boolean(park > 0.5)))
-        velocities = command[2:-2] if parked else np.zeros(len(self.profile.arm_joints))
+        arm = command[ARM_ACTION]  # the joint velocities, then the gripper
+        velocities = arm[:-1] if parked else np.zeros(len(self.profile.arm_joints))
         if parked:
-            gap = finger_gap_for(command[-2])
+            gap = finger_gap_for(arm[-1])
             self._arm_publishers["gripper"].publish(_message(msgs.gripper_command(gap,
                                                                                   robot_model.GRIPPER_FORCE_LIMIT)))
         self._arm_publishers["joint_velocity"].publish(_message(msgs.float64_array(velocities)))
