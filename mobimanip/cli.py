@@ -478,7 +478,8 @@ def build_parser() -> argparse.ArgumentParser:
     rec.add_argument("--out", required=True,
                      help="datasets folder (Minari's MINARI_DATASETS_PATH), or the bags' folder")
     rec.add_argument("--format", default="minari", choices=["minari", "ros1", "ros2"],
-                     help="a Minari dataset (default), or one bag per episode (ROS 1 .bag, ROS 2 folder; base stages)")
+                     help="a Minari dataset (default), or one bag per episode (ROS 1 .bag, ROS 2 folder; the base "
+                          "stages, and MobilePick made as for a robot: --env-kwargs MobilePick-v0_robot)")
     rec.add_argument("--dataset-id", default=None, help="Minari dataset id (default from env, obs mode and policy)")
     rec.add_argument("--overwrite", action="store_true", help="replace an existing dataset of that id")
     _add_env_kwargs_options(rec)

@@ -563,6 +563,12 @@ class MobilePickEnv(gym.Env):
         """The scanner's geometry as a real robot's driver publishes it (the lobby's, Approach-v0's)."""
         return self.base_world.lidar_info()
 
+    def camera_frame(self) -> Any:
+        """The wrist camera's frame behind the latest observation's ``detection`` (``CameraFrame``: ``rgb``, ``depth``
+        m) while parked, else None (the arm is stowed and its view unused): what a robot's camera sends, for
+        ``mobimanip record`` to log."""
+        return self.arm_world.latest_frame if self.parked else None
+
     @property
     def robot(self) -> Any:
         """The lobby's robot (its ``pose`` is the base's, map frame)."""

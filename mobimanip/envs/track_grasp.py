@@ -494,6 +494,9 @@ class TrackGraspEnv(MobimanipEnv):
         self._grasped = False
         self._released = False
         self._frames: deque[dict[str, np.ndarray]] = deque(maxlen=self.frame_delay_steps + 1)
+        #: The camera's latest frame (``CameraFrame``; None in ``obs_mode="state"``), as a robot's camera sends it:
+        #: what ``mobimanip record`` logs for the detector to see again on replay.
+        self.latest_frame = None
         if self.frame_substep is not None and self.obs_mode != "state":
             self._frames.append(self._perceive())  # the frame of the episode's start stands in for older ones
         obs = self._observe()
@@ -596,6 +599,7 @@ class TrackGraspEnv(MobimanipEnv):
         if position is None or rotation is None:
             position, rotation = self.robot.camera_pose()
         frame = self.camera.capture(position, rotation, self.np_random, segmentation=self._needs_mask)
+        self.latest_frame = frame
         if self.detector is not None:
             detection = detect_target(self.detector, frame.rgb, frame.depth, self.target_name)
             return {"detection": detection, "time": np.array([self._frame_time()])}

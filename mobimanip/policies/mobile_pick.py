@@ -209,6 +209,19 @@ class MobilePickPolicy(Policy):
         """The per-episode state of env ``env_index`` (phase history, retries), for plots and the demo."""
         return self._states[env_index] if env_index < len(self._states) else None
 
+    def pose_estimate(self, env_index: int = 0) -> np.ndarray | None:
+        """The base's map-frame pose estimate ``(x, y, theta)`` of env ``env_index``'s episode: the navigator's while
+        navigating, the docking localizer's while docking and creeping, else the latest one handed between the
+        stages (None before any)."""
+        state = self.episode_state(env_index)
+        if state is None:
+            return None
+        runner = {"navigate": state.navigation, "dock": state.docking, "approach": state.docking}.get(state.phase)
+        estimate = None if runner is None else runner.estimate()
+        if estimate is None and state.estimate is not None:
+            estimate = state.estimate.copy()
+        return estimate
+
     # -- the step -----------------------------------------------------------------------------------
     def act(self, observation: dict[str, np.ndarray], state: MobilePickState) -> np.ndarray:
         if state.time >= self.params.time_limit and state.phase != "give_up":

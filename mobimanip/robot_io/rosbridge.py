@@ -40,14 +40,13 @@ from mobimanip import robot_model
 from mobimanip.lidar_info import read_lidar_info
 from mobimanip.robot_io import ros_messages as msgs
 from mobimanip.robot_io.backend import Backend, StepOutcome
+from mobimanip.robot_io.pick_io import ARM_KEYS, arm_observation, robot_arm_settings, robot_commands
 from mobimanip.robot_io.profile import RobotProfile
 from mobimanip.robot_io.safety import CommandLimits, Watchdog
 from mobimanip.robot_io.sim import stage_limits
 
 #: Observation keys the robot's sensors give.
 SENSED_KEYS = ("lidar", "reflectors", "reflector_mask", "odometry")
-#: MobilePick's further keys: the arm's readings, the detection computed here, and the parking mode.
-ARM_KEYS = ("joint_pos", "joint_vel", "gripper", "detection", "parked")
 #: Topics without a header (no stamp, no frame).
 HEADERLESS = ("parked",)
 #: Observation keys the operator gives at reset (map frame).
@@ -142,28 +141,11 @@ class RosBridgeBackend(Backend):
 
     def _configure_arm(self, pick: Any) -> None:
         """MobilePick's arm: the detector that turns the camera's frames into the ``detection`` row, the camera's
-        size, the objects the operator may name.
-
-        Raises:
-            ValueError: for settings a robot cannot serve: TCP-twist control (the UR driver takes joint velocities),
-                an observation mode other than ``detection``, the simulator's mask detector (a robot has no
-                segmentation mask) or late frames (``frame_age``).
-        """
-        arm = pick.arm_world
-        if arm.control != "joint_velocity":
-            raise ValueError(f"{self.env_id} on a robot: the UR driver takes joint velocities; make the env with "
-                             f"arm_world={{'control': 'joint_velocity'}} (got control={arm.control!r})")
-        if arm.obs_mode != "detection" or arm.detector is None:
-            raise ValueError(f"{self.env_id} on a robot: the arm observes the detector's box of the named object; make "
-                             f"the env with obs_mode='detection' and detector='learned' or 'color' (the simulator's "
-                             f"'mask' detector reads a segmentation mask no camera gives); got obs_mode="
-                             f"{arm.obs_mode!r}, detector={arm.detector_name!r}")
-        if arm.stamped:
-            raise ValueError(f"{self.env_id} on a robot: frames come as the camera sends them; make the env with "
-                             f"detection_latency=0 (the robot's own latency is real)")
-        self.detector = arm.detector
-        self.camera_size = (int(arm.camera.width), int(arm.camera.height))
-        self.object_names = tuple(pick.object_names)
+        size, the objects the operator may name (:func:`~mobimanip.robot_io.pick_io.robot_arm_settings`, which
+        refuses what a robot cannot serve)."""
+        settings = robot_arm_settings(pick, self.env_id)
+        self.detector, self.camera_size, self.object_names = (settings.detector, settings.camera_size,
+                                                              settings.object_names)
 
     # -- the connection ------------------------------------------------------------------------------------
     def _connect(self) -> None:
@@ -315,35 +297,18 @@ class RosBridgeBackend(Backend):
 
     def apply(self, command: np.ndarray) -> None:
         self._check()
-        v, w = float(command[0]), float(command[1])
         with self._condition:  # what observe() waits for: a scan (a frame, parked) that came after this command
             self._seen_scans, self._seen_frames = self._scans, self._frames
         with self._send_lock:
-            arm_moving = False
-            if self.layout is not None:
-                v, w, arm_moving = self._apply_arm(np.asarray(command, float), v, w)
-            self._cmd.publish(_message(msgs.twist(v, w)))
-            self._moving = arm_moving or v != 0.0 or w != 0.0
-
-    def _apply_arm(self, command: np.ndarray, v: float, w: float) -> tuple[float, float, bool]:
-        """MobilePick's command besides the twist: a park request, and while parked the gripper and the joint
-        velocities (while driving the arm is sent nothing but zero velocities, and while parked the base only zero
-        twists); returns the twist to send and whether the arm was told to move."""
-        from mobimanip.envs.mobile_pick import ARM_ACTION
-        from mobimanip.envs.track_grasp import finger_gap_for
-
-        parked = bool(self._latest.get("parked", False))
-        park = float(command[-1])
-        if (park > 0.5 and not parked) or (park < -0.5 and parked):
-            self._arm_publishers["park"].publish(_message(msgs.boolean(park > 0.5)))
-        arm = command[ARM_ACTION]  # the joint velocities, then the gripper
-        velocities = arm[:-1] if parked else np.zeros(len(self.profile.arm_joints))
-        if parked:
-            gap = finger_gap_for(arm[-1])
-            self._arm_publishers["gripper"].publish(_message(msgs.gripper_command(gap,
-                                                                                  robot_model.GRIPPER_FORCE_LIMIT)))
-        self._arm_publishers["joint_velocity"].publish(_message(msgs.float64_array(velocities)))
-        return (0.0, 0.0, True) if parked else (v, w, False)
+            parked = self.layout is not None and bool(self._latest.get("parked", False))
+            if self.layout is None:
+                messages = {"cmd_vel": msgs.twist(float(command[0]), float(command[1]))}
+            else:  # the arm's messages first, the twist last (pick_io.robot_commands)
+                messages = robot_commands(np.asarray(command, float), parked, len(self.profile.arm_joints))
+            for role, message in messages.items():
+                (self._cmd if role == "cmd_vel" else self._arm_publishers[role]).publish(_message(message))
+            v, w = msgs.twist_command(messages["cmd_vel"])
+            self._moving = parked or v != 0.0 or w != 0.0  # parked: the arm may be moving
 
     def observe(self) -> dict[str, np.ndarray]:
         """The observation of the first scan after the latest command (parked in MobilePick: of the first camera
@@ -382,22 +347,10 @@ class RosBridgeBackend(Backend):
         return {key: (obs[key] if key in obs else self._task[key].copy()) for key in self.observation_space.spaces}
 
     def _arm_observation(self) -> dict[str, np.ndarray]:
-        """The arm's entries (under the condition's lock): joint readings clipped to the env's bounds, the finger
-        gap, the parking mode and, while parked, the detector's row of the named object in the latest frame."""
-        from mobimanip.envs.track_grasp import detect_target
-
-        space = self.observation_space
-        q, qd = self._latest["joint_states"]
-        parked = bool(self._latest["parked"])
-        detection = np.zeros(space["detection"].shape, np.float32)
-        if parked:
-            detection = detect_target(self.detector, self._latest["color"], self._latest["depth"],
-                                      self._target_object)
-        return {
-            "joint_pos": np.clip(q[:-1], space["joint_pos"].low, space["joint_pos"].high).astype(np.float32),
-            "joint_vel": np.clip(qd[:-1], space["joint_vel"].low, space["joint_vel"].high).astype(np.float32),
-            "gripper": np.clip(q[-1:], space["gripper"].low, space["gripper"].high).astype(np.float32),
-            "detection": detection, "parked": np.array([1.0 if parked else 0.0], np.float32)}
+        """The arm's entries (under the condition's lock), from the latest joint states, parking mode and frame."""
+        latest = self._latest
+        return arm_observation(self.observation_space, latest["joint_states"], bool(latest["parked"]),
+                               (latest["color"], latest["depth"]), self.detector, self._target_object)
 
     def _check(self) -> None:
         if self._error is not None:

@@ -109,6 +109,8 @@ def run_policy(env_id: str, policy_name: str, backend: str = "sim", episodes: in
     if backend == "loopback":
         return [_loopback_episode(env_id, policy_name, kwargs, policy_kwargs, seed + k, max_steps) for k in bar()]
     env = make_backend_env(env_id, backend, kwargs, profile, bag)  # a bad profile or a lost robot: before the bar
+    if backend == "rosbag":  # a bag is one episode, of the seed it was recorded on
+        seed = int(env.backend.meta.get("seed", seed))
     records = []
     try:
         policy = policies.make(policy_name, env, **dict(policy_kwargs or {}))
@@ -191,12 +193,9 @@ def _episode(env: BackendEnv, policy: Any, seed: int, limit: int, options: Mappi
               "wall_seconds": round(time.perf_counter() - started, 3)}
     if "is_success" in info:
         record["is_success"] = bool(info["is_success"])
-    recorded = getattr(env.backend, "recorded_commands", None)
-    if recorded is not None:  # a replayed bag: how far the policy's commands are from the recorded ones
-        sent = env.backend.commands
-        n = min(len(sent), len(recorded))
-        record["command_max_difference"] = float(np.max(np.abs(np.array(sent[:n]) - np.array(recorded[:n])))) if n \
-            else 0.0
+    compare = getattr(env.backend, "command_max_difference", None)
+    if compare is not None:  # a replayed bag: how far the policy's commands are from the recorded ones, on the wire
+        record["command_max_difference"] = compare()
     return record
 
 
