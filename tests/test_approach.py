@@ -97,6 +97,36 @@ def test_driving_into_a_wall_is_a_static_collision_that_ends_the_episode() -> No
         env.close()
 
 
+def test_the_steps_cheap_disc_bounds_never_disagree_with_the_exact_collision_and_person_tests() -> None:
+    """The step skips the outline's exact tests where a disc bound settles them: over poses spread through the lobby,
+    walls, boxes and people included, the bound never calls clear what the exact test finds in an obstacle, and the
+    person bound never exceeds the exact gap."""
+    from mobimanip.sim.world import points_in_obstacle
+
+    env = gym.make(ENV_ID)
+    try:
+        env.reset(seed=4)
+        unwrapped = env.unwrapped
+        rng = np.random.default_rng(0)
+        (x0, y0), (x1, y1) = unwrapped.scenario.wall_bounds
+        low, high = (x0 - 0.5, y0 - 0.5), (x1 + 0.5, y1 + 0.5)  # outside the walls too
+        clear = in_obstacle = 0
+        for x, y, theta in np.c_[rng.uniform(low, high, (3000, 2)), rng.uniform(-np.pi, np.pi, 3000)]:
+            unwrapped.robot.pose = np.array([x, y, theta])
+            footprint = unwrapped.robot.footprint()
+            exact = points_in_obstacle(unwrapped._episode_grid, footprint)
+            if unwrapped._clear_of_obstacles():
+                clear += 1
+                assert not exact, (x, y, theta)
+            in_obstacle += exact
+            assert unwrapped._person_gap_bound() <= unwrapped.crowd.distance_to(footprint)
+            grid_clearance = unwrapped.world.collision_clearance
+            assert grid_clearance.clearance_of_point(x, y) == grid_clearance.clearance(np.array([x, y]))
+        assert clear > 500 and in_obstacle > 500  # both sides of the bound are exercised
+    finally:
+        env.close()
+
+
 def test_people_block_the_lidar() -> None:
     env = gym.make(ENV_ID, num_people=3, num_obstacles=0)
     try:

@@ -48,6 +48,9 @@ TURN_MARGIN = 0.10
 #: The geodesic distance's grid keeps the chassis' circumscribed radius plus this from the obstacles, metres;
 #: its straight legs keep the radius (as the navigator's global planner: one cell diagonal and some slack).
 GEODESIC_MARGIN = 0.10
+#: What the cheap disc bounds of a step's collision and person-distance tests keep in hand for rounding, metres
+#: (far above float64's error on lobby coordinates, far below any distance that matters).
+BOUND_MARGIN = 1e-6
 
 
 @dataclass(frozen=True)
@@ -361,6 +364,9 @@ class ApproachEnv(MobimanipEnv):
             field_ = GeodesicMap(self._free_space, self.radius + GEODESIC_MARGIN).distance_field(goal[:2])
             if math.isfinite(field_.length(start[:2])):
                 self._episode_grid = with_boxes(self.world.collision_grid, self.clutter.boxes)
+                slack = self.world.collision_clearance.slack  # a box's cells: centres in it, squares a diagonal out
+                self._box_discs = [(b.center[0], b.center[1], math.hypot(b.size[0] / 2, b.size[1] / 2) + slack)
+                                   for b in self.clutter.boxes]
                 return field_
         raise RuntimeError(f"{self.scenario.source}: no placement of {len(self.clutter.boxes)} boxes in 50 draws "
                            f"leaves a path from {start[:2]} to {goal[:2]}")
@@ -396,15 +402,19 @@ class ApproachEnv(MobimanipEnv):
         return self._observe(), self._info()
 
     def step(self, action: Any) -> tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
-        command = validate_action(action, self.action_space)
+        return self.step_checked(validate_action(action, self.action_space))
+
+    def step_checked(self, command: np.ndarray) -> tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
+        """:meth:`step` with a twist ``(v m/s, omega rad/s)`` already checked and clipped into ``action_space`` (by
+        ``validate_action``; MobilePick checks its whole action once)."""
         dt = self.control_dt
         before = self.robot.pose.copy()
         encoder_before = self.robot.encoder_pose
         self.robot.drive(command, dt, self.np_random)
         footprint = self.robot.footprint()
-        if points_in_obstacle(self._episode_grid, footprint):
+        if not self._clear_of_obstacles() and points_in_obstacle(self._episode_grid, footprint):
             self._collision = "static"
-        elif self.crowd.touches(footprint):
+        elif self._person_gap_bound() <= 0.0 and self.crowd.touches(footprint):
             self._collision = "person"
         if self._collision != "none":  # the bumper stops the robot where it touched
             self.robot.bump_back(before)
@@ -461,9 +471,27 @@ class ApproachEnv(MobimanipEnv):
         return value if math.isfinite(value) else self._distance
 
     def _update_person_distance(self, footprint: np.ndarray | None = None) -> None:
-        if self.crowd.count:
+        # The exact gap only where it could be a new minimum: the bound says no otherwise.
+        if self.crowd.count and self._person_gap_bound() < self.min_person_distance:
             gap = float(self.crowd.distance_to(self.robot.footprint() if footprint is None else footprint))
             self.min_person_distance = min(self.min_person_distance, max(gap, 0.0))
+
+    def _clear_of_obstacles(self) -> bool:
+        """Whether the disc that holds the footprint is, for sure, clear of the walls and the unmapped boxes, so that
+        no outline point can lie in an obstacle cell (the exact test, :func:`points_in_obstacle`, is then skipped:
+        the same answer at a fraction of the cost)."""
+        x, y = float(self.robot.pose[0]), float(self.robot.pose[1])
+        reach = self.robot.footprint_radius + BOUND_MARGIN
+        if self.world.collision_clearance.clearance_of_point(x, y) <= reach:
+            return False
+        return all(math.hypot(x - bx, y - by) - r > reach for bx, by, r in self._box_discs)
+
+    def _person_gap_bound(self) -> float:
+        """A lower bound on the footprint's distance to the nearest person's disc, m (:meth:`Crowd.distance_to`): the
+        nearest centre's distance less the person's radius, the footprint's and a rounding margin."""
+        pose = self.robot.pose
+        return (self.crowd.centre_distance(float(pose[0]), float(pose[1])) - self.crowd.radius
+                - self.robot.footprint_radius - BOUND_MARGIN)
 
     def _errors(self) -> tuple[float, float]:
         """True ``(position error m, heading error rad)`` of the robot against the goal."""

@@ -391,6 +391,7 @@ class MobilePickEnv(gym.Env):
         self.time = 0.0
         self.parked = False
         self._fresh: str | None = None  # which world's readings are this step's own arrays (see _observe)
+        self._fresh_errors = False  # whether _docking_errors are of the lobby's robot as it stands now
         self._base_obs: dict[str, np.ndarray] = {}
         self._arm_obs: dict[str, np.ndarray] = dict(self._stowed)
         self._base_info: dict[str, Any] = {}
@@ -454,6 +455,7 @@ class MobilePickEnv(gym.Env):
         command = validate_action(action, self.action_space)
         twist, arm_command, park = command[BASE_ACTION], command[ARM_ACTION], float(command[-1])
         self._park_refused = False
+        self._fresh_errors = False
         reward = 0.0
         if not self.parked and park > 0.5:
             reward += self._park()
@@ -467,7 +469,8 @@ class MobilePickEnv(gym.Env):
             self._fell = terminated and not self._arm_info["is_success"]
             self._note_arm_outcomes()
         else:
-            self._base_obs, base_reward, _, _, self._base_info = self.base_world.step(twist)
+            # the twist is in the lobby's action space already: MobilePick's bounds are its bounds
+            self._base_obs, base_reward, _, _, self._base_info = self.base_world.step_checked(twist)
             self._fresh = "base"
             self.time += self.base_world.control_dt
             if self._base_info["is_success"]:
@@ -476,6 +479,7 @@ class MobilePickEnv(gym.Env):
             self._collision = self._base_info["collision"]
             reward = base_reward
             self._docking_errors = self._base_errors()
+            self._fresh_errors = True
         success = self._outcome["grasp"]
         terminated = success or self._collision != "none" or self._fell
         truncated = not terminated and self.time >= self.config.task.time_limit - 1e-9
@@ -531,7 +535,8 @@ class MobilePickEnv(gym.Env):
     def _info(self) -> dict[str, Any]:
         base = self._base_info
         pose = self.base_world.robot.pose
-        position_error, heading_error = self._base_errors()
+        # the lobby's robot against the docking target: while driving, the docking errors are this step's
+        position_error, heading_error = self._docking_errors if self._fresh_errors else self._base_errors()
         info: dict[str, Any] = {"is_success": bool(self._outcome["grasp"]), "target": self.target_name}
         for stage in STAGES:
             info[stage] = bool(self._outcome[stage])

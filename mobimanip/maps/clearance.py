@@ -62,6 +62,17 @@ class ClearanceMap:
         row = np.fmin(np.fmax(np.floor((y - occupancy.origin[1]) / occupancy.resolution), -1), rows)
         return self._padded[row.astype(np.intp) + 1, col.astype(np.intp) + 1]
 
+    def clearance_of_point(self, x: float, y: float) -> float:
+        """:meth:`clearance` of one map-frame point ``(x, y)``, metres, in scalar arithmetic (the same cell and
+        bound; a step's collision test asks it once)."""
+        occupancy = self.occupancy
+        rows, cols = occupancy.shape
+        if not (math.isfinite(x) and math.isfinite(y)):
+            return -self.slack
+        col = min(max(math.floor((x - occupancy.origin[0]) / occupancy.resolution), -1), cols)
+        row = min(max(math.floor((y - occupancy.origin[1]) / occupancy.resolution), -1), rows)
+        return float(self._padded[row + 1, col + 1])
+
     def segment_clearance(self, a: np.ndarray, b: np.ndarray, step: float | None = None) -> float:
         """Lower bound on the distance from the segment ``a -> b`` (map-frame ``(x, y)``, metres) to any obstacle.
 

@@ -419,6 +419,14 @@ class Crowd:
             return FAR
         return float(np.abs((points[:, 0] + 1j * points[:, 1])[:, None] - self._z).min()) - self.radius
 
+    def centre_distance(self, x: float, y: float) -> float:
+        """Smallest distance from the map-frame point ``(x, y)`` to any person's centre, m; :data:`FAR` when there
+        is nobody. With a disc of radius ``R`` around the point holding some points, ``centre_distance - R -
+        radius`` is a lower bound on :meth:`distance_to` of them (the cheap test before the exact one)."""
+        if self.count == 0:
+            return FAR
+        return float(np.abs(self._z - complex(x, y)).min())
+
     def touches(self, points_xy: np.ndarray) -> bool:
         """Whether any map-frame point ``(k, 2)`` lies in a person's disc (edge included)."""
         return self.distance_to(points_xy) <= 0.0

@@ -117,6 +117,8 @@ class MobileManipulator:
         self.lidar_offset = np.asarray(robot_model.LIDAR_XYZ, dtype=float)
         length, width, _ = robot_model.CHASSIS_SIZE
         self._footprint = self._rectangle_outline(length, width, spacing=0.04)
+        #: The outline's farthest point from ``base_link``, m: a disc of this radius around the base holds it.
+        self.footprint_radius = float(np.hypot(self._footprint[:, 0], self._footprint[:, 1]).max())
         self.pose = np.zeros(3)
         self.twist = np.zeros(2)
         self._command = np.zeros(2)  # the controller's ramped twist command (m/s, rad/s)
