@@ -20,7 +20,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from mobimanip import robot_model
-from mobimanip.geometry import quaternion_to_matrix, unicycle_step, yaw_from_quaternion, yaw_quaternion
+from mobimanip.geometry import quaternion_to_matrix, unicycle_arc, yaw_from_quaternion, yaw_quaternion
 from mobimanip.sim.client import ALL_GROUPS, ROBOT_GROUP, SimClient
 from mobimanip.sim.drive import WheelDrive, WheelGeometry
 
@@ -235,13 +235,13 @@ class MobileManipulator:
             self.sim.set_base_pose("robot", (x, y, 0.0), yaw_quaternion(th))
             return self.pose.copy()
         self.twist = self._command
-        if self.base_model == "kinematic":
-            v, w = self.twist
+        if self.base_model == "kinematic":  # in plain floats: the same IEEE operations as numpy's, at less cost
+            v, w = float(self.twist[0]), float(self.twist[1])
             if self.slip_std[0] or self.slip_std[1]:
-                slip = rng.normal(0.0, 1.0, 2) * self.slip_std
-                v, w = v * (1.0 + slip[0]), w * (1.0 + slip[1])
-            self.pose = unicycle_step(self.pose, (v, w), dt)
-            x, y, th = self.pose
+                slip = rng.normal(0.0, 1.0, 2)
+                v, w = v * (1.0 + float(slip[0]) * self.slip_std[0]), w * (1.0 + float(slip[1]) * self.slip_std[1])
+            x, y, th = unicycle_arc(float(self.pose[0]), float(self.pose[1]), float(self.pose[2]), v, w, dt)
+            self.pose = np.array([x, y, th])
             self.sim.set_base_pose("robot", (x, y, 0.0), yaw_quaternion(th))
         else:
             v, w = self.twist

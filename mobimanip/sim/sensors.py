@@ -126,8 +126,10 @@ class Lidar:
         invalid = (fraction[:n] >= 1.0) | (true_ranges < self.range_min)
         #: Each beam's noiseless distance to the first hit of the latest scan (m; ``range_max`` for none), whatever
         #: ``range_min``: what occludes the reflector posts (:class:`ReflectorSensor`'s ``model="beams"``).
-        self.true_ranges = true_ranges.copy()
-        ranges = true_ranges + self.range_noise_std * rng.standard_normal(n) if self.range_noise_std else true_ranges
+        # (the noisy ranges are a new array, clipped in place below; without noise they are a copy)
+        self.true_ranges = true_ranges
+        ranges = (true_ranges + self.range_noise_std * rng.standard_normal(n) if self.range_noise_std
+                  else true_ranges.copy())
         # np.clip's result by its two ufuncs, without its Python wrapper (a scan is on every step's path).
         np.minimum(np.maximum(ranges, self.range_min, out=ranges), self.range_max, out=ranges)
         ranges[invalid] = self.range_max
@@ -270,16 +272,20 @@ class ReflectorSensor:
             ``(returns (max_returns, 2) float32 [range m, bearing rad], mask (max_returns,) int8)``.
         """
         delta = self.positions - origin_xy
-        bearing = np.arctan2(delta[:, 1], delta[:, 0]) - yaw
+        dx, dy = delta[:, 0], delta[:, 1]
+        bearing = np.arctan2(dy, dx) - yaw
+        dist = np.hypot(dx, dy)
         if self.model == "centre":  # the rays to the post centres are cast from the end pose
-            in_sight = los_distances >= np.hypot(delta[:, 0], delta[:, 1]) - self.radius - 0.01
+            in_sight = los_distances >= dist - self.radius - 0.01
         if start is not None:  # seen from the pose at the time the rotation passed each post
             for _ in range(2):  # the time from the bearing, the bearing from the pose then: twice is within 0.3 mrad
                 origins, yaws = self._sweep_poses(start, origin_xy, yaw, bearing)
                 delta = self.positions - origins
                 bearing = np.arctan2(delta[:, 1], delta[:, 0]) - yaws
-        dist = np.hypot(delta[:, 0], delta[:, 1])
-        visible = (dist >= self.range_min) & (dist <= self.range_max) & (scan_height <= self.height)
+            dist = np.hypot(delta[:, 0], delta[:, 1])
+        visible = (dist >= self.range_min) & (dist <= self.range_max)
+        if not scan_height <= self.height:  # posts lower than the scan plane are not seen
+            visible[:] = False
         if self.model == "centre":
             visible &= in_sight
         else:
@@ -361,11 +367,11 @@ class WheelOdometry:
             rot1 = wrap_angle(rot1 + math.pi)
             trans = -trans
         rot2 = wrap_angle(true_after[2] - true_before[2] - rot1)
-        if any(self.alphas):
-            std = np.sqrt([a1 * rot1**2 + a2 * trans**2, a3 * trans**2 + a4 * (rot1**2 + rot2**2),
-                           a1 * rot2**2 + a2 * trans**2])
-            noise = rng.normal(0.0, 1.0, 3) * std
-            rot1, trans, rot2 = rot1 + noise[0], trans + noise[1], rot2 + noise[2]
+        if any(self.alphas):  # the standard deviations and the noise in plain floats (numpy's IEEE operations)
+            n1, n2, n3 = (float(z) for z in rng.normal(0.0, 1.0, 3))
+            rot1, trans, rot2 = (rot1 + n1 * math.sqrt(a1 * rot1**2 + a2 * trans**2),
+                                 trans + n2 * math.sqrt(a3 * trans**2 + a4 * (rot1**2 + rot2**2)),
+                                 rot2 + n3 * math.sqrt(a1 * rot2**2 + a2 * trans**2))
         x, y, th = self.pose
         self.pose = np.array([x + trans * math.cos(th + rot1), y + trans * math.sin(th + rot1),
                               wrap_angle(th + rot1 + rot2)])
