@@ -239,6 +239,8 @@ class ApproachEnv(MobimanipEnv):
 
     kwargs_table: ClassVar[KwargTable] = KWARGS
 
+    drives_base: ClassVar[bool] = True
+
     def __init__(self, render_mode: str | None = None, scenario: str | Path | None = None, realism: str = "ideal",
                  **kwargs: Any) -> None:
         """

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import shutil
 import tempfile
 from pathlib import Path
@@ -60,6 +61,17 @@ class MobimanipEnv(gym.Env):
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array", "human"], "render_fps": 8}
+    #: Whether the action is the base's twist ``(v m/s, omega rad/s)`` (the base stages), which the base's
+    #: acceleration limits bound in rate (:meth:`command_rate_limits`).
+    drives_base: ClassVar[bool] = False
+
+    def command_rate_limits(self) -> tuple[float, ...]:
+        """How fast each action component may change, in its unit per second, where a robot backend enforces it
+        (:func:`~mobimanip.robot_io.sim.stage_limits`): the base's accelerations for a base twist, no limit (inf)
+        otherwise (an arm's TCP twist or joint velocities are limited by the arm's own controller)."""
+        if self.drives_base:
+            return float(self.robot.max_linear_accel), float(self.robot.max_angular_accel)
+        return (math.inf,) * int(np.prod(self.action_space.shape))
 
     def __init__(self, render_mode: str | None, scenario: str | Path | None, base: BaseConfig,
                  render: RenderConfig) -> None:

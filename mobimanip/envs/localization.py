@@ -194,6 +194,8 @@ class LocalizationEnv(MobimanipEnv):
     #: The keyword table: every flat kwarg and config part this env takes, by name.
     kwargs_table: ClassVar[KwargTable] = KWARGS
 
+    drives_base: ClassVar[bool] = True
+
     def __init__(self, render_mode: str | None = None, scenario: str | Path | None = None, realism: str = "ideal",
                  **kwargs: Any) -> None:
         """

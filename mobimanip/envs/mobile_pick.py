@@ -11,6 +11,7 @@ robot's arm starts from wherever the base stopped.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -567,6 +568,10 @@ class MobilePickEnv(gym.Env):
     def lidar_info(self) -> Any:
         """The scanner's geometry as a real robot's driver publishes it (the lobby's, Approach-v0's)."""
         return self.base_world.lidar_info()
+
+    def command_rate_limits(self) -> tuple[float, ...]:
+        """The base twist's rate limits (the lobby's accelerations), none for the arm, the gripper and ``park``."""
+        return self.base_world.command_rate_limits() + (math.inf,) * (self.action_space.shape[0] - 2)
 
     def camera_frame(self) -> Any:
         """The wrist camera's frame behind the latest observation's ``detection`` (``CameraFrame``: ``rgb``, ``depth``

@@ -14,19 +14,13 @@ from mobimanip.robot_io.safety import CommandLimits
 
 
 def stage_limits(env: gym.Env) -> CommandLimits:
-    """The command limits of ``env``'s actuators: each action component's bound as its speed limit; the base's
-    acceleration limits for a base twist (the env's own :class:`~mobimanip.envs.config.BaseConfig`), no rate
-    limit for the other components (the arm's TCP twist is limited by the arm's own controller)."""
+    """The command limits of ``env``'s actuators: each action component's bound as its speed limit, the env's
+    ``command_rate_limits()`` as its rate limit (the base's accelerations for a base twist; none where an env does
+    not say)."""
     space = env.action_space
     high = tuple(float(h) for h in np.asarray(space.high, float).ravel())
-    unwrapped = env.unwrapped
-    robot = getattr(unwrapped, "robot", None)
-    if len(high) == 2 and robot is not None and not hasattr(unwrapped, "control"):  # a base twist
-        return CommandLimits(high, (float(robot.max_linear_accel), float(robot.max_angular_accel)))
-    if hasattr(unwrapped, "layout"):  # MobilePick: the base twist first, then the arm, the gripper and park
-        accel = (float(robot.max_linear_accel), float(robot.max_angular_accel))
-        return CommandLimits(high, accel + (math.inf,) * (len(high) - 2))
-    return CommandLimits(high, (math.inf,) * len(high))
+    rates = getattr(env.unwrapped, "command_rate_limits", None)
+    return CommandLimits(high, tuple(float(r) for r in rates()) if rates is not None else (math.inf,) * len(high))
 
 
 class SimBackend(Backend):
