@@ -117,9 +117,9 @@ def test_the_watchdog_trips_once_when_observations_stop_and_rearms_on_the_next()
 
 def test_the_watchdog_thread_stops_a_stalled_stream() -> None:
     tripped = threading.Event()
+    started = time.monotonic()  # before start(), whose feed() the timeout counts from
     dog = Watchdog(tripped.set, timeout=0.05, period=0.005).start()
     try:
-        started = time.monotonic()
         assert tripped.wait(2.0)  # a generous bound for a loaded CI machine; the latency is measured elsewhere
         assert dog.trips[0] - started >= 0.05
     finally:
