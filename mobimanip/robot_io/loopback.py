@@ -31,6 +31,7 @@ import numpy as np
 
 from mobimanip.envs.track_grasp import gripper_command_for
 from mobimanip.robot_io import ros_messages as msgs
+from mobimanip.robot_io.pick_io import joint_state_message
 from mobimanip.robot_io.profile import RobotProfile
 from mobimanip.robot_io.rosbridge import rosauth_mac
 
@@ -174,9 +175,7 @@ class SimRobotServer:
         colour and depth frames (the depth last: it completes a frame pair)."""
         p, v = self.profile, self.profile.ros_version
         self._publish("parked", msgs.boolean(bool(obs["parked"][0] > 0.5)))
-        names = [*p.arm_joints, p.gripper_joint]
-        self._publish("joint_states", msgs.joint_state(names, [*obs["joint_pos"], float(obs["gripper"][0])],
-                                                       [*obs["joint_vel"], 0.0], stamp, v))
+        self._publish("joint_states", joint_state_message(obs, [*p.arm_joints, p.gripper_joint], stamp, v))
         self._publish("color", msgs.image(obs["rgb"], "rgb8", stamp, p.camera_frame, v))
         self._publish("depth", msgs.image(obs["depth"][..., 0], "32FC1", stamp, p.camera_frame, v))
 

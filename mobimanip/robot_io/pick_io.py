@@ -8,6 +8,7 @@ observation entries, the ``detection`` row computed by the env's detector from t
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -88,6 +89,16 @@ def arm_observation(space: spaces.Dict, joints: tuple[np.ndarray, np.ndarray], p
         "detection": detection, "parked": np.array([1.0 if parked else 0.0], np.float32)}
 
 
+def joint_state_message(observation: Mapping[str, np.ndarray], names: Sequence[str], stamp: float,
+                        ros_version: int = 1) -> dict[str, Any]:
+    """The ``sensor_msgs/JointState`` a robot publishes of MobilePick's arm in ``observation``: the six joints
+    (rad, rad/s) and the finger gap as one more joint (m; its speed is not measured: 0), under ``names``."""
+    from mobimanip.robot_io import ros_messages as msgs
+
+    return msgs.joint_state(names, [*observation["joint_pos"], float(observation["gripper"][0])],
+                            [*observation["joint_vel"], 0.0], stamp, ros_version)
+
+
 def robot_commands(command: np.ndarray, parked: bool, joint_count: int) -> dict[str, dict[str, Any]]:
     """The messages a MobilePick command becomes on a robot, by topic role, in the order they are sent (the base
     twist last: it closes a step's command):
@@ -121,4 +132,4 @@ def robot_commands(command: np.ndarray, parked: bool, joint_count: int) -> dict[
     return messages
 
 
-__all__ = ["ARM_KEYS", "ArmSettings", "arm_observation", "robot_arm_settings", "robot_commands"]
+__all__ = ["ARM_KEYS", "ArmSettings", "arm_observation", "joint_state_message", "robot_arm_settings", "robot_commands"]

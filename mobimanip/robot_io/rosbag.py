@@ -38,7 +38,7 @@ import numpy as np
 from mobimanip.geometry import yaw_from_quaternion, yaw_quaternion
 from mobimanip.robot_io import ros_messages as msgs
 from mobimanip.robot_io.backend import Backend, StepOutcome
-from mobimanip.robot_io.pick_io import ARM_KEYS, arm_observation, robot_commands
+from mobimanip.robot_io.pick_io import ARM_KEYS, arm_observation, joint_state_message, robot_commands
 from mobimanip.robot_io.profile import ARM_TOPICS, BASE_TOPICS, TOPICS
 from mobimanip.robot_io.sim import stage_limits
 
@@ -248,9 +248,8 @@ class BagWriter:
              camera: tuple[np.ndarray, np.ndarray] | None) -> None:
         v, parked = self.ros_version, bool(observation["parked"][0] > 0.5)
         self._write("parked", msgs.boolean(parked), ns + _ORDER_NS["parked"])
-        joints = msgs.joint_state(self.arm_joints, [*observation["joint_pos"], float(observation["gripper"][0])],
-                                  [*observation["joint_vel"], 0.0], stamp, v)
-        self._write("joint_states", joints, ns + _ORDER_NS["joint_states"])
+        self._write("joint_states", joint_state_message(observation, self.arm_joints, stamp, v),
+                    ns + _ORDER_NS["joint_states"])
         if parked:
             if camera is None:
                 raise ValueError("a parked step is logged with the camera frame its detection came from")
