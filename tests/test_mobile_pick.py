@@ -79,6 +79,11 @@ def test_a_park_at_the_docking_target_hands_the_true_pose_to_the_desk_world_and_
     obs, reward, _, _, info = env.step(_park_action(env, -1.0))
     assert not info["parked"] and obs["parked"][0] == 0.0 and not obs["detection"][5]
     np.testing.assert_array_equal(obs["joint_pos"], u._stowed["joint_pos"])
+    back_off = _park_action(env, 0.0)
+    back_off[0] = -0.2
+    for _ in range(4):  # driving again: the docking errors stay the last accepted park's
+        obs, _, _, _, info = env.step(back_off)
+    assert info["position_error"] > 0.05 and info["docking_position_error"] == pytest.approx(np.hypot(0.02, 0.01))
 
 
 def test_target_object_names_the_object_and_a_missing_one_is_a_clear_error(env) -> None:
