@@ -413,14 +413,21 @@ class ApproachEnv(MobimanipEnv):
         before = self.robot.pose.copy()
         encoder_before = self.robot.encoder_pose
         self.robot.drive(command, dt, self.np_random)
-        footprint = self.robot.footprint()
-        if not self._clear_of_obstacles() and points_in_obstacle(self._episode_grid, footprint):
+        # The outline only where a disc bound leaves the question open (seldom): see _clear_of_obstacles.
+        footprint: np.ndarray | None = None
+        static_hit = False
+        if not self._clear_of_obstacles():
+            footprint = self.robot.footprint()
+            static_hit = points_in_obstacle(self._episode_grid, footprint)
+        if static_hit:
             self._collision = "static"
-        elif self._person_gap_bound() <= 0.0 and self.crowd.touches(footprint):
-            self._collision = "person"
+        elif self._person_gap_bound() <= 0.0:
+            footprint = self.robot.footprint() if footprint is None else footprint
+            if self.crowd.touches(footprint):
+                self._collision = "person"
         if self._collision != "none":  # the bumper stops the robot where it touched
             self.robot.bump_back(before)
-            footprint = self.robot.footprint()
+            footprint = None
         pose = self.robot.pose
         self.path_length += math.hypot(pose[0] - before[0], pose[1] - before[1])
         self.sensing.odometry.update(encoder_before, self.robot.encoder_pose, self.np_random)
