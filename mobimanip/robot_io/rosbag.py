@@ -342,6 +342,10 @@ class RosbagBackend(Backend):
         if self.layout is not None:
             from mobimanip.envs.mobile_pick import stage_view
 
+            missing = [key for key in ("target_object", "arm_joints") if key not in self.meta]
+            if missing:
+                raise ValueError(f"{meta_path} records a MobilePick episode without {missing} (the object the "
+                                 f"operator named, the joint names of /joint_states): record it with mobimanip record")
             self.target_object = str(self.meta["target_object"])
             self.settings["stage_env"] = lambda name: stage_view(self.layout, name, self.observation_space,
                                                                  self.action_space, self.prior)
