@@ -276,12 +276,23 @@ def learned_row(stage: Stage, name: str, docs: Sequence[Mapping[str, Any]],
                     f"labelled transitions and {np.mean(minutes):.0f} min each")
     else:
         # the seeds' own step counts: under one wall-clock budget a busier machine gives a seed fewer
-        training = (f"{count}, {_span([round(s / 1e3) for s in steps])}k steps and "
+        training = (f"{count}, {_algorithm_text(trainings[0])}{_span([round(s / 1e3) for s in steps])}k steps and "
                     f"{_span([round(m) for m in minutes])} min each")
     return {"policy": name, "kind": "learned", "success": iqm, "success_ci": ci,
             "success_text": f"{iqm:.2f} [{ci[0]:.2f}, {ci[1]:.2f}] (IQM)", "episodes": len(episodes),
             "training": training, "commit": ", ".join(sorted({str(d["commit"])[:7] for d in docs})),
             "per_seed_success": rates, "observation": _observation(stage, docs), **_metric_columns(stage, episodes)}
+
+
+def _algorithm_text(training: Mapping[str, Any]) -> str:
+    """``"PPO from scratch, "`` (``"TQC with HER from scratch, "``, ``"SAC from demonstrations, "``) for an SB3
+    training record; empty for a record that names no algorithm."""
+    algo = str(training.get("algo") or "").upper()
+    if not algo:
+        return ""
+    start = ("from a cloned policy" if training.get("init_from") else "from demonstrations" if training.get("demos")
+             else "from scratch")
+    return f"{algo}{' with HER' if training.get('her') else ''} {start}, "
 
 
 # ----------------------------------------------------------------------------------------------- output
