@@ -99,9 +99,10 @@ def joint_state_message(observation: Mapping[str, np.ndarray], names: Sequence[s
                             [*observation["joint_vel"], 0.0], stamp, ros_version)
 
 
-def robot_commands(command: np.ndarray, parked: bool, joint_count: int) -> dict[str, dict[str, Any]]:
-    """The messages a MobilePick command becomes on a robot, by topic role, in the order they are sent (the base
-    twist last: it closes a step's command):
+def robot_commands(command: np.ndarray, parked: bool = False, joint_count: int | None = None
+                   ) -> dict[str, dict[str, Any]]:
+    """The messages a stage's command becomes on a robot, by topic role, in the order they are sent (the base twist
+    last: it closes a step's command). A base stage's command is its twist alone (``cmd_vel``); MobilePick's is:
 
     - ``park``: ``std_msgs/Bool``, only when the command asks for the other mode (``park > 0.5`` while driving,
       ``< -0.5`` while parked);
@@ -110,9 +111,10 @@ def robot_commands(command: np.ndarray, parked: bool, joint_count: int) -> dict[
     - ``cmd_vel``: ``geometry_msgs/Twist`` (zeros while parked: the base stays put).
 
     Args:
-        command: MobilePick's action (twist, joint velocities, gripper, park), through the command filter.
-        parked: the base's parking mode as the robot last reported it.
-        joint_count: the arm's joints.
+        command: the stage's action through the command filter (MobilePick's: twist, joint velocities, gripper,
+            park).
+        parked: MobilePick's parking mode as the robot last reported it.
+        joint_count: MobilePick's arm joints; None for a base stage.
     """
     from mobimanip import robot_model
     from mobimanip.envs.mobile_pick import ARM_ACTION, BASE_ACTION
@@ -120,6 +122,8 @@ def robot_commands(command: np.ndarray, parked: bool, joint_count: int) -> dict[
     from mobimanip.robot_io import ros_messages as msgs
 
     command = np.asarray(command, float)
+    if joint_count is None:
+        return {"cmd_vel": msgs.twist(float(command[0]), float(command[1]))}
     park, arm = float(command[-1]), command[ARM_ACTION]  # the joint velocities, then the gripper
     messages: dict[str, dict[str, Any]] = {}
     if (park > 0.5 and not parked) or (park < -0.5 and parked):

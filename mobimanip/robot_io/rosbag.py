@@ -38,7 +38,13 @@ import numpy as np
 from mobimanip.geometry import yaw_from_quaternion, yaw_quaternion
 from mobimanip.robot_io import ros_messages as msgs
 from mobimanip.robot_io.backend import Backend, StepOutcome
-from mobimanip.robot_io.pick_io import ARM_KEYS, arm_observation, joint_state_message, robot_commands
+from mobimanip.robot_io.pick_io import (
+    ARM_KEYS,
+    arm_observation,
+    joint_state_message,
+    robot_arm_settings,
+    robot_commands,
+)
 from mobimanip.robot_io.profile import ARM_TOPICS, BASE_TOPICS, TOPICS
 from mobimanip.robot_io.sim import stage_limits
 
@@ -161,14 +167,13 @@ class BagWriter:
     Args:
         path: the bag to create (a ``.bag`` file, or a ROS 2 folder).
         fmt: ``"ros1"`` or ``"ros2"``.
-        control_dt: the stage's step, s (the scan's period).
         lidar: the scanner's geometry (``lidar_info()``).
         frames: ``{"odom", "base", "laser"}`` frame ids, and ``"camera"`` for MobilePick.
         arm_joints: MobilePick's joint names in ``joint_states`` (the six arm joints, then the finger gap); empty
             for a base stage.
     """
 
-    def __init__(self, path: Path, fmt: str, control_dt: float, lidar: Any, frames: Mapping[str, str],
+    def __init__(self, path: Path, fmt: str, lidar: Any, frames: Mapping[str, str],
                  arm_joints: tuple[str, ...] = ()) -> None:
         if fmt not in FORMATS:
             raise ValueError(f"bag format must be one of {FORMATS}, got {fmt!r}")
@@ -183,7 +188,7 @@ class BagWriter:
 
             self.writer = Writer(path, version=8)
         self.writer.open()
-        self.control_dt, self.lidar, self.frames = control_dt, lidar, dict(frames)
+        self.lidar, self.frames = lidar, dict(frames)
         self.arm_joints = tuple(arm_joints)
         self._step_ns: int | None = None  # the log time of the latest step's observation
         topics = {**BASE_TOPICS, **({r: ARM_TOPICS[r] for r in ARM_SENSOR_ROLES + ARM_COMMAND_ROLES}
@@ -194,8 +199,8 @@ class BagWriter:
         for role in ("initial_pose", "start_prior"):
             self.connections[role] = self.writer.add_connection(*_task_connection(role), typestore=self.store)
         if self.arm_joints:
-            self.connections["docking_target"] = self.writer.add_connection(
-                DOCKING_TARGET_TOPIC[0], _msgtype(DOCKING_TARGET_TOPIC[1]), typestore=self.store)
+            self.connections["docking_target"] = self.writer.add_connection(*_task_connection("target", pick=True),
+                                                                            typestore=self.store)
 
     def _write(self, role: str, doc: Mapping[str, Any], time_ns: int) -> None:
         msgtype = self.connections[role].msgtype
@@ -265,8 +270,7 @@ class BagWriter:
         latest observation reported)."""
         if self._step_ns is None:
             raise RuntimeError("a command is logged after an observation")
-        messages = (robot_commands(command, parked, len(self.arm_joints) - 1) if self.arm_joints
-                    else {"cmd_vel": msgs.twist(float(command[0]), float(command[1]))})
+        messages = robot_commands(command, parked, len(self.arm_joints) - 1 if self.arm_joints else None)
         for role, message in messages.items():
             self._write(role, message, self._step_ns + _ORDER_NS[role])
 
@@ -274,8 +278,10 @@ class BagWriter:
         self.writer.close()
 
 
-def _task_connection(role: str) -> tuple[str, str]:
-    name, kind = TASK_TOPICS[role]
+def _task_connection(role: str, pick: bool = False) -> tuple[str, str]:
+    """The topic and (rosbags') type of a task input: MobilePick's docking ``target`` on its own topic
+    (:data:`DOCKING_TARGET_TOPIC`), the others as :data:`TASK_TOPICS` has them."""
+    name, kind = DOCKING_TARGET_TOPIC if pick and role == "target" else TASK_TOPICS[role]
     return name, _msgtype(kind)
 
 
@@ -328,8 +334,6 @@ class RosbagBackend(Backend):
             num_beams, range_max = stage.unwrapped.lidar_info().num_beams, stage.unwrapped.lidar_info().range_max
             self.layout = getattr(stage.unwrapped, "layout", None)  # MobilePick's: the arm too
             if self.layout is not None:
-                from mobimanip.robot_io.pick_io import robot_arm_settings
-
                 arm = robot_arm_settings(stage.unwrapped, self.env_id)
                 self.detector, self.camera_size = arm.detector, arm.camera_size
         finally:
@@ -360,13 +364,9 @@ class RosbagBackend(Backend):
         """Every scan's observation, the task inputs and each step's command messages, in the bag's order."""
         task_keys = check_bag_stage(self.env_id, set(self.observation_space.spaces))
         arm = self.layout is not None
-        goal_key = "goal" if "goal" in task_keys else "target"
         names = {TOPICS[role][0]: role for role in (*BASE_TOPICS, *((*ARM_SENSOR_ROLES, *ARM_COMMAND_ROLES)
                                                                     if arm else ()))}
-        names.update({TASK_TOPICS[key][0]: key for key in task_keys if key != "target" or not arm})
-        names[TASK_TOPICS[goal_key][0]] = goal_key
-        if arm:
-            names[DOCKING_TARGET_TOPIC[0]] = "target"
+        names.update({_task_connection(key, arm)[0]: key for key in task_keys})
         self.task: dict[str, np.ndarray] = {}
         self.recorded_commands: list[np.ndarray] = []
         self.recorded_messages: list[dict[str, Any]] = []
@@ -436,7 +436,7 @@ class RosbagBackend(Backend):
         command = np.asarray(command, float).copy()
         self.commands.append(command)
         if self.layout is None:
-            self.sent_messages.append({"cmd_vel": msgs.twist(float(command[0]), float(command[1]))})
+            self.sent_messages.append(robot_commands(command))
         else:
             parked = bool(self._observations[self._next - 1]["parked"][0] > 0.5)
             self.sent_messages.append(robot_commands(command, parked, len(self.meta["arm_joints"]) - 1))

@@ -301,10 +301,8 @@ class RosBridgeBackend(Backend):
             self._seen_scans, self._seen_frames = self._scans, self._frames
         with self._send_lock:
             parked = self.layout is not None and bool(self._latest.get("parked", False))
-            if self.layout is None:
-                messages = {"cmd_vel": msgs.twist(float(command[0]), float(command[1]))}
-            else:  # the arm's messages first, the twist last (pick_io.robot_commands)
-                messages = robot_commands(np.asarray(command, float), parked, len(self.profile.arm_joints))
+            joints = len(self.profile.arm_joints) if self.layout is not None else None
+            messages = robot_commands(command, parked, joints)  # MobilePick: the arm's first, the twist last
             for role, message in messages.items():
                 (self._cmd if role == "cmd_vel" else self._arm_publishers[role]).publish(_message(message))
             v, w = msgs.twist_command(messages["cmd_vel"])

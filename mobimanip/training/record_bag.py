@@ -12,9 +12,10 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from mobimanip import policies, robot_model
+from mobimanip import policies
 from mobimanip.lidar_info import write_lidar_info
 from mobimanip.robot_io.pick_io import robot_arm_settings
+from mobimanip.robot_io.profile import RobotProfile
 from mobimanip.robot_io.rosbag import BagWriter, bag_path, check_bag_stage
 from mobimanip.robot_io.safety import CommandFilter
 from mobimanip.robot_io.sim import stage_limits
@@ -53,10 +54,11 @@ def record_bag(env_id: str, policy_name: str, seed: int, folder: str | Path, fmt
         prior_dir = path.parent / f"{path.name}.prior"
         prior_dir.mkdir(exist_ok=True)
         prior = _copy_prior(unwrapped, lidar, prior_dir, pick)
-        arm_joints = (*robot_model.ARM_JOINTS, "finger_gap") if pick else ()
-        writer = BagWriter(path, fmt, unwrapped.control_dt, lidar,
-                           {"odom": "odom", "base": "base_link", "laser": lidar.frame_id or "laser",
-                            "camera": "camera_color_optical_frame"}, arm_joints)
+        robot = RobotProfile(host="localhost")  # the default profile's frames and joint names, as a robot logs them
+        arm_joints = (*robot.arm_joints, robot.gripper_joint) if pick else ()
+        writer = BagWriter(path, fmt, lidar, {"odom": robot.odom_frame, "base": robot.base_frame,
+                                              "laser": lidar.frame_id or robot.laser_frame,
+                                              "camera": robot.camera_frame}, arm_joints)
         estimates, commands = [], []
         try:
             observation, info = env.reset(seed=seed, options=dict(reset_options) if reset_options else None)
