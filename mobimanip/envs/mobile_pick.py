@@ -392,8 +392,6 @@ class MobilePickEnv(gym.Env):
         self.time = 0.0
         self.parked = False
         self._fresh: str | None = None  # which world's readings are this step's own arrays (see _observe)
-        self._fresh_errors = False  # whether _step_errors are of the lobby's robot as it stands now
-        self._step_errors = (0.0, 0.0)
         self._base_obs: dict[str, np.ndarray] = {}
         self._arm_obs: dict[str, np.ndarray] = dict(self._stowed)
         self._base_info: dict[str, Any] = {}
@@ -457,7 +455,6 @@ class MobilePickEnv(gym.Env):
         command = validate_action(action, self.action_space)
         twist, arm_command, park = command[BASE_ACTION], command[ARM_ACTION], float(command[-1])
         self._park_refused = False
-        self._fresh_errors = False
         reward = 0.0
         if not self.parked and park > 0.5:
             reward += self._park()
@@ -480,10 +477,8 @@ class MobilePickEnv(gym.Env):
                 self._reach("navigation")
             self._collision = self._base_info["collision"]
             reward = base_reward
-            self._step_errors = self._base_errors()
-            self._fresh_errors = True
             if not self._outcome["localization"]:  # no park accepted yet: the lobby's error so far
-                self._docking_errors = self._step_errors
+                self._docking_errors = self._base_errors()
         success = self._outcome["grasp"]
         terminated = success or self._collision != "none" or self._fell
         truncated = not terminated and self.time >= self.config.task.time_limit - 1e-9
@@ -539,8 +534,7 @@ class MobilePickEnv(gym.Env):
     def _info(self) -> dict[str, Any]:
         base = self._base_info
         pose = self.base_world.robot.pose
-        # the lobby's robot against the docking target: while driving, the docking errors are this step's
-        position_error, heading_error = self._step_errors if self._fresh_errors else self._base_errors()
+        position_error, heading_error = self._base_errors()
         info: dict[str, Any] = {"is_success": bool(self._outcome["grasp"]), "target": self.target_name}
         for stage in STAGES:
             info[stage] = bool(self._outcome[stage])
