@@ -24,14 +24,14 @@ from mobimanip.training.results import git_commit, uncommitted_changes
 
 def record_bag(env_id: str, policy_name: str, seed: int, folder: str | Path, fmt: str = "ros1",
                env_kwargs: Mapping[str, Any] | None = None, policy_kwargs: Mapping[str, Any] | None = None,
-               reset_options: Mapping[str, Any] | None = None) -> dict[str, Any]:
+               ) -> dict[str, Any]:
     """Run one simulated episode of ``policy_name`` and write it as a bag; returns the episode's record, with the
     policy's pose estimate at each step (``estimates``) where it has one, and the commands sent (``commands``:
     the policy's actions through the backends' :class:`~mobimanip.robot_io.safety.CommandFilter`, as a robot
     backend sends them and as the bag's command topics carry them).
 
     A MobilePick episode is recorded as a robot would give it (``env_kwargs`` must make one: joint-velocity
-    control, a detector that reads camera frames); ``reset_options`` (``target_object``) go to its reset.
+    control, a detector that reads camera frames); its env kwarg ``target`` names the object.
 
     Raises:
         FileExistsError: when the bag is there already.
@@ -61,7 +61,7 @@ def record_bag(env_id: str, policy_name: str, seed: int, folder: str | Path, fmt
                                               "camera": robot.camera_frame}, arm_joints)
         estimates, commands = [], []
         try:
-            observation, info = env.reset(seed=seed, options=dict(reset_options) if reset_options else None)
+            observation, info = env.reset(seed=seed)
             writer.task(observation)
             dt = float(unwrapped.control_dt)
             writer.observation(observation, unwrapped.robot.twist, _stamp(info, 0, dt, pick), _camera(unwrapped, pick))
