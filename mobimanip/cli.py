@@ -560,7 +560,8 @@ def build_parser() -> argparse.ArgumentParser:
                        help="training throughput instead: PPO with 2 subprocess envs against their raw step rate, "
                             "SAC/TQC steps/s and their share of time in gradient steps")
     bench.add_argument("--peers", action="store_true",
-                       help="TrackGrasp-v0 beside panda-gym's PandaPickAndPlace-v3 in simulated seconds per second "
+                       help="TrackGrasp-v0 and -v1 beside panda-gym's PandaPickAndPlace-v3 in simulated seconds per "
+                            "second "
                             "(needs panda-gym: pip install \"mobimanip[peers]\")")
     bench.add_argument("--watchdog", action="store_true",
                        help="how soon the watchdog's stop reaches the wire when the robot stalls (loopback link)")

@@ -235,6 +235,7 @@ class ApproachEnv(MobimanipEnv):
 
     ## Version History
     * v0: initial release.
+    * v1: ``realism="paper"``, the paper's world of docs/realism.md.
     """
 
     kwargs_table: ClassVar[KwargTable] = KWARGS

@@ -154,8 +154,12 @@ class MobimanipEnv(gym.Env):
 
     # -- state ----------------------------------------------------------------------------------
     def _snapshot(self) -> None:
-        """Remember the freshly built scene; every reset restores it instead of reloading URDFs."""
+        """Remember the freshly built scene; every reset restores it instead of reloading URDFs (a second call
+        replaces the first snapshot)."""
+        previous = self._state_id
         self._state_id = self.sim.save_state()
+        if previous is not None:
+            self.sim.remove_state(previous)
 
     def _restore(self) -> None:
         if self._state_id is None:

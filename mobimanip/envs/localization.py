@@ -189,6 +189,7 @@ class LocalizationEnv(MobimanipEnv):
 
     ## Version History
     * v0: initial release.
+    * v1: ``realism="paper"``, the paper's world of docs/realism.md.
     """
 
     #: The keyword table: every flat kwarg and config part this env takes, by name.

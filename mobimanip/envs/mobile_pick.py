@@ -303,6 +303,7 @@ class MobilePickEnv(gym.Env):
 
     ## Version History
     * v0: initial release.
+    * v1: ``realism="paper"``, the paper's world of docs/realism.md (its desk with TrackGrasp-v1's solver shortcuts).
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array", "human"], "render_fps": 8}

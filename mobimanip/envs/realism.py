@@ -40,6 +40,10 @@ PAPER_ARM_PERCEPTION: dict[str, Any] = {
     "calibration_hand_eye_rotation_std": 0.005,
 }
 
+#: Not an imperfection: the desk's solver shortcuts (TrackGrasp's ``DeskPhysicsConfig``). They save about half of
+#: the physics of a step and change the seeded dynamics slightly, which is why v0 keeps them off (docs/realism.md).
+V1_DESK_PHYSICS: dict[str, Any] = {"sleep_idle_objects": True, "parked_wheel_contacts": False}
+
 #: What a mapping run drives with: the paper's base sensing in an empty building (no passers-by), scans handed over
 #: at once (a mapping run is processed offline, from a recording, as Gmapping and Hector maps often are).
 MAPPING_SENSING: dict[str, Any] = {**PAPER_BASE_SENSING, "lidar_latency": 0.0}
@@ -48,7 +52,7 @@ MAPPING_SENSING: dict[str, Any] = {**PAPER_BASE_SENSING, "lidar_latency": 0.0}
 LOCALIZATION_REALISM: dict[str, dict[str, Any]] = {
     "ideal": {}, "paper": {**PAPER_BASE_SENSING, "map_source": "built", "num_people": 3}}
 APPROACH_REALISM: dict[str, dict[str, Any]] = {"ideal": {}, "paper": {**PAPER_BASE_SENSING, "map_source": "built"}}
-TRACK_GRASP_REALISM: dict[str, dict[str, Any]] = {"ideal": {}, "paper": dict(PAPER_ARM_PERCEPTION)}
+TRACK_GRASP_REALISM: dict[str, dict[str, Any]] = {"ideal": {}, "paper": {**PAPER_ARM_PERCEPTION, **V1_DESK_PHYSICS}}
 
 
 def with_realism(presets: Mapping[str, Mapping[str, Any]], realism: str, kwargs: Mapping[str, Any]) -> dict[str, Any]:
@@ -64,4 +68,4 @@ def with_realism(presets: Mapping[str, Mapping[str, Any]], realism: str, kwargs:
 
 __all__ = ["APPROACH_REALISM", "CAMERA_FRAME_S", "DETECTOR_INFERENCE_S", "LOCALIZATION_REALISM", "MAPPING_SENSING",
            "PAPER_ARM_PERCEPTION",
-           "PAPER_BASE_SENSING", "TRACK_GRASP_REALISM", "with_realism"]
+           "PAPER_BASE_SENSING", "TRACK_GRASP_REALISM", "V1_DESK_PHYSICS", "with_realism"]

@@ -26,6 +26,7 @@ from mobimanip.envs.config import (
     RenderCamera,
     RenderConfig,
     check_choice,
+    check_flag,
     check_number,
     document_kwargs,
     fail,
@@ -110,6 +111,9 @@ BASE_POSE_TOLERANCE = (0.05, math.radians(5.0))
 #: The parked base: the dynamic model (the arm's motors and contacts are simulated), locked by ``park()``.
 PARKED_BASE = BaseConfig(model="dynamic")
 
+#: The moving target's centre keeps at least this far inside the desk's edges, m.
+TARGET_EDGE_MARGIN = 0.05
+
 #: ``render()``'s default view: from behind the robot's right, 1 m from the hand, onto the gripper and the desk objects.
 DESK_CAMERA = RenderCamera(distance=1.05, yaw=55.0, pitch=-32.0, target=(0.7, 0.0, 0.62), fov=55.0)
 
@@ -173,11 +177,35 @@ class ArmControlConfig:
 
 
 @dataclass(frozen=True)
+class DeskPhysicsConfig:
+    """Two shortcuts for the physics solver of the desk scene. Each saves solver work on something that does not
+    move by itself, but it changes the seeded dynamics slightly, so v0 keeps both off and v1 turns both on.
+
+    Attributes:
+        sleep_idle_objects: every episode starts with the desk objects other than the target asleep (Bullet's
+            deactivation). The solver skips them until something awake touches them (the target, a finger), which
+            wakes them. Awake, they solve as usual, and they fall asleep again after Bullet's 2 s at rest. Awake,
+            the six resting objects cost about half of every physics step (``mobimanip bench --peers``).
+        parked_wheel_contacts: the parked base's wheels and caster touch the floor. False: the base stands on
+            its parking stand alone (:meth:`~mobimanip.sim.robot.Robot.lift_onto_stand`). It is locked in place
+            either way; without the contacts the solver has three contacts fewer on the robot's 19-joint body.
+    """
+
+    sleep_idle_objects: bool = False
+    parked_wheel_contacts: bool = True
+
+    def __post_init__(self) -> None:
+        check_flag(self, "sleep_idle_objects")
+        check_flag(self, "parked_wheel_contacts")
+
+
+@dataclass(frozen=True)
 class TrackGraspConfig:
     """Every setting of TrackGrasp-v0, one part per dataclass; the defaults are the env's."""
 
     task: TrackGraspTaskConfig = field(default_factory=TrackGraspTaskConfig)
     arm: ArmControlConfig = field(default_factory=ArmControlConfig)
+    physics: DeskPhysicsConfig = field(default_factory=DeskPhysicsConfig)
     camera: CameraConfig = field(default_factory=CameraConfig)
     detection: DetectionConfig = field(default_factory=DetectionConfig)
     calibration: CalibrationConfig = field(default_factory=CalibrationConfig)
@@ -213,6 +241,8 @@ KWARGS = KwargTable("TrackGraspEnv", TrackGraspConfig, {
     "hold_time": ("task", "hold_time"),
     "render_size": ("render", "size"),
     "render_camera": ("render", "camera"),
+    "sleep_idle_objects": ("physics", "sleep_idle_objects"),
+    "parked_wheel_contacts": ("physics", "parked_wheel_contacts"),
 })
 
 
@@ -289,6 +319,8 @@ class TrackGraspEnv(MobimanipEnv):
 
     ## Version History
     * v0: initial release.
+    * v1: ``realism="paper"``, the paper's world of docs/realism.md, and the desk's solver shortcuts
+      (``DeskPhysicsConfig``).
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array", "human"], "render_fps": 20}
@@ -356,11 +388,17 @@ class TrackGraspEnv(MobimanipEnv):
         self.desk_top = desk.size[2]
         self._desk_lo = np.array(desk.center) - np.array(desk.size[:2]) / 2
         self._desk_hi = np.array(desk.center) + np.array(desk.size[:2]) / 2
+        # where the moving target's centre may go (map frame, m): (x, y) floats for _advance_target
+        self._target_lo = tuple(float(v) for v in self._desk_lo + TARGET_EDGE_MARGIN)
+        self._target_hi = tuple(float(v) for v in self._desk_hi - TARGET_EDGE_MARGIN)
         self.nominal_base_pose = np.array([desk.center[0] - DESK_STANDOFF, desk.center[1], 0.0])
         self.base_pose = self.nominal_base_pose.copy()  # this episode's (reset's ``base_pose`` option)
         self._parked_elsewhere = False
         self.robot.set_pose(self.base_pose)
         self.robot.park()
+        if not config.physics.parked_wheel_contacts:
+            self.robot.lift_onto_stand()
+        self.sleep_idle_objects = config.physics.sleep_idle_objects
         self.robot.set_arm(ARM_DESK_VIEW)
         self.robot.set_gripper(2 * robot_model.FINGER_STROKE)
         self.robot.command_gripper(2 * robot_model.FINGER_STROKE)
@@ -372,6 +410,14 @@ class TrackGraspEnv(MobimanipEnv):
         self.robot.set_arm(ARM_DESK_VIEW)
         self.robot.set_gripper(2 * robot_model.FINGER_STROKE)
         self._snapshot()
+        if self.sleep_idle_objects:
+            # The same scene, but with every object's sleep handed on to its collision shapes by one step (see
+            # _put_idle_objects_to_sleep): without it the first episode after construction starts unlike later ones.
+            for name in names:
+                self.sim.put_to_sleep(name)
+            self.sim.step()
+            self._restore()
+            self._snapshot()
         self._heights = {o.name: o.standing_height for o in self.scenario.objects}
 
         if arm.control == "ee_twist":
@@ -437,44 +483,54 @@ class TrackGraspEnv(MobimanipEnv):
         centre = position[:2] + rotation[:2, 2] * (position[2] - self.desk_top) / max(-rotation[2, 2], 1e-3)
         others = np.array([self.sim.base_pose(n)[0][:2] for n in self.world.object_names if n != self.target_name])
         half = np.array([0.10, 0.15])  # the start window, m: about the middle of a 128 px view at 0.6 m
-        lo, hi = np.maximum(centre - half, self._desk_lo + 0.05), np.minimum(centre + half, self._desk_hi - 0.05)
+        lo = np.maximum(centre - half, self._desk_lo + TARGET_EDGE_MARGIN)
+        hi = np.minimum(centre + half, self._desk_hi - TARGET_EDGE_MARGIN)
         xy = self.sim.base_pose(self.target_name)[0][:2].copy()
         for _ in range(100):  # seeded rejection sampling; keep the scenario's place if the desk is too crowded
             candidate = self.np_random.uniform(lo, hi)
             if len(others) == 0 or np.min(np.hypot(*(others - candidate).T)) > START_CLEARANCE:
                 xy = candidate
                 break
-        self._target_xy = xy
+        self._target_xy = (float(xy[0]), float(xy[1]))
         self._target_z = self.desk_top + self._heights[self.target_name] / 2
         self.sim.set_base_pose(self.target_name, (xy[0], xy[1], self._target_z), (0.0, 0.0, 0.0, 1.0))
 
     def _advance_target(self, dt: float) -> None:
-        """Move the (not yet grasped) target ``dt`` seconds along its path; it stays upright and on the desk."""
-        margin = 0.05
-        lo, hi = self._desk_lo + margin, self._desk_hi - margin
+        """Move the (not yet grasped) target ``dt`` seconds along its path; it stays upright and on the desk, at
+        least ``TARGET_EDGE_MARGIN`` from its edges. Scalar arithmetic: this runs at every physics step, and the
+        same IEEE operations on two floats cost a fraction of numpy's on two-element arrays."""
         if self.motion == "random_walk":
             self._heading += self.turn_std * math.sqrt(dt) * float(self.np_random.standard_normal())
-        step = self.object_speed * dt * np.array([math.cos(self._heading), math.sin(self._heading)])
-        xy = self._target_xy + step
+        length = self.object_speed * dt
+        x0, y0 = self._target_xy
+        xy = [x0 + length * math.cos(self._heading), y0 + length * math.sin(self._heading)]
+        lo, hi = self._target_lo, self._target_hi
         if self.motion == "conveyor":
             if xy[1] > hi[1]:
                 xy[1] = lo[1]
         else:
             for axis in (0, 1):  # bounce off the desk edges
                 if not lo[axis] <= xy[axis] <= hi[axis]:
-                    xy[axis] = np.clip(xy[axis], lo[axis], hi[axis])
+                    xy[axis] = min(max(xy[axis], lo[axis]), hi[axis])
                     c, s = math.cos(self._heading), math.sin(self._heading)
                     self._heading = math.atan2(s if axis == 0 else -s, -c if axis == 0 else c)
-        velocity = (xy - self._target_xy) / dt
-        self._target_xy = xy
-        self.sim.set_base_pose(self.target_name, (xy[0], xy[1], self._target_z), (0.0, 0.0, 0.0, 1.0))
-        self.sim.set_base_velocity(self.target_name, (velocity[0], velocity[1], 0.0), (0.0, 0.0, 0.0))
+        x, y = xy
+        self._target_xy = (x, y)
+        self.sim.set_base_pose(self.target_name, (x, y, self._target_z), (0.0, 0.0, 0.0, 1.0))
+        self.sim.set_base_velocity(self.target_name, ((x - x0) / dt, (y - y0) / dt, 0.0), (0.0, 0.0, 0.0))
 
     # -- gym API --------------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None
               ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
         super().reset(seed=seed)
+        names = self.world.object_names
+        chosen = None if options is None else options.get("target")
+        if chosen is not None and chosen not in names:
+            raise ValueError(f"options['target'] must be one of the scene's objects {list(names)}, got {chosen!r}")
+        self.target_name = chosen or self.target_choice or names[int(self.np_random.integers(len(names)))]
         self._restore()
+        if self.sleep_idle_objects:
+            self._put_idle_objects_to_sleep()
         self.base_pose = self.nominal_base_pose.copy()
         if options is not None and options.get("base_pose") is not None:
             self._park_at(options["base_pose"])
@@ -482,11 +538,6 @@ class TrackGraspEnv(MobimanipEnv):
             self._park_at(self.nominal_base_pose)
         self._parked_elsewhere = not np.array_equal(self.base_pose, self.nominal_base_pose)
         self.robot.hold_arm()
-        names = self.world.object_names
-        chosen = None if options is None else options.get("target")
-        if chosen is not None and chosen not in names:
-            raise ValueError(f"options['target'] must be one of the scene's objects {list(names)}, got {chosen!r}")
-        self.target_name = chosen or self.target_choice or names[int(self.np_random.integers(len(names)))]
         self._start_motion()
         self.time = 0.0
         self._substep: int | None = None
@@ -501,6 +552,19 @@ class TrackGraspEnv(MobimanipEnv):
             self._frames.append(self._perceive())  # the frame of the episode's start stands in for older ones
         obs = self._observe()
         return obs, self._info(False)
+
+    def _put_idle_objects_to_sleep(self) -> None:
+        """``sleep_idle_objects``: the desk objects other than the target asleep, the target awake, the scene as the
+        snapshot holds it. Bullet hands a body's sleep on to its collision shapes only at the end of a physics step,
+        and those decide what the next step solves. So one step is taken with the new states and undone (the
+        snapshot restored again): every episode then starts alike, whatever the one before it woke or let sleep."""
+        for name in self.world.object_names:
+            if name == self.target_name:
+                self.sim.keep_awake(name)
+            else:
+                self.sim.put_to_sleep(name)
+        self.sim.step()
+        self._restore()
 
     def _park_at(self, pose: Any) -> None:
         """Park the base at ``pose`` ``(x, y, theta)`` (map frame) for this episode: placed there, and the weld

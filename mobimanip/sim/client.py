@@ -7,11 +7,13 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
+import functools
 import operator
 import os
 import sys
 from collections.abc import Iterator, Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pybullet
@@ -45,6 +47,18 @@ CONTACT_SLOP = 0.001
 SOLVER_ITERATIONS = 100
 
 _HIT_FRACTION = operator.itemgetter(2)
+
+
+class _BoundBulletClient(BulletClient):
+    """pybullet_utils' ``BulletClient`` that binds each pybullet function to its client once. The original's
+    ``__getattr__`` builds a new ``functools.partial`` at every call (about 2 us, and a TrackGrasp step makes some
+    80 such calls); the calls themselves are the same."""
+
+    def __getattr__(self, name: str) -> Any:
+        attribute = super().__getattr__(name)
+        if name != "disconnect" and isinstance(attribute, functools.partial):
+            self.__dict__[name] = attribute
+        return attribute
 
 
 @contextlib.contextmanager
@@ -95,7 +109,7 @@ class SimClient:
         mode = pybullet.GUI if gui else pybullet.DIRECT
         with _c_stdout_silenced():  # pybullet's C code prints "argv[0]=" at every connect
             try:
-                self._pb: BulletClient | None = BulletClient(connection_mode=mode)
+                self._pb: BulletClient | None = _BoundBulletClient(connection_mode=mode)
             except pybullet.error as err:  # pragma: no cover - needs a display to hit the other branch
                 raise RuntimeError(
                     "could not open the PyBullet GUI for render_mode='human' (is there a display?); "
@@ -147,6 +161,10 @@ class SimClient:
 
     def restore_state(self, state_id: int) -> None:
         self.pb.restoreState(stateId=state_id)
+
+    def remove_state(self, state_id: int) -> None:
+        """Free a snapshot of :meth:`save_state`."""
+        self.pb.removeState(state_id)
 
     def step(self, n: int = 1) -> None:
         """Advance the physics ``n`` time steps."""
@@ -274,11 +292,21 @@ class SimClient:
         return np.asarray(pos), np.asarray(quat)
 
     def put_to_sleep(self, name: str) -> None:
-        """Let a body sleep (Bullet's deactivation): the solver skips it until something touches it. It changes
-        how a resting body settles, so no v0 env uses it; ``mobimanip bench --peers`` measures what it saves."""
+        """Let a body sleep (Bullet's deactivation): the solver skips it until something touches it (a contact with
+        an awake body wakes it; at rest again for Bullet's deactivation time, it falls asleep again). It changes how
+        a resting body settles, so no v0 env uses it (TrackGrasp's ``sleep_idle_objects``)."""
         body = self.bodies[name]
         self.pb.changeDynamics(body, -1, activationState=pybullet.ACTIVATION_STATE_ENABLE_SLEEPING)
         self.pb.changeDynamics(body, -1, activationState=pybullet.ACTIVATION_STATE_SLEEP)
+
+    def keep_awake(self, name: str) -> None:
+        """Wake a body and keep it from sleeping (undoes :meth:`put_to_sleep`)."""
+        self.pb.changeDynamics(self.bodies[name], -1, activationState=pybullet.ACTIVATION_STATE_DISABLE_SLEEPING
+                               | pybullet.ACTIVATION_STATE_WAKE_UP)
+
+    def set_collision_pair(self, name_a: str, link_a: int, name_b: str, link_b: int, enabled: bool) -> None:
+        """Let two links of two bodies collide or not (-1: the base link), whatever their filter groups say."""
+        self.pb.setCollisionFilterPair(self.bodies[name_a], self.bodies[name_b], link_a, link_b, int(enabled))
 
     def remove(self, name: str) -> None:
         """Remove a body from the world (and from :attr:`bodies`)."""

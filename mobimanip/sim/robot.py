@@ -191,6 +191,15 @@ class MobileManipulator:
             raise ValueError("park() is for base_model='dynamic'; the kinematic base never moves by itself")
         self.sim.fix_base("robot")
 
+    def lift_onto_stand(self) -> None:
+        """Parked: let the stand alone carry the base, the wheels and the caster off the floor (no contacts between
+        them and the floor). :meth:`park` has locked the base in place already, so only what the solver does
+        changes: three contacts fewer on the robot's 19-joint body every physics step. Dynamics change slightly,
+        so v0 never calls it (TrackGrasp's ``parked_wheel_contacts``)."""
+        links = self.sim.link_indices("robot")
+        for name in (*robot_model.WHEEL_LINKS, robot_model.CASTER_LINK):
+            self.sim.set_collision_pair("robot", links[name], "floor", -1, False)
+
     def footprint(self, pose: Sequence[float] | None = None) -> np.ndarray:
         """Chassis outline points ``(n, 2)`` in the map frame for ``pose`` (default: the current pose)."""
         x, y, th = self.pose if pose is None else pose

@@ -1,13 +1,14 @@
-"""``mobimanip bench --peers``: TrackGrasp-v0 beside panda-gym's pick-and-place, in simulated seconds per second.
+"""``mobimanip bench --peers``: TrackGrasp-v0 and -v1 beside panda-gym's pick-and-place, in simulated s per second.
 
-Env speed is training speed, and a step is not the same amount of simulated time in every suite: TrackGrasp-v0
-steps 50 ms (20 Hz control, 12 physics substeps of 1/240 s), panda-gym 40 ms (20 substeps of 1/500 s). The fair
+Env speed is training speed, and a step is not the same amount of simulated time in every suite: TrackGrasp steps
+50 ms (20 Hz control, 12 physics substeps of 1/240 s), panda-gym 40 ms (20 substeps of 1/500 s). The fair
 comparison is simulated seconds per wall-clock second under seeded random actions, measured in one run with the
-envs taking turns (``rounds`` slices each) so that the machine's load hits both alike.
+envs taking turns (``rounds`` slices each) so that the machine's load hits them alike.
 
-Where the difference comes from is measured too, on the bare physics step (``stepSimulation``) of each scene:
-TrackGrasp-v0's desk scene as the env builds it; the same scene with the desk objects other than the target (which
-rest on the desk and are solved every substep all the same) put to sleep, or removed; and panda-gym's scene.
+v0 keeps its seeded dynamics; v1 has the desk's two solver shortcuts on (``DeskPhysicsConfig``: the desk objects
+other than the target asleep until touched, the parked base on its stand without wheel contacts), which change the
+dynamics slightly. Where the time goes is measured too, on the bare physics step (``stepSimulation``) of each
+scene: v0's desk, v1's, v0's with the idle objects removed, and panda-gym's.
 """
 
 from __future__ import annotations
@@ -21,8 +22,8 @@ import gymnasium as gym
 import mobimanip  # noqa: F401  (registers the envs)
 from mobimanip.training.bench import variant_name
 
-#: Our env and the peer it is compared with (panda-gym's hardest single-arm task, as panda-gym registers it).
-OURS = ("mobimanip/TrackGrasp-v0", {"obs_mode": "state"})
+#: Our envs and the peer they are compared with (panda-gym's hardest single-arm task, as panda-gym registers it).
+OURS = (("mobimanip/TrackGrasp-v0", {"obs_mode": "state"}), ("mobimanip/TrackGrasp-v1", {"obs_mode": "state"}))
 PEER = "PandaPickAndPlace-v3"
 
 #: The issue's target: at least this share of the peer's simulated seconds per second.
@@ -78,68 +79,64 @@ def _without_idle_objects(env: gym.Env) -> None:
         env.unwrapped.sim.remove(name)
 
 
-def _idle_objects_asleep(env: gym.Env) -> None:
-    """Put the desk objects other than the target to sleep (``SimClient.put_to_sleep``). It changes the dynamics
-    of v0 (resting objects no longer settle), so it is measured here as a candidate for the v1 envs, not applied."""
-    for name in _idle_objects(env):
-        env.unwrapped.sim.put_to_sleep(name)
-
-
 def bench_peers(seconds: float = 6.0, rounds: int = 6, seed: int = 0) -> dict[str, Any]:
-    """TrackGrasp-v0 (``state``) and panda-gym's PandaPickAndPlace-v3, stepped and physics-stepped in one run.
+    """TrackGrasp-v0 and -v1 (``state``) and panda-gym's PandaPickAndPlace-v3, stepped and physics-stepped in one
+    run.
 
     Returns:
         ``envs``: per env ``steps_per_s``, ``step_s`` (simulated seconds per step), ``sim_seconds_per_s``,
-        ``substep_s`` and ``substeps_per_step``; ``ratio`` (ours over the peer's simulated seconds per second) and
-        ``target``; ``substep_us``: the wall time of one bare physics substep of our scene (``desk scene``), of
-        it with the desk objects other than the target asleep (``idle objects asleep``, a v1 candidate) or
-        removed (``idle objects removed``), and of the peer's scene.
+        ``substep_s`` and ``substeps_per_step``; ``ratios`` (each of ours over the peer's simulated seconds per
+        second), ``best`` (the larger) and ``target``; ``substep_us``: the wall time of one bare physics substep of
+        v0's desk scene, of v1's (idle objects asleep, the base on its stand), of v0's with the desk objects other
+        than the target removed, and of the peer's scene.
 
     Raises:
         ValueError: when panda-gym is not installed (with the command that installs it).
     """
     _import_panda_gym()
-    ours = gym.make(OURS[0], **OURS[1])
+    ours = {env_id: gym.make(env_id, **kwargs) for env_id, kwargs in OURS}
     peer = gym.make(PEER)
-    bare = gym.make(OURS[0], **OURS[1])
-    asleep = gym.make(OURS[0], **OURS[1])
+    bare = gym.make(OURS[0][0], **OURS[0][1])
     try:
         bare.reset(seed=seed)
         _without_idle_objects(bare)
-        asleep.reset(seed=seed)
-        _idle_objects_asleep(asleep)
-        steps = _alternate({OURS[0]: _stepper(ours, seed), PEER: _stepper(peer, seed)}, seconds, rounds)
-        substeps = _alternate({"desk scene": ours.unwrapped.sim.step, "idle objects asleep": asleep.unwrapped.sim.step,
-                               "idle objects removed": bare.unwrapped.sim.step,
+        steppers = {env_id: _stepper(env, seed) for env_id, env in ours.items()}
+        steps = _alternate({**steppers, PEER: _stepper(peer, seed)}, seconds, rounds)
+        v0, v1 = (ours[env_id].unwrapped for env_id, _ in OURS)
+        substeps = _alternate({"v0 desk scene": v0.sim.step, "v1 desk scene": v1.sim.step,
+                               "v0 without idle objects": bare.unwrapped.sim.step,
                                PEER: peer.unwrapped.sim.physics_client.stepSimulation}, seconds / 2, rounds)
-        timing = {OURS[0]: (ours.unwrapped.control_dt, ours.unwrapped.sim.time_step),
-                  PEER: (peer.unwrapped.sim.dt, peer.unwrapped.sim.timestep)}
+        timing = {env_id: (env.unwrapped.control_dt, env.unwrapped.sim.time_step) for env_id, env in ours.items()}
+        timing[PEER] = (peer.unwrapped.sim.dt, peer.unwrapped.sim.timestep)
     finally:
-        for env in (ours, peer, bare, asleep):
+        for env in (*ours.values(), peer, bare):
             env.close()
-    names = {OURS[0]: variant_name(*OURS), PEER: f"panda-gym {PEER}"}
+    names = {env_id: variant_name(env_id, kwargs) for env_id, kwargs in OURS}
+    names[PEER] = f"panda-gym {PEER}"
     envs = {names[name]: {"steps_per_s": steps[name], "step_s": step_s, "sim_seconds_per_s": steps[name] * step_s,
-                   "substep_s": substep_s, "substeps_per_step": round(step_s / substep_s)}
+                          "substep_s": substep_s, "substeps_per_step": round(step_s / substep_s)}
             for name, (step_s, substep_s) in timing.items()}
-    ratio = envs[names[OURS[0]]]["sim_seconds_per_s"] / envs[names[PEER]]["sim_seconds_per_s"]
-    return {"envs": envs, "ratio": ratio, "target": TARGET_RATIO,
+    peer_rate = envs[names[PEER]]["sim_seconds_per_s"]
+    ratios = {names[env_id]: envs[names[env_id]]["sim_seconds_per_s"] / peer_rate for env_id, _ in OURS}
+    return {"envs": envs, "ratios": ratios, "best": max(ratios.values()), "target": TARGET_RATIO,
             "substep_us": {names.get(name, name): 1e6 / rate for name, rate in substeps.items()},
             "seconds": seconds, "seed": seed}
 
 
 def format_peers(report: dict[str, Any]) -> str:
     """The report as a few lines of text."""
-    lines = [f"{'env (random actions)':34s} {'steps/s':>8s} {'step':>7s} {'sim s/s':>8s}"]
+    lines = [f"{'env (random actions)':38s} {'steps/s':>8s} {'step':>7s} {'sim s/s':>8s}"]
     for name, row in report["envs"].items():
-        lines.append(f"{name:34s} {row['steps_per_s']:8.0f} {row['step_s'] * 1e3:5.0f}ms "
+        lines.append(f"{name:38s} {row['steps_per_s']:8.0f} {row['step_s'] * 1e3:5.0f}ms "
                      f"{row['sim_seconds_per_s']:8.1f}   ({row['substeps_per_step']} substeps of "
                      f"{row['substep_s'] * 1e3:.2f} ms)")
-    met = "met" if report["ratio"] >= report["target"] else "not met"
-    lines.append(f"simulated seconds per second, ours / panda-gym: {report['ratio']:.2f} "
-                 f"(target >= {report['target']:.1f}: {met})")
+    for name, ratio in report["ratios"].items():
+        met = "met" if ratio >= report["target"] else "not met"
+        lines.append(f"simulated seconds per second, {name} / panda-gym: {ratio:.2f} "
+                     f"(target >= {report['target']:.1f}: {met})")
     lines.append("one bare physics substep (stepSimulation): " + "; ".join(
         f"{name} {us:.0f} us" for name, us in report["substep_us"].items()))
     return "\n".join(lines)
 
 
-__all__ = ["PEER", "TARGET_RATIO", "bench_peers", "format_peers"]
+__all__ = ["OURS", "PEER", "TARGET_RATIO", "bench_peers", "format_peers"]
