@@ -228,9 +228,10 @@ class World:
         sim.add_plane("floor", size=extent)
         sim.set_collision_group("floor", STATIC_GROUP, ALL_GROUPS)
 
-    @property
+    @functools.cached_property
     def collision_clearance(self) -> ClearanceMap:
-        """Clearance on :attr:`collision_grid` (the grid that decides collisions), shared by the scenario's envs."""
+        """Clearance on :attr:`collision_grid` (the grid that decides collisions), shared by the scenario's envs
+        (and kept here: the shared cache's key, the whole scenario, costs more to hash than a step's lookup)."""
         return collision_clearance(self.scenario, self.collision_resolution)
 
     @property
