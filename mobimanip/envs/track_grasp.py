@@ -640,9 +640,11 @@ class TrackGraspEnv(MobimanipEnv):
         self._target_cam = rotation.T @ (self.sim.base_pose(self.target_name)[0] - position)
         q, qd = self.robot.arm_state()
         space = self._sensor_space
-        obs = {"joint_pos": np.clip(q, space["joint_pos"].low, space["joint_pos"].high).astype(np.float32),
-               "joint_vel": np.clip(qd, space["joint_vel"].low, space["joint_vel"].high).astype(np.float32),
-               "gripper": np.array([np.clip(self.robot.gripper_opening(), 0.0, space["gripper"].high[0])],
+        # np.clip's result by its two ufuncs, without its Python wrapper (every step's path)
+        joint_pos, joint_vel = space["joint_pos"], space["joint_vel"]
+        obs = {"joint_pos": np.minimum(np.maximum(q, joint_pos.low), joint_pos.high).astype(np.float32),
+               "joint_vel": np.minimum(np.maximum(qd, joint_vel.low), joint_vel.high).astype(np.float32),
+               "gripper": np.array([min(max(self.robot.gripper_opening(), 0.0), float(space["gripper"].high[0]))],
                                    np.float32)}
         if self.obs_mode == "state":
             obs["target_cam"] = self._target_cam_observation()
@@ -687,7 +689,7 @@ class TrackGraspEnv(MobimanipEnv):
         return self.time + (self._substep + 1) * self.sim.time_step
 
     def _target_cam_observation(self) -> np.ndarray:
-        return np.clip(self._target_cam, -TARGET_CAM_RANGE, TARGET_CAM_RANGE).astype(np.float32)
+        return np.minimum(np.maximum(self._target_cam, -TARGET_CAM_RANGE), TARGET_CAM_RANGE).astype(np.float32)
 
     def state_observation_space(self) -> spaces.Dict:
         """The observation space of ``obs_mode="state"``, whatever this env's mode (see :meth:`state_observation`)."""

@@ -108,6 +108,10 @@ class MobileManipulator:
         self.arm_joints = [joints[j] for j in robot_model.ARM_JOINTS]
         self.finger_joints = [joints[j] for j in robot_model.FINGER_JOINTS]
         self.wheel_joints = [joints[j] for j in robot_model.WHEEL_JOINTS]
+        # The Jacobian's joints (every movable one, in pybullet's order) and the arm's columns among them (after
+        # the floating base's 6).
+        self._movable_joints = sorted(self.wheel_joints + self.arm_joints + self.finger_joints)
+        self._arm_columns = [6 + self._movable_joints.index(j) for j in self.arm_joints]
         # One actuator and a linkage: the finger openings stay equal (see FINGER_COUPLING_FORCE).
         sim.couple_joints("robot", *self.finger_joints, ratio=-1.0, max_force=FINGER_COUPLING_FORCE,
                           erp=FINGER_COUPLING_ERP)
@@ -352,10 +356,9 @@ class MobileManipulator:
 
     def tcp_jacobian(self) -> np.ndarray:
         """``(6, 6)`` Jacobian of the TCP for the arm joints: linear rows first, base_link axes, at the TCP."""
-        movable = sorted(self.wheel_joints + self.arm_joints + self.finger_joints)
-        positions, _ = self.sim.joint_states("robot", movable)
+        positions, _ = self.sim.joint_states("robot", self._movable_joints)
         linear, angular = self.sim.jacobian("robot", self.links[robot_model.TCP_LINK], positions)
-        columns = [6 + movable.index(j) for j in self.arm_joints]  # the floating base's 6 columns come first
+        columns = self._arm_columns
         return np.vstack([linear[:, columns], angular[:, columns]])
 
     def finger_contacts(self, body: str) -> tuple[int, int]:
