@@ -111,6 +111,8 @@ def test_ctrl_c_keeps_the_finished_rows(tmp_path, monkeypatch) -> None:
     assert (tmp_path / "velocity_sweep.md").read_text().count("| ibvs |") == 2
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["complete"] is False and len(summary["sweep"]) == 2
+    assert len(summary["commit"]) == 40 or summary["commit"] == "unknown"  # which code made them
+    assert "uncommitted_changes" in summary
 
 
 def test_the_sweep_runs_in_the_papers_world_and_says_so(tmp_path) -> None:

@@ -38,7 +38,7 @@ from mobimanip.geometry import wrap_angle
 from mobimanip.maps import load_landmarks
 from mobimanip.training.evaluate import resolve_env_kwargs
 from mobimanip.training.progress import progress_bar
-from mobimanip.training.results import Interrupted, write_json_atomic
+from mobimanip.training.results import Interrupted, git_commit, uncommitted_changes, write_json_atomic
 
 ENV_ID = "mobimanip/Localization-v0"
 TABLE_METHODS = ("dead-reckoning", "trilateration", "amcl", "t-amcl", "scan-matching", "reflector-amcl")
@@ -354,6 +354,8 @@ def _reproduce(runs: int, seed: int, out: Path, methods: tuple[str, ...], done: 
         "crlb": bound,
         "complete": True,
         "version": mobimanip.__version__,
+        "commit": git_commit(),
+        "uncommitted_changes": uncommitted_changes(),
     }
     write_json_atomic(summary, out / "summary.json")
     print(table2_markdown(rows))

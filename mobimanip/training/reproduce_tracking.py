@@ -34,7 +34,13 @@ import mobimanip
 from mobimanip import policies
 from mobimanip.training.evaluate import make_env, resolve_env_kwargs, run_episode
 from mobimanip.training.progress import progress_bar
-from mobimanip.training.results import Interrupted, wilson_interval, write_json_atomic
+from mobimanip.training.results import (
+    Interrupted,
+    git_commit,
+    uncommitted_changes,
+    wilson_interval,
+    write_json_atomic,
+)
 
 ENV_ID = "mobimanip/TrackGrasp-v0"
 #: The envs the reproduction runs in: the ideal world and the paper's.
@@ -283,7 +289,8 @@ def reproduce_tracking(trials: int = 10, seed: int = 0, out: str | Path = "repro
         if note:
             print(note)
     summary: dict[str, Any] = {"env_id": env_id, "trials": trials, "seed": seed, "complete": False, **extra,
-                               "version": mobimanip.__version__}
+                               "version": mobimanip.__version__, "commit": git_commit(),
+                               "uncommitted_changes": uncommitted_changes()}
     rows_so_far: dict[str, list[dict[str, Any]]] = {}
 
     def keep(part: str, write: Callable[[Path, list[dict[str, Any]]], str]) -> RowsCallback:
