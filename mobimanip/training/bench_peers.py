@@ -103,6 +103,8 @@ def bench_peers(seconds: float = 6.0, rounds: int = 6, seed: int = 0) -> dict[st
         steppers = {env_id: _stepper(env, seed) for env_id, env in ours.items()}
         steps = _alternate({**steppers, PEER: _stepper(peer, seed)}, seconds, rounds)
         v0, v1 = (ours[env_id].unwrapped for env_id, _ in OURS)
+        for env in (v0, v1, peer):  # the bare substeps of a fresh episode's scene, not of what random actions left
+            env.reset(seed=seed)
         substeps = _alternate({"v0 desk scene": v0.sim.step, "v1 desk scene": v1.sim.step,
                                "v0 without idle objects": bare.unwrapped.sim.step,
                                PEER: peer.unwrapped.sim.physics_client.stepSimulation}, seconds / 2, rounds)
