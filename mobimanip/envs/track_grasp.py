@@ -411,12 +411,9 @@ class TrackGraspEnv(MobimanipEnv):
         self.robot.set_gripper(2 * robot_model.FINGER_STROKE)
         self._snapshot()
         if self.sleep_idle_objects:
-            # The same scene, but with every object's sleep handed on to its collision shapes by one step (see
-            # _put_idle_objects_to_sleep): without it the first episode after construction starts unlike later ones.
-            for name in names:
-                self.sim.put_to_sleep(name)
-            self.sim.step()
-            self._restore()
+            # The same scene with every object asleep in its shapes too: without it the first episode after
+            # construction would start unlike later ones.
+            self._settle_sleep(awake=None)
             self._snapshot()
         self._heights = {o.name: o.standing_height for o in self.scenario.objects}
 
@@ -530,7 +527,7 @@ class TrackGraspEnv(MobimanipEnv):
         self.target_name = chosen or self.target_choice or names[int(self.np_random.integers(len(names)))]
         self._restore()
         if self.sleep_idle_objects:
-            self._put_idle_objects_to_sleep()
+            self._settle_sleep(awake=self.target_name)
         self.base_pose = self.nominal_base_pose.copy()
         if options is not None and options.get("base_pose") is not None:
             self._park_at(options["base_pose"])
@@ -553,13 +550,13 @@ class TrackGraspEnv(MobimanipEnv):
         obs = self._observe()
         return obs, self._info(False)
 
-    def _put_idle_objects_to_sleep(self) -> None:
-        """``sleep_idle_objects``: the desk objects other than the target asleep, the target awake, the scene as the
-        snapshot holds it. Bullet hands a body's sleep on to its collision shapes only at the end of a physics step,
-        and those decide what the next step solves. So one step is taken with the new states and undone (the
-        snapshot restored again): every episode then starts alike, whatever the one before it woke or let sleep."""
+    def _settle_sleep(self, awake: str | None) -> None:
+        """``sleep_idle_objects``: every desk object asleep but ``awake`` (the target; None: none), in the scene the
+        snapshot holds. Bullet hands a body's sleep on to its collision shapes only at the end of a physics step, and
+        those decide what the next step solves. So one step is taken with the new states and undone (the snapshot
+        restored again): every episode then starts alike, whatever the one before it woke or let sleep."""
         for name in self.world.object_names:
-            if name == self.target_name:
+            if name == awake:
                 self.sim.keep_awake(name)
             else:
                 self.sim.put_to_sleep(name)
