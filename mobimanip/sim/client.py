@@ -61,6 +61,12 @@ class _BoundBulletClient(BulletClient):
         return attribute
 
 
+def _floats(values: Sequence[float]) -> list[float]:
+    """``values`` as a list of Python floats: pybullet reads those faster than numpy scalars (``list(array)``
+    holds ``np.float64``s), and the doubles are the same."""
+    return values.tolist() if isinstance(values, np.ndarray) else [float(v) for v in values]
+
+
 @contextlib.contextmanager
 def _c_stdout_silenced() -> Iterator[None]:
     """Send file descriptor 1 to ``/dev/null`` for the block, so that prints of C code vanish as well.
@@ -348,7 +354,7 @@ class SimClient:
     def velocity_control(self, name: str, joints: Sequence[int], velocities: Sequence[float],
                          forces: Sequence[float]) -> None:
         self.pb.setJointMotorControlArray(self.bodies[name], list(joints), pybullet.VELOCITY_CONTROL,
-                                          targetVelocities=list(velocities), forces=list(forces))
+                                          targetVelocities=_floats(velocities), forces=_floats(forces))
 
     def position_control(self, name: str, joints: Sequence[int], positions: Sequence[float],
                          forces: Sequence[float], max_velocity: float | None = None) -> None:
@@ -362,8 +368,8 @@ class SimClient:
                       velocities: Sequence[float], forces: Sequence[float]) -> None:
         """Joint PD servos tracking a moving reference: target positions and velocities together."""
         self.pb.setJointMotorControlArray(self.bodies[name], list(joints), pybullet.POSITION_CONTROL,
-                                          targetPositions=list(positions), targetVelocities=list(velocities),
-                                          forces=list(forces))
+                                          targetPositions=_floats(positions), targetVelocities=_floats(velocities),
+                                          forces=_floats(forces))
 
     def link_pose(self, name: str, link: int) -> tuple[np.ndarray, np.ndarray]:
         """World pose of a link's URDF frame (not its centre of mass): ``(position, quaternion xyzw)``."""
