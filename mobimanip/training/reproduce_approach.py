@@ -8,8 +8,9 @@ policy runs through :func:`mobimanip.training.evaluate.evaluate` on the same see
 the documented test seeds start at 100). Outputs in ``--out``: one results file per policy (resumable: a rerun
 with the same arguments runs only the missing episodes), ``approach.md`` (success with its 95 % Wilson interval,
 SPL, collisions by kind, time to goal, minimum distance to a person, each mean with its bootstrap interval, and the
-episodes that came within :data:`CLOSE_PASS` of a person) and
-``approach_paths.png`` (a few episodes' paths on the map with the people's tracks).
+episodes that came within :data:`CLOSE_PASS` of a person; then the paired comparison of prediction on and off
+over the same seeds, :func:`prediction_effect`) and ``approach_paths.png`` (a few episodes' paths on the map with
+the people's tracks).
 """
 
 from __future__ import annotations
@@ -23,12 +24,13 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
+from scipy import stats
 
 from mobimanip import policies
 from mobimanip.maps import load_occupancy_map
 from mobimanip.training.evaluate import evaluate, make_env, run_episode
 from mobimanip.training.figures import save_figure
-from mobimanip.training.results import bootstrap_ci, wilson_interval
+from mobimanip.training.results import BOOTSTRAP_RESAMPLES, CONFIDENCE, bootstrap_ci, wilson_interval
 
 ENV_ID = "mobimanip/Approach-v0"
 POLICIES = ("navigator", "navigator-static", "navigator-dead-reckoning")
@@ -39,6 +41,9 @@ LABELS = {"navigator": "navigator (people predicted)", "navigator-static": "navi
 
 #: A pass closer than this to a person (m, chassis outline to the body's disc) is counted as a close pass.
 CLOSE_PASS = 0.1
+#: The low percentile of the per-episode minimum distance to a person that :func:`prediction_effect` compares (the
+#: near misses, where prediction has something to gain; the mean is dominated by episodes nobody came near).
+LOW_PERCENTILE = 5.0
 
 
 def _mean_ci(values: Sequence[float], digits: int = 2) -> str:
@@ -82,6 +87,93 @@ def markdown(rows: Sequence[dict[str, Any]], seeds: Sequence[int]) -> str:
         lines.append(f"| {LABELS.get(r['policy'], r['policy'])} | {r['success']:.2f} [{lo:.2f}, {hi:.2f}] | "
                      f"{r['spl_text']} | {r['static_collisions']} / {r['person_collisions']} | {r['timeouts']} | "
                      f"{r['time_text']} | {r['path_ratio_text']} | {r['min_person_text']} | {r['close_passes']} |")
+    return "\n".join(lines) + "\n"
+
+
+def _mcnemar_p(only_a: int, only_b: int) -> float:
+    """McNemar's exact two-sided p-value from the discordant pair counts (a binomial test at 1/2)."""
+    n = only_a + only_b
+    return 1.0 if n == 0 else float(stats.binomtest(only_a, n, 0.5).pvalue)
+
+
+def _paired_ci(a: np.ndarray, b: np.ndarray, statistic: Any, seed: int = 0) -> list[float]:
+    """Percentile bootstrap interval of ``statistic(a) - statistic(b)`` over seeds resampled in pairs."""
+    rng = np.random.default_rng(seed)
+    picks = rng.integers(len(a), size=(BOOTSTRAP_RESAMPLES, len(a)))
+    diffs = statistic(a[picks], axis=1) - statistic(b[picks], axis=1)
+    tail = 50.0 * (1.0 - CONFIDENCE)
+    return [float(np.percentile(diffs, tail)), float(np.percentile(diffs, 100.0 - tail))]
+
+
+def prediction_effect(predicted: Sequence[dict[str, Any]], static: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """Prediction on against off over the same seeds, paired by seed.
+
+    Success, person collisions and close passes (< :data:`CLOSE_PASS`) each with the counts of seeds where only
+    one of the two had it and McNemar's exact p-value; the per-episode minimum distance to a person (m): the
+    mean paired difference and the difference of the :data:`LOW_PERCENTILE` th percentiles, each with a paired
+    bootstrap interval; the time to goal over the seeds both reached.
+
+    Raises:
+        ValueError: if the two lists do not hold the same seeds.
+    """
+    on = {e["seed"]: e for e in predicted}
+    off = {e["seed"]: e for e in static}
+    if sorted(on) != sorted(off) or not on:
+        raise ValueError(f"prediction_effect needs episodes of the same seeds, got {len(on)} predicted and "
+                         f"{len(off)} static ones on different seeds")
+    seeds = sorted(on)
+    report: dict[str, Any] = {"episodes": len(seeds)}
+    outcomes = {"success": lambda e: bool(e["is_success"]), "person_collision": lambda e: e["collision"] == "person",
+                "close_pass": lambda e: e["min_person_distance"] < CLOSE_PASS}
+    for key, happened in outcomes.items():
+        a = np.array([happened(on[s]) for s in seeds])
+        b = np.array([happened(off[s]) for s in seeds])
+        only_on, only_off = int((a & ~b).sum()), int((b & ~a).sum())
+        report[key] = {"predicted": int(a.sum()), "static": int(b.sum()), "only_predicted": only_on,
+                       "only_static": only_off, "mcnemar_p": _mcnemar_p(only_on, only_off)}
+    a = np.array([on[s]["min_person_distance"] for s in seeds], float)
+    b = np.array([off[s]["min_person_distance"] for s in seeds], float)
+    report["min_person_distance"] = {
+        "mean": [float(a.mean()), float(b.mean())], "mean_difference": float((a - b).mean()),
+        "mean_difference_ci": _paired_ci(a, b, np.mean),
+        "low_percentile": LOW_PERCENTILE,
+        "percentile": [float(np.percentile(a, LOW_PERCENTILE)), float(np.percentile(b, LOW_PERCENTILE))],
+        "percentile_difference": float(np.percentile(a, LOW_PERCENTILE) - np.percentile(b, LOW_PERCENTILE)),
+        "percentile_difference_ci": _paired_ci(a, b, lambda x, axis: np.percentile(x, LOW_PERCENTILE, axis=axis)),
+    }
+    both = [s for s in seeds if on[s]["is_success"] and off[s]["is_success"]]
+    if both:
+        t_on = np.array([on[s]["time_to_goal"] for s in both], float)
+        t_off = np.array([off[s]["time_to_goal"] for s in both], float)
+        report["time_to_goal"] = {"episodes": len(both), "mean": [float(t_on.mean()), float(t_off.mean())],
+                                  "mean_difference_ci": _paired_ci(t_on, t_off, np.mean)}
+    return report
+
+
+def prediction_markdown(report: dict[str, Any]) -> str:
+    """:func:`prediction_effect` as a short table (Markdown)."""
+    def counts(key: str) -> str:
+        r = report[key]
+        return (f"| {key.replace('_', ' ')} | {r['predicted']} | {r['static']} | {r['only_predicted']} / "
+                f"{r['only_static']} | p = {r['mcnemar_p']:.3g} (McNemar, exact) |")
+
+    d = report["min_person_distance"]
+    pct = f"{d['low_percentile']:g}th percentile"
+    lines = [f"Prediction on against off, paired over the same {report['episodes']} seeds", "",
+             "| | predicted | static | only predicted / only static | difference (predicted - static) |",
+             "| --- | --- | --- | --- | --- |",
+             counts("success"), counts("person_collision"),
+             counts("close_pass").replace("close pass", f"passes < {CLOSE_PASS:g} m"),
+             f"| min. person distance, mean (m) | {d['mean'][0]:.3f} | {d['mean'][1]:.3f} | | "
+             f"{d['mean_difference']:+.3f} [{d['mean_difference_ci'][0]:+.3f}, {d['mean_difference_ci'][1]:+.3f}] |",
+             f"| min. person distance, {pct} (m) | {d['percentile'][0]:.3f} | {d['percentile'][1]:.3f} | | "
+             f"{d['percentile_difference']:+.3f} [{d['percentile_difference_ci'][0]:+.3f}, "
+             f"{d['percentile_difference_ci'][1]:+.3f}] |"]
+    if "time_to_goal" in report:
+        t = report["time_to_goal"]
+        lines.append(f"| time to goal, both reached (s, {t['episodes']} seeds) | {t['mean'][0]:.1f} | "
+                     f"{t['mean'][1]:.1f} | | {t['mean'][0] - t['mean'][1]:+.1f} [{t['mean_difference_ci'][0]:+.1f}, "
+                     f"{t['mean_difference_ci'][1]:+.1f}] |")
     return "\n".join(lines) + "\n"
 
 
@@ -145,17 +237,22 @@ def reproduce_approach(episodes: int = 100, seed: int = 100, out: str | Path = "
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     seeds = list(range(seed, seed + episodes))
-    rows = []
+    rows, done = [], {}
     for name in names:
         results = out / f"{name}.json"
         doc = evaluate(ENV_ID, name, episodes, seed, out=results, progress=progress, resume=results.is_file())
         rows.append(table_row(name, doc["episodes"]))
+        done[name] = doc["episodes"]
         (out / "approach.md").write_text(markdown(rows, seeds))
+    text = markdown(rows, seeds)
+    if "navigator" in done and "navigator-static" in done:
+        text += "\n" + prediction_markdown(prediction_effect(done["navigator"], done["navigator-static"]))
+        (out / "approach.md").write_text(text)
     if path_seeds:
         runs, occupancy = record_paths(seeds[:path_seeds])
         plot_paths(runs, occupancy, out / "approach_paths.png")
-    return markdown(rows, seeds)
+    return text
 
 
-__all__ = ["CLOSE_PASS", "ENV_ID", "POLICIES", "markdown", "plot_paths", "record_paths", "reproduce_approach",
-           "table_row"]
+__all__ = ["CLOSE_PASS", "ENV_ID", "LOW_PERCENTILE", "POLICIES", "markdown", "plot_paths", "prediction_effect",
+           "prediction_markdown", "record_paths", "reproduce_approach", "table_row"]
