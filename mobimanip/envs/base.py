@@ -42,7 +42,7 @@ def validate_action(action: Any, space: gym.spaces.Box) -> np.ndarray:
     if not finite.all():
         index = int(np.flatnonzero(~finite.ravel())[0])
         raise ValueError(f"action contains {arr.ravel()[index]} at index {index}; expected finite values")
-    return np.clip(arr, space.low, space.high)
+    return np.minimum(np.maximum(arr, space.low), space.high)  # np.clip's result, without its Python wrapper
 
 
 class MobimanipEnv(gym.Env):
