@@ -15,14 +15,16 @@ def _idle(env: TrackGraspEnv) -> list[str]:
     return [name for name in env.world.object_names if name != env.target_name]
 
 
-def test_v0_keeps_both_off_and_v1_turns_both_on() -> None:
+def test_v0_keeps_them_off_and_v1_turns_them_on() -> None:
     v0 = gym.make("mobimanip/TrackGrasp-v0", obs_mode="state")
     v1 = gym.make("mobimanip/TrackGrasp-v1", obs_mode="state")
     try:
         assert v0.unwrapped.config.physics.sleep_idle_objects is False
         assert v0.unwrapped.config.physics.parked_wheel_contacts is True
+        assert v0.unwrapped.robot.fixed_base is False
         assert v1.unwrapped.config.physics.sleep_idle_objects is True
         assert v1.unwrapped.config.physics.parked_wheel_contacts is False
+        assert v1.unwrapped.robot.fixed_base is True
     finally:
         v0.close()
         v1.close()
@@ -105,6 +107,50 @@ def test_a_base_on_its_stand_has_no_floor_contacts_and_stays_where_it_is_parked(
         on_stand.close()
 
 
+def test_a_rigid_parked_base_holds_the_arm_as_the_weld_does() -> None:
+    """The same Jacobian; the base does not move at all while the arm flails; a ``base_pose`` option still parks
+    it there; and the same servo moves the TCP the same way to within the weld's compliance."""
+    welded = TrackGraspEnv(obs_mode="state", rigid_parked_base=False)
+    rigid = TrackGraspEnv(obs_mode="state", rigid_parked_base=True)
+    try:
+        for env in (welded, rigid):
+            env.reset(seed=3)
+        np.testing.assert_array_equal(rigid.robot.tcp_jacobian(), welded.robot.tcp_jacobian())
+        with pytest.raises(LookupError):
+            rigid.sim.fixed_base_constraint("robot")
+        start = rigid.sim.base_pose("robot")
+        tcp = {}
+        twist = np.array([0.05, -0.03, 0.04, 0.0, 0.0, 0.2, 1.0], np.float32)  # a steady TCP twist, gripper open
+        for name, env in (("welded", welded), ("rigid", rigid)):
+            for _ in range(20):
+                env.step(twist)
+            tcp[name] = env.robot.link_pose("tcp")[0]
+        np.testing.assert_array_equal(rigid.sim.base_pose("robot")[0], start[0])
+        np.testing.assert_array_equal(rigid.sim.base_pose("robot")[1], start[1])
+        np.testing.assert_allclose(tcp["rigid"], tcp["welded"], atol=2e-3)  # 1 s of motion: within 2 mm
+        pose = rigid.nominal_base_pose + np.array([0.02, -0.01, 0.03])
+        rigid.reset(seed=4, options={"base_pose": pose})
+        x, y, _ = rigid.sim.base_pose("robot")[0]
+        np.testing.assert_allclose((x, y), pose[:2], atol=1e-9)
+    finally:
+        welded.close()
+        rigid.close()
+
+
+def test_the_driven_base_of_base_arm_refuses_a_rigid_one() -> None:
+    from mobimanip.envs.multi.base_arm import MobileTrackGraspEnv
+
+    with pytest.raises(ValueError, match="rigid_parked_base"):
+        MobileTrackGraspEnv(obs_mode="state", rigid_parked_base=True)
+    env = MobileTrackGraspEnv(obs_mode="state", realism="paper")  # the preset's rigid base gives way
+    try:
+        assert env.robot.fixed_base is False
+    finally:
+        env.close()
+
+
 def test_the_switches_take_booleans_only() -> None:
     with pytest.raises((ConfigError, ValueError), match="sleep_idle_objects"):
         TrackGraspEnv(obs_mode="state", sleep_idle_objects="yes")
+    with pytest.raises((ConfigError, ValueError), match="rigid_parked_base"):
+        TrackGraspEnv(obs_mode="state", rigid_parked_base=1)

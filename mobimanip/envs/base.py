@@ -74,7 +74,7 @@ class MobimanipEnv(gym.Env):
         return (math.inf,) * int(np.prod(self.action_space.shape))
 
     def __init__(self, render_mode: str | None, scenario: str | Path | None, base: BaseConfig,
-                 render: RenderConfig) -> None:
+                 render: RenderConfig, fixed_base: bool = False) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, "
                              f"got {render_mode!r}")
@@ -85,7 +85,7 @@ class MobimanipEnv(gym.Env):
         self.sim = SimClient(gui=render_mode == "human")
         try:
             self.world = World(self.sim, self.scenario)
-            self.robot = MobileManipulator(self.sim, **base.robot_kwargs())
+            self.robot = MobileManipulator(self.sim, **base.robot_kwargs(), fixed_base=fixed_base)
         except BaseException:
             self.sim.close()
             raise

@@ -40,9 +40,10 @@ PAPER_ARM_PERCEPTION: dict[str, Any] = {
     "calibration_hand_eye_rotation_std": 0.005,
 }
 
-#: Not an imperfection: the desk's solver shortcuts (TrackGrasp's ``DeskPhysicsConfig``). They save about half of
+#: Not an imperfection: the desk's solver shortcuts (TrackGrasp's ``DeskPhysicsConfig``). They save more than half of
 #: the physics of a step and change the seeded dynamics slightly, which is why v0 keeps them off (docs/realism.md).
-V1_DESK_PHYSICS: dict[str, Any] = {"sleep_idle_objects": True, "parked_wheel_contacts": False}
+V1_DESK_PHYSICS: dict[str, Any] = {"sleep_idle_objects": True, "parked_wheel_contacts": False,
+                                   "rigid_parked_base": True}
 
 #: What a mapping run drives with: the paper's base sensing in an empty building (no passers-by), scans handed over
 #: at once (a mapping run is processed offline, from a recording, as Gmapping and Hector maps often are).

@@ -178,8 +178,8 @@ class ArmControlConfig:
 
 @dataclass(frozen=True)
 class DeskPhysicsConfig:
-    """Two shortcuts for the physics solver of the desk scene. Each saves solver work on something that does not
-    move by itself, but it changes the seeded dynamics slightly, so v0 keeps both off and v1 turns both on.
+    """Three shortcuts for the physics solver of the desk scene. Each saves solver work on something that does not
+    move by itself, but it changes the seeded dynamics slightly, so v0 keeps them off and v1 turns them on.
 
     Attributes:
         sleep_idle_objects: every episode starts with the desk objects other than the target asleep (Bullet's
@@ -189,14 +189,20 @@ class DeskPhysicsConfig:
         parked_wheel_contacts: the parked base's wheels and caster touch the floor. False: the base stands on
             its parking stand alone (:meth:`~mobimanip.sim.robot.Robot.lift_onto_stand`). It is locked in place
             either way; without the contacts the solver has three contacts fewer on the robot's 19-joint body.
+        rigid_parked_base: the parked base is part of the world (a fixed-base multibody) rather than a floating
+            base held by a weld constraint: a base on its stand, rigid against the arm's reactions, as the weld
+            holds it up to the solver's compliance. The solver drops the floating base's six coordinates and the
+            weld's rows. A base that drives while the arm works (``base_arm_v0``) needs it off.
     """
 
     sleep_idle_objects: bool = False
     parked_wheel_contacts: bool = True
+    rigid_parked_base: bool = False
 
     def __post_init__(self) -> None:
         check_flag(self, "sleep_idle_objects")
         check_flag(self, "parked_wheel_contacts")
+        check_flag(self, "rigid_parked_base")
 
 
 @dataclass(frozen=True)
@@ -243,6 +249,7 @@ KWARGS = KwargTable("TrackGraspEnv", TrackGraspConfig, {
     "render_camera": ("render", "camera"),
     "sleep_idle_objects": ("physics", "sleep_idle_objects"),
     "parked_wheel_contacts": ("physics", "parked_wheel_contacts"),
+    "rigid_parked_base": ("physics", "rigid_parked_base"),
 })
 
 
@@ -344,7 +351,8 @@ class TrackGraspEnv(MobimanipEnv):
         """
         self.realism = realism
         self.config: TrackGraspConfig = self.kwargs_table.build(with_realism(TRACK_GRASP_REALISM, realism, kwargs))
-        super().__init__(render_mode, scenario, PARKED_BASE, self.config.render)
+        super().__init__(render_mode, scenario, PARKED_BASE, self.config.render,
+                         fixed_base=self.config.physics.rigid_parked_base)
         try:
             self._configure(self.config)
         except BaseException:
@@ -583,8 +591,9 @@ class TrackGraspEnv(MobimanipEnv):
                              f"{math.degrees(BASE_POSE_TOLERANCE[1]):.0f} deg (the desk view is calibrated there)")
         self.base_pose = pose
         self.robot.set_pose(pose)
-        self.sim.move_constraint(self.sim.fixed_base_constraint("robot"), (pose[0], pose[1], 0.0),
-                                 yaw_quaternion(float(pose[2])))
+        if not self.robot.fixed_base:  # the weld holds the base where it was: move it along
+            self.sim.move_constraint(self.sim.fixed_base_constraint("robot"), (pose[0], pose[1], 0.0),
+                                     yaw_quaternion(float(pose[2])))
 
     def step(self, action: Any) -> tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
         command = validate_action(action, self.action_space)

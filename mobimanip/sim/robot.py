@@ -78,15 +78,20 @@ class MobileManipulator:
         motor_time_constant: ``"wheels"``: the wheel-speed loops' time constant, s.
         wheel_radius_std: ``"wheels"``: relative error of each true wheel radius, drawn by :meth:`calibrate_wheels`.
         wheel_separation_std: ``"wheels"``: relative error of the true track, likewise.
+        fixed_base: load the robot as a fixed-base multibody: a parked base that stands rigidly (``"dynamic"``
+            only; :meth:`park` then has nothing to weld, :meth:`set_pose` still places it). The solver drops the
+            floating base's six coordinates and the weld's constraint rows.
     """
 
     def __init__(self, sim: SimClient, base_model: str = "kinematic", max_linear_speed: float = 0.5,
                  max_angular_speed: float = 1.0, max_linear_accel: float = 1.0, max_angular_accel: float = 2.5,
                  slip_std: Sequence[float] = (0.01, 0.01), arm_stow: Sequence[float] = ARM_STOW,
                  motor_delay: float = 0.0, motor_time_constant: float = 0.0, wheel_radius_std: float = 0.0,
-                 wheel_separation_std: float = 0.0) -> None:
+                 wheel_separation_std: float = 0.0, fixed_base: bool = False) -> None:
         if base_model not in BASE_MODELS:
             raise ValueError(f"base_model must be one of {BASE_MODELS}, got {base_model!r}")
+        if fixed_base and base_model != "dynamic":
+            raise ValueError(f"fixed_base is for a parked base_model='dynamic', got base_model={base_model!r}")
         for name, value in (("max_linear_speed", max_linear_speed), ("max_angular_speed", max_angular_speed),
                             ("max_linear_accel", max_linear_accel), ("max_angular_accel", max_angular_accel)):
             if not value > 0:
@@ -101,7 +106,8 @@ class MobileManipulator:
         self.max_linear_accel, self.max_angular_accel = float(max_linear_accel), float(max_angular_accel)
         self.slip_std = (float(slip_std[0]), float(slip_std[1]))
         self.arm_stow = np.asarray(arm_stow, dtype=float)
-        sim.load_urdf("robot", robot_model.ROBOT_URDF)
+        self.fixed_base = bool(fixed_base)
+        sim.load_urdf("robot", robot_model.ROBOT_URDF, fixed_base=self.fixed_base)
         sim.set_collision_group("robot", ROBOT_GROUP, ALL_GROUPS)
         joints = sim.joint_indices("robot")
         self.links = sim.link_indices("robot")
@@ -109,9 +115,10 @@ class MobileManipulator:
         self.finger_joints = [joints[j] for j in robot_model.FINGER_JOINTS]
         self.wheel_joints = [joints[j] for j in robot_model.WHEEL_JOINTS]
         # The Jacobian's joints (every movable one, in pybullet's order) and the arm's columns among them (after
-        # the floating base's 6).
+        # a floating base's 6).
         self._movable_joints = sorted(self.wheel_joints + self.arm_joints + self.finger_joints)
-        self._arm_columns = [6 + self._movable_joints.index(j) for j in self.arm_joints]
+        base_columns = 0 if self.fixed_base else 6
+        self._arm_columns = [base_columns + self._movable_joints.index(j) for j in self.arm_joints]
         # One actuator and a linkage: the finger openings stay equal (see FINGER_COUPLING_FORCE).
         sim.couple_joints("robot", *self.finger_joints, ratio=-1.0, max_force=FINGER_COUPLING_FORCE,
                           erp=FINGER_COUPLING_ERP)
@@ -193,7 +200,8 @@ class MobileManipulator:
         """Lock the base where it stands (dynamic model): brakes on and a stand, so it neither rolls nor tips."""
         if self.base_model != "dynamic":
             raise ValueError("park() is for base_model='dynamic'; the kinematic base never moves by itself")
-        self.sim.fix_base("robot")
+        if not self.fixed_base:  # a fixed-base robot stands rigidly already
+            self.sim.fix_base("robot")
 
     def lift_onto_stand(self) -> None:
         """Parked: let the stand alone carry the base, the wheels and the caster off the floor (no contacts between

@@ -5,10 +5,10 @@ Env speed is training speed, and a step is not the same amount of simulated time
 comparison is simulated seconds per wall-clock second under seeded random actions, measured in one run with the
 envs taking turns (``rounds`` slices each) so that the machine's load hits them alike.
 
-v0 keeps its seeded dynamics; v1 has the desk's two solver shortcuts on (``DeskPhysicsConfig``: the desk objects
-other than the target asleep until touched, the parked base on its stand without wheel contacts), which change the
-dynamics slightly. Where the time goes is measured too, on the bare physics step (``stepSimulation``) of each
-scene: v0's desk, v1's, v0's with the idle objects removed, and panda-gym's.
+v0 keeps its seeded dynamics; v1 has the desk's three solver shortcuts on (``DeskPhysicsConfig``: the desk objects
+other than the target asleep until touched, the parked base on its stand without wheel contacts and fixed to the
+world rather than welded), which change the dynamics slightly. Where the time goes is measured too, on the bare
+physics step (``stepSimulation``) of each scene: v0's desk, v1's, v0's with the idle objects removed, and panda-gym's.
 """
 
 from __future__ import annotations

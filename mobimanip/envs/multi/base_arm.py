@@ -91,7 +91,10 @@ class MobileTrackGraspEnv(TrackGraspEnv):
     """
 
     def __init__(self, **kwargs: Any) -> None:
-        super().__init__(**kwargs)
+        if kwargs.get("rigid_parked_base"):
+            raise ValueError("rigid_parked_base=True fixes the base to the world, and this env drives it; "
+                             "expected rigid_parked_base=False (the weld that the base's motion moves)")
+        super().__init__(**{**kwargs, "rigid_parked_base": False})  # whatever a realism preset says
         try:
             self._weld = self.sim.fixed_base_constraint("robot")
         except BaseException:
