@@ -34,6 +34,9 @@ def test_table3_markdown_puts_the_paper_beside_ours(tmp_path) -> None:
     # 20/20, 10/20, 5/20 with their Wilson intervals, one table per policy
     assert "| cube | 1.00 [0.84, 1.00] | 0.50 [0.30, 0.70] | 0.25 [0.11, 0.47] | 0.85 / 0.90 / 0.75 |" in text
     assert "ibvs (detector: learned):" in text and "ibvs-predictive (detector: learned):" in text
+    # 35 of 60 pooled; the paper's cube row averages (0.85 + 0.90 + 0.75) / 3
+    assert ("Pooled over its 3 cells: 0.58 [0.46, 0.70] (35 of 60); "
+            "the paper's IBVS over the same objects: 0.83.") in text
     assert plot_table3(rows, tmp_path / "t.png").stat().st_size > 1000
     assert set(PAPER_TABLE3) == {"yida_bottle", "yellow_glue", "tennis_ball", "cube", "water_bottle", "stick",
                                  "paper_cup"}

@@ -156,8 +156,18 @@ def _rate_cell(row: dict[str, Any]) -> str:
     return f"{rate:.2f} [{low:.2f}, {high:.2f}]"
 
 
+def pooled_rate(rows: list[dict[str, Any]]) -> tuple[int, int, float, float]:
+    """``(successes, trials, low, high)`` over every cell of ``rows`` (each cell's ``success_rate`` times its
+    ``trials``), with the 95 % Wilson interval of the pooled rate."""
+    successes = sum(round(r["success_rate"] * r["trials"]) for r in rows)
+    trials = sum(int(r["trials"]) for r in rows)
+    low, high = wilson_interval(successes, trials)
+    return successes, trials, low, high
+
+
 def table3_markdown(rows: list[dict[str, Any]]) -> str:
-    """One table per policy: success per object and light with Wilson intervals, the paper's beside it."""
+    """One table per policy: success per object and light with Wilson intervals, the paper's beside it; under
+    each, the rate pooled over its cells (:func:`pooled_rate`) beside the paper's mean over Table 3."""
     policies_in = list(dict.fromkeys(r.get("policy", "ibvs") for r in rows))
     blocks = []
     for policy_name in policies_in:
@@ -171,6 +181,11 @@ def table3_markdown(rows: list[dict[str, Any]]) -> str:
             cells = " | ".join(_rate_cell(by[(name, light)]) if (name, light) in by else "-" for light in LIGHTS)
             paper = " / ".join(f"{v:.2f}" for v in PAPER_TABLE3.get(name, ()))
             lines.append(f"| {name} | {cells} | {paper} |")
+        if all("trials" in r for r in mine):
+            wins, trials, low, high = pooled_rate(mine)
+            paper_mean = float(np.mean([v for name in objects for v in PAPER_TABLE3.get(name, ())]))
+            lines += ["", f"Pooled over its {len(mine)} cells: {wins / trials:.2f} [{low:.2f}, {high:.2f}] "
+                          f"({wins} of {trials}); the paper's IBVS over the same objects: {paper_mean:.2f}."]
         blocks.append("\n".join(lines))
     return "\n\n".join(blocks) + "\n"
 
