@@ -15,7 +15,7 @@ the people's tracks).
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -96,7 +96,8 @@ def _mcnemar_p(only_a: int, only_b: int) -> float:
     return 1.0 if n == 0 else float(stats.binomtest(only_a, n, 0.5).pvalue)
 
 
-def _paired_ci(a: np.ndarray, b: np.ndarray, statistic: Any, seed: int = 0) -> list[float]:
+def _paired_ci(a: np.ndarray, b: np.ndarray, statistic: Callable[..., np.ndarray], seed: int = 0
+               ) -> list[float]:
     """Percentile bootstrap interval of ``statistic(a) - statistic(b)`` over seeds resampled in pairs."""
     rng = np.random.default_rng(seed)
     picks = rng.integers(len(a), size=(BOOTSTRAP_RESAMPLES, len(a)))
