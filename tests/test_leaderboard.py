@@ -159,6 +159,25 @@ def test_learned_rows_are_rebuilt_from_their_results_files_alone(tmp_path) -> No
         build_leaderboard(tmp_path / "b", tmp_path / "results", episodes=3, env_ids=[ENV_ID], run=False)
 
 
+def test_a_learned_row_of_the_goal_conditioned_variant_is_rebuilt_in_its_stage_table(tmp_path) -> None:
+    """TQC+HER's seeds are evaluated on TrackGraspGoal-v0: --no-run files them in TrackGrasp-v0's table, and still
+    refuses a row of an env that is no variant of the stage."""
+    _fixture(tmp_path / "results")
+    row = tmp_path / "results" / "TrackGrasp-v0" / "tqc-her-state"
+    row.mkdir()
+    for k in range(3):
+        doc = {**_doc("runs/tqc/model.zip", [True, k > 0, False], env_id="mobimanip/TrackGraspGoal-v0"),
+               "training": {"timesteps": 3000, "wall_seconds": 600.0}}
+        (row / f"seed{k}.json").write_text(json.dumps(doc))
+    text = build_leaderboard(tmp_path / "a", tmp_path / "results", episodes=3, env_ids=[ENV_ID], run=False)
+    line = next(line for line in text.splitlines() if line.startswith("| `tqc-her-state`"))
+    assert "(IQM)" in line and "3 seeds" in line
+    (row / "seed1.json").write_text(json.dumps({**_doc("runs/tqc/model.zip", [True] * 3,
+                                                       env_id="mobimanip/Approach-v0"), "training": {}}))
+    with pytest.raises(ValueError, match="another env"):
+        build_leaderboard(tmp_path / "b", tmp_path / "results", episodes=3, env_ids=[ENV_ID], run=False)
+
+
 def test_a_board_of_one_stage_keeps_the_other_stages_sections(tmp_path) -> None:
     board = tmp_path / "LEADERBOARD.md"
     board.write_text("# mobimanip leaderboard\n\nold header\n\n## mobimanip/Localization-v0\n\n| `amcl` | kept |\n\n"

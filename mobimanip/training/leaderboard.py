@@ -106,6 +106,13 @@ def env_version(env_id: str) -> int:
     return int(match.group(1))
 
 
+def table_env(stage: Stage, doc: Mapping[str, Any]) -> str:
+    """The env a learned row's results file in ``stage``'s table must name: one of the stage's ``variants`` where
+    it names one (TQC+HER trains and is evaluated on TrackGraspGoal-v0), else the stage's env."""
+    given = str(doc.get("env_id", ""))
+    return given if given in stage.variants else stage.env_id
+
+
 def board_seeds(episodes: int) -> list[int]:
     """The board's test seeds: the first ``episodes`` of the documented test seeds (100, 101, ...)."""
     return [int(s) for s in test_seeds(episodes)]
@@ -433,7 +440,7 @@ def build_leaderboard(out: str | Path = ".", results: str | Path = "leaderboard_
             for row_name, paths in saved_learned_rows(folder, set(learned or {})).items():
                 docs = [_read(path) for path in paths]
                 for path, doc in zip(paths, docs, strict=True):
-                    check_results(doc, stage.env_id, episodes, str(path))
+                    check_results(doc, table_env(stage, doc), episodes, str(path))
                 rows.append(learned_row(stage, row_name, docs, [d.get("training", {}) for d in docs]))
         for path in sorted((folder / "added").glob("*.json")):
             doc = _read(path)
@@ -598,4 +605,4 @@ def write_results(doc: Mapping[str, Any], path: Path) -> Path:
 __all__ = ["EPISODES", "QUICK_EPISODES", "STAGES", "Stage", "add_results", "archive_board_rows", "archived_rows",
            "board_seeds", "build_leaderboard",
            "check_results", "classical_rows", "env_version", "iqm_interval", "learned_row", "reuse_or_run",
-           "stage_table"]
+           "stage_table", "table_env"]
