@@ -106,11 +106,10 @@ def env_version(env_id: str) -> int:
     return int(match.group(1))
 
 
-def table_env(stage: Stage, doc: Mapping[str, Any]) -> str:
-    """The env a learned row's results file in ``stage``'s table must name: one of the stage's ``variants`` where
-    it names one (TQC+HER trains and is evaluated on TrackGraspGoal-v0), else the stage's env."""
-    given = str(doc.get("env_id", ""))
-    return given if given in stage.variants else stage.env_id
+def table_env(stage: Stage, env_id: str) -> str:
+    """The env a learned row of ``env_id`` must name to sit in ``stage``'s table: ``env_id`` where it is one of
+    the stage's ``variants`` (TQC+HER trains and is evaluated on TrackGraspGoal-v0), else the stage's env."""
+    return env_id if env_id in stage.variants else stage.env_id
 
 
 def board_seeds(episodes: int) -> list[int]:
@@ -425,7 +424,7 @@ def build_leaderboard(out: str | Path = ".", results: str | Path = "leaderboard_
                 zip_path = Path(run_dir) / "model.zip"
                 training = read_training_record(zip_path)
                 env_id = training.get("env_id", stage.env_id)
-                if env_id != stage.env_id and env_id not in stage.variants:
+                if table_env(stage, env_id) != env_id:
                     break  # a row of another stage
                 path = folder / row_name / f"seed{training.get('seed', k)}.json"  # as the sweep names it
                 doc = reuse_or_run(path, env_id, str(zip_path), episodes, progress, log) if run else _read(path)
@@ -440,7 +439,7 @@ def build_leaderboard(out: str | Path = ".", results: str | Path = "leaderboard_
             for row_name, paths in saved_learned_rows(folder, set(learned or {})).items():
                 docs = [_read(path) for path in paths]
                 for path, doc in zip(paths, docs, strict=True):
-                    check_results(doc, table_env(stage, doc), episodes, str(path))
+                    check_results(doc, table_env(stage, str(doc.get("env_id", ""))), episodes, str(path))
                 rows.append(learned_row(stage, row_name, docs, [d.get("training", {}) for d in docs]))
         for path in sorted((folder / "added").glob("*.json")):
             doc = _read(path)
